@@ -225,3 +225,23 @@ def test_data_errors_name_file_and_key(tmp_path, old, new, match):
 def test_missing_file_is_a_data_error(tmp_path):
     with pytest.raises(ActuatorDataError, match="nope.yaml: cannot read"):
         load_actuator_params(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize("cls", [HydraulicActuator, LinearActuator])
+def test_advance_returns_the_step_and_its_flags(cls):
+    """``advance`` (the loop's form of ``step``) returns what the attributes then hold."""
+    act = cls(P, x0_deg=0.0)
+    for u, load in ((1.0, 0.0), (12.0, 3000.0), (30.0, -2000.0), (-30.0, 0.0)):
+        x, pos_limited, rate_limited, gain = act.advance(u, load, DT)
+        assert (x, pos_limited, rate_limited, gain) == (
+            act.x, act.pos_limited, act.rate_limited, act.gain_1ps)
+    assert act.n == 4 and act.t == pytest.approx(4 * DT, abs=1e-15)
+
+
+def test_docstring_examples():
+    import doctest
+
+    from fddflight.plant import actuator
+
+    result = doctest.testmod(actuator)
+    assert result.attempted > 0 and result.failed == 0

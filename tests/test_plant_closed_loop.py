@@ -114,3 +114,22 @@ def test_an_unreachable_point_is_recorded_not_raised():
     result = _run(point=point, duration=1.0)
     assert result.status is RunStatus.TRIM_FAILED
     assert "mass_t=30" in result.reason and result.n_rows == 0
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_garbage_collector_is_restored_after_a_run(enabled):
+    """simulate() pauses the cyclic collector for its loop; the caller's setting survives
+    a good run and a failed one."""
+    import gc
+
+    was = gc.isenabled()
+    try:
+        gc.enable() if enabled else gc.disable()
+        assert _run(duration=0.5).status is RunStatus.OK
+        assert gc.isenabled() is enabled
+        bad = EnvelopePoint.model_construct(altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0,
+                                            cg_mac=25.0)
+        assert _run(point=bad, duration=0.5).status is RunStatus.TRIM_FAILED
+        assert gc.isenabled() is enabled
+    finally:
+        gc.enable() if was else gc.disable()

@@ -183,35 +183,37 @@ def load_actuator_params(path: str | Path | None = None) -> ActuatorParams:
 
 
 class HydraulicActuator:
-    """Eq. 21-22 servo-control, one :meth:`step` per simulation step.
+    """Eq. 21-22 servo-control, one step per simulation step.
 
-    ``step(u_deg, load_N, dt) -> x_next_deg``. After each step the attributes hold:
-    ``x`` (rod position, deg), ``rate_dps`` (mean rate over the step), ``gain_1ps``
-    (the k used), ``pos_limited`` / ``rate_limited`` (a limit clamped this step),
-    ``u_applied`` (the command after the fault), ``n`` (steps since reset).
-    ``pressure_Pa`` may be changed at any time (loss of hydraulic pressure).
+    ``step(u_deg, load_N, dt) -> x_next_deg``; :attr:`advance` is the same step for the
+    simulation loop, returning ``(x_next_deg, pos_limited, rate_limited, gain_1ps)``.
+    After each step the read-only attributes hold: ``x`` (rod position, deg),
+    ``rate_dps`` (mean rate over the step), ``gain_1ps`` (the k used), ``pos_limited`` /
+    ``rate_limited`` (a limit clamped this step), ``u_applied`` (the command after the
+    fault), ``n`` (steps since reset). ``pressure_Pa`` may be changed at any time (loss
+    of hydraulic pressure); it acts from the next step.
+
+    The step is a closure over the parameters and the state, rebuilt by :meth:`reset`
+    and :meth:`set_fault`: it runs inside the simulation loop, where attribute lookups
+    on ``self`` cost more than the arithmetic.
+
+    Examples
+    --------
+    >>> act = HydraulicActuator(load_actuator_params(), x0_deg=0.0)
+    >>> round(act.step(1.0, 0.0, 1 / 120), 6), act.gain_1ps   # no load: k = k0
+    (0.122636, 15.7)
     """
 
-    __slots__ = ("params", "pressure_Pa", "x", "rate_dps", "gain_1ps", "pos_limited",
-                 "rate_limited", "u_applied", "n", "fault", "_onset", "_apply",
-                 "_k0", "_dP0", "_inv_S", "_kd", "_rod", "_rmax", "_xmin", "_xmax",
-                 "_dt", "_p")
+    __slots__ = ("params", "fault", "advance", "_state", "_set_pressure")
+    _linear = False  # LinearActuator: eq. 24's constant gain
 
     def __init__(self, params: ActuatorParams | None = None, *, pressure_Pa: float | None = None,
                  fault: Any = None, x0_deg: float = 0.0) -> None:
         p = params if params is not None else load_actuator_params()
         self.params = p
-        self.pressure_Pa = p.dP0_Pa if pressure_Pa is None else float(pressure_Pa)
-        self._k0 = p.k0_1ps
-        self._dP0 = p.dP0_Pa
-        self._inv_S = 1.0 / p.piston_area_m2
-        self._kd = p.k_d_N_s2_per_m2
-        self._rod = p.rod_mps_per_dps
-        self._rmax = p.rate_max_dps
-        self._xmin = p.x_min_deg
-        self._xmax = p.x_max_deg
-        self._dt = -1.0
-        self._p = 0.0
+        self.fault = None
+        pressure = p.dP0_Pa if pressure_Pa is None else float(pressure_Pa)
+        self._build(0.0, 0.0, 0.0, False, False, 0.0, 0, -1.0, pressure)
         self.set_fault(fault)
         self.reset(x0_deg)
 
@@ -221,84 +223,159 @@ class HydraulicActuator:
 
         Contract used here: ``fault.onset_s`` (float, ``inf`` for no fault) and
         ``fault.apply(t, u, x) -> u_effective``, called only for ``t_n >= onset_s - 1e-9``.
+        The actuator's state is kept.
         """
         self.fault = fault
-        onset = math.inf if fault is None else float(fault.onset_s)
-        self._onset = onset - 1e-9
-        self._apply = None if fault is None else fault.apply
         if fault is not None and hasattr(fault, "reset"):
             fault.reset()
+        self._build(*self._state())
 
     def reset(self, x0_deg: float) -> None:
         """Start at rest at ``x0_deg`` (row 0, ``t = 0``); resets the fault's state."""
         x0 = float(x0_deg)
-        if not (self._xmin <= x0 <= self._xmax):
+        p = self.params
+        if not (p.x_min_deg <= x0 <= p.x_max_deg):
             raise ValueError(f"actuator reset: x0 = {x0_deg!r} deg outside "
-                             f"[{self._xmin}, {self._xmax}]")
-        self.x = x0
-        self.u_applied = x0
-        self.rate_dps = 0.0
-        self.n = 0
-        self.pos_limited = False
-        self.rate_limited = False
-        self.gain_1ps = self.params.gain_1ps(0.0, 0.0, self.pressure_Pa)
+                             f"[{p.x_min_deg}, {p.x_max_deg}]")
         if self.fault is not None and hasattr(self.fault, "reset"):
             self.fault.reset()
+        *_, last_dt, pressure = self._state()
+        gain = p.k0_1ps if self._linear else p.gain_1ps(0.0, 0.0, pressure)
+        self._build(x0, 0.0, gain, False, False, x0, 0, last_dt, pressure)
+
+    # -- state: read-only views of the closure's state --------------------------------
+    x = property(lambda self: self._state()[0], doc="Rod position [deg].")
+    rate_dps = property(lambda self: self._state()[1], doc="Mean rate of the last step [deg/s].")
+    gain_1ps = property(lambda self: self._state()[2], doc="The gain k of the last step [1/s].")
+    pos_limited = property(lambda self: self._state()[3], doc="A travel stop clamped the step.")
+    rate_limited = property(lambda self: self._state()[4], doc="The rate limit clamped the step.")
+    u_applied = property(lambda self: self._state()[5], doc="The command after the fault [deg].")
+    n = property(lambda self: self._state()[6], doc="Steps since reset.")
 
     @property
     def t(self) -> float:
         """Time of the next row to be stepped, ``n * dt`` (0 before the first step)."""
-        return self.n * self._dt if self._dt > 0.0 else 0.0
+        n, last_dt = self._state()[6:8]
+        return n * last_dt if last_dt > 0.0 else 0.0
 
-    # -- hot path -------------------------------------------------------------------
+    @property
+    def pressure_Pa(self) -> float:
+        """Differential supply pressure [Pa]."""
+        return self._state()[8]
+
+    @pressure_Pa.setter
+    def pressure_Pa(self, value: float) -> None:
+        self._set_pressure(float(value))
+
     def step(self, u_deg: float, load_N: float, dt: float) -> float:
         """Advance ``x_n -> x_{n+1}`` with ``u_n`` held over ``dt``; returns ``x_{n+1}``."""
-        x = self.x
-        n = self.n
-        self.n = n + 1
-        self._dt = dt
-        t = n * dt
-        if t >= self._onset:
-            u_deg = self._apply(t, u_deg, x)
-        self.u_applied = u_deg
-        e = u_deg - x
-        v = self.rate_dps * self._rod
-        f = self._kd * v * v
-        if e > 0.0:
-            f += load_N
-        elif e < 0.0:
-            f -= load_N
-        ratio = (self.pressure_Pa - f * self._inv_S) / self._dP0
-        if ratio > 0.0:
-            s = _sqrt(ratio)
-            k = self._k0 * s
-            xn = u_deg - e * _exp(-k * dt)
-            lim = (self._rmax * s if s < 1.0 else self._rmax) * dt
-            d = xn - x
-            if d > lim:
-                xn = x + lim
-                self.rate_limited = True
-            elif d < -lim:
-                xn = x - lim
-                self.rate_limited = True
+        return self.advance(u_deg, load_N, dt)[0]
+
+    # -- hot path -------------------------------------------------------------------
+    def _build(self, x: float, rate: float, k: float, pos_lim: bool, rate_lim: bool,
+               u_applied: float, n: int, last_dt: float, pressure: float) -> None:
+        """(Re)create :attr:`advance` and its state accessors, starting from this state."""
+        prm = self.params
+        k0, dP0, inv_S = prm.k0_1ps, prm.dP0_Pa, 1.0 / prm.piston_area_m2
+        kd, rod, rmax = prm.k_d_N_s2_per_m2, prm.rod_mps_per_dps, prm.rate_max_dps
+        xmin, xmax = prm.x_min_deg, prm.x_max_deg
+        fault = self.fault
+        onset = math.inf if fault is None else float(fault.onset_s) - 1e-9
+        apply = None if fault is None else fault.apply
+        p_dt = -1.0  # the dt that p = exp(-k0 dt) was computed for (linear model)
+        p = 0.0
+
+        def advance(u_deg: float, load_N: float, dt: float) -> tuple[float, bool, bool, float]:
+            nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, last_dt
+            x0 = x
+            t = n * dt
+            n += 1
+            last_dt = dt
+            if t >= onset:
+                u_deg = apply(t, u_deg, x0)
+            u_applied = u_deg
+            e = u_deg - x0
+            v = rate * rod
+            f = kd * v * v
+            if e > 0.0:
+                f += load_N
+            elif e < 0.0:
+                f -= load_N
+            ratio = (pressure - f * inv_S) / dP0
+            if ratio > 0.0:
+                s = _sqrt(ratio)
+                k = k0 * s
+                x = u_deg - e * _exp(-k * dt)
+                lim = (rmax * s if s < 1.0 else rmax) * dt
+                d = x - x0
+                if d > lim:
+                    x = x0 + lim
+                    rate_lim = True
+                elif d < -lim:
+                    x = x0 - lim
+                    rate_lim = True
+                else:
+                    rate_lim = False
+            else:  # stalled: the load takes all the pressure, the rod stops
+                k = 0.0
+                x = x0
+                rate_lim = False
+            if x > xmax:
+                x = xmax
+                pos_lim = True
+            elif x < xmin:
+                x = xmin
+                pos_lim = True
             else:
-                self.rate_limited = False
-        else:  # stalled: the load takes all the pressure, the rod stops
-            k = 0.0
-            xn = x
-            self.rate_limited = False
-        if xn > self._xmax:
-            xn = self._xmax
-            self.pos_limited = True
-        elif xn < self._xmin:
-            xn = self._xmin
-            self.pos_limited = True
-        else:
-            self.pos_limited = False
-        self.gain_1ps = k
-        self.rate_dps = (xn - x) / dt
-        self.x = xn
-        return xn
+                pos_lim = False
+            rate = (x - x0) / dt
+            return x, pos_lim, rate_lim, k
+
+        def advance_linear(u_deg: float, load_N: float,
+                           dt: float) -> tuple[float, bool, bool, float]:
+            nonlocal x, rate, pos_lim, rate_lim, u_applied, n, last_dt, p_dt, p
+            x0 = x
+            if dt != p_dt:
+                p_dt = dt
+                p = _exp(-k0 * dt)
+            t = n * dt
+            n += 1
+            last_dt = dt
+            if t >= onset:
+                u_deg = apply(t, u_deg, x0)
+            u_applied = u_deg
+            x = u_deg + (x0 - u_deg) * p
+            lim = rmax * dt
+            d = x - x0
+            if d > lim:
+                x = x0 + lim
+                rate_lim = True
+            elif d < -lim:
+                x = x0 - lim
+                rate_lim = True
+            else:
+                rate_lim = False
+            if x > xmax:
+                x = xmax
+                pos_lim = True
+            elif x < xmin:
+                x = xmin
+                pos_lim = True
+            else:
+                pos_lim = False
+            rate = (x - x0) / dt
+            return x, pos_lim, rate_lim, k0
+
+        def state() -> tuple:
+            return x, rate, k, pos_lim, rate_lim, u_applied, n, last_dt, pressure
+
+        def set_pressure(value: float) -> None:
+            nonlocal pressure
+            pressure = value
+
+        self.advance = advance_linear if self._linear else advance
+        self._state = state
+        self._set_pressure = set_pressure
 
 
 class LinearActuator(HydraulicActuator):
@@ -308,44 +385,7 @@ class LinearActuator(HydraulicActuator):
     ``x_{n+1} = u + (x_n - u) p``, ``p = exp(-k0 dt)`` (cached per ``dt``)."""
 
     __slots__ = ()
-
-    def reset(self, x0_deg: float) -> None:
-        super().reset(x0_deg)
-        self.gain_1ps = self._k0
-
-    def step(self, u_deg: float, load_N: float, dt: float) -> float:
-        x = self.x
-        n = self.n
-        self.n = n + 1
-        if dt != self._dt:
-            self._dt = dt
-            self._p = _exp(-self._k0 * dt)
-        t = n * dt
-        if t >= self._onset:
-            u_deg = self._apply(t, u_deg, x)
-        self.u_applied = u_deg
-        xn = u_deg + (x - u_deg) * self._p
-        lim = self._rmax * dt
-        d = xn - x
-        if d > lim:
-            xn = x + lim
-            self.rate_limited = True
-        elif d < -lim:
-            xn = x - lim
-            self.rate_limited = True
-        else:
-            self.rate_limited = False
-        if xn > self._xmax:
-            xn = self._xmax
-            self.pos_limited = True
-        elif xn < self._xmin:
-            xn = self._xmin
-            self.pos_limited = True
-        else:
-            self.pos_limited = False
-        self.rate_dps = (xn - x) / dt
-        self.x = xn
-        return xn
+    _linear = True
 
 
 def make_actuator(params: ActuatorParams | None = None, *, linear: bool = False,

@@ -27,6 +27,7 @@ Examples
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 import traceback
@@ -210,6 +211,11 @@ def simulate(run, monitor: Monitor | None = None, gains: ControlGains | None = N
     start = time.perf_counter()
     meta: dict[str, Any] = {"inputs": run.to_dict(), "dt_s": run.sim.dt_s}
     with_monitor = monitor is not None
+    # The stepping loop allocates two tuples per row and no reference cycles: the cyclic
+    # collector would only rescan the growing trace (about 10 % of the loop's time), so
+    # it is paused for the run and restored after it.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     try:
         return _simulate(run, monitor, gains or ControlGains(), actuator, meta, start)
     except Exception as exc:  # recorded, never fatal to the caller
@@ -217,6 +223,9 @@ def simulate(run, monitor: Monitor | None = None, gains: ControlGains | None = N
         meta["traceback"] = traceback.format_exc(limit=5)
         return SimResult(run.run_id, RunStatus.ERROR, reason, _empty_columns(with_monitor), meta,
                          None, time.perf_counter() - start)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
 
 
 def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
@@ -305,7 +314,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     heading_gain = gains.heading_to_bank
     max_roll_step = gains.max_roll_rate_rps * dt
     law_outer, law_inner, outer_every = law.outer, law.inner, law.outer_every
-    act_step = act.step
+    act_advance = act.advance
     run_fdm = fdm.run
     rows: list[tuple] = []
     append = rows.append
@@ -360,8 +369,8 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         aileron += ail_p
         y = x + noise_n
         load = hinge_load(qbar, alpha, q, vt, x)
-        x_next = act_step(u, load, dt)
-        append((n * dt, u, x, y, act.pos_limited, act.rate_limited, act.gain_1ps, load,
+        x_next, pos_limited, rate_limited, gain = act_advance(u, load, dt)
+        append((n * dt, u, x, y, pos_limited, rate_limited, gain, load,
                 h, cas, get_mach(), qbar, alpha, theta, phi, beta, psi, get_nx(), get_ny(), nz,
                 q, p, r, hdot, aileron, rudder, throttle))
         if with_monitor:
