@@ -5,14 +5,16 @@ Both are measured in this one process, interleaved, on the same trimmed point:
 - bare: the patched 737 trimmed, handed over to the external elevator path, in the
   same turbulence, then ``fdm.run()`` alone for ``--steps`` steps;
 - closed loop: :func:`fddflight.plant.sim.simulate` of a 30 deg coordinated turn with
-  a jam, turbulence and sensor noise, with the online FDD detector as monitor
-  (control law, actuator with hinge load, fault, sensor, health check, FDD, logging).
+  a jam, turbulence and sensor noise: the control law, the actuator with its hinge
+  load, the fault, the sensor, the health check and the logging (issue 2's closed loop);
+- the same with the online FDD detector as monitor too (what a campaign run flies).
 
-Two figures, medians of ``--repeat`` interleaved pairs: the stepping loop alone
-(the target, >= 0.6), and the whole run (model creation, trim and hand-over on both
-sides; the closed loop also builds its profiles and trace arrays), in CPU seconds.
+Figures are medians of ``--repeat`` interleaved triples: the stepping loop alone
+(the target: closed loop >= 0.6 of bare), and the whole run (model creation, trim and
+hand-over on both sides; the closed loop also builds its profiles and trace arrays),
+in CPU seconds.
 
-    python benchmarks/bench_plant.py [--steps 7200] [--repeat 7]
+    python benchmarks/bench_plant.py [--steps 7200] [--repeat 9]
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def bare_rate(steps: int, dt: float) -> tuple[float, float]:
     return steps / (t2 - t1), steps / (t2 - t0)
 
 
-def closed_rate(steps: int, dt: float) -> tuple[float, float]:
+def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, float]:
     """Steps per second of the closed loop: (stepping loop alone, whole simulate()).
 
     The loop alone is timed by :func:`simulate` itself (CPU time, ``loop_time_s``);
@@ -76,7 +78,7 @@ def closed_rate(steps: int, dt: float) -> tuple[float, float]:
     fdd = FDDConfig(residual=FirstOrderResidual(), evaluation=NarendraParams(
         alpha=0.01, beta=0.8, gamma_1ps=0.2))
     t0 = time.process_time()
-    result = simulate(run, monitor=build_detector(fdd, dt))
+    result = simulate(run, monitor=build_detector(fdd, dt) if with_fdd else None)
     elapsed = time.process_time() - t0
     if result.status is not RunStatus.OK or result.n_rows != steps:
         raise RuntimeError(f"benchmark run did not complete: {result.status} {result.reason}")
@@ -86,20 +88,22 @@ def closed_rate(steps: int, dt: float) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=7200)
-    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--repeat", type=int, default=9)
     parser.add_argument("--dt", type=float, default=1.0 / 120.0)
     args = parser.parse_args()
     bare_rate(1000, args.dt)  # warm-up: model build and caches
     closed_rate(1000, args.dt)
-    pairs = [(bare_rate(args.steps, args.dt), closed_rate(args.steps, args.dt))
-             for _ in range(args.repeat)]
+    triples = [(bare_rate(args.steps, args.dt), closed_rate(args.steps, args.dt, False),
+                closed_rate(args.steps, args.dt, True)) for _ in range(args.repeat)]
     for label, k in (("stepping loop", 0), ("whole run", 1)):
-        bare = statistics.median(b[k] for b, _ in pairs)
-        closed = statistics.median(c[k] for _, c in pairs)
-        ratio = statistics.median(c[k] / b[k] for b, c in pairs)
-        print(f"{label:14s} bare fdm.run() {bare:8.0f} steps/s | closed loop + FDD {closed:8.0f} "
-              f"steps/s ({closed * args.dt:4.0f}x real time) | ratio {ratio:.3f}")
-    print("target: stepping-loop ratio >= 0.6")
+        bare = statistics.median(t[0][k] for t in triples)
+        print(f"{label}: bare fdm.run() {bare:8.0f} steps/s")
+        for name, j in (("closed loop", 1), ("closed loop + online FDD", 2)):
+            closed = statistics.median(t[j][k] for t in triples)
+            ratio = statistics.median(t[j][k] / t[0][k] for t in triples)
+            print(f"  {name:26s} {closed:8.0f} steps/s ({closed * args.dt:4.0f}x real time) "
+                  f"| ratio {ratio:.3f}")
+    print("target: stepping-loop ratio of the closed loop >= 0.6")
 
 
 if __name__ == "__main__":

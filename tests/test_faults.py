@@ -162,3 +162,17 @@ def test_kinds_and_spec():
     assert f.kind == "oscillation"
     assert f.spec() == {"kind": "oscillation", "onset_s": 2.0, "amplitude": 0.5,
                         "frequency_hz": 3.0}
+
+
+def test_first_faulty_row_matches_the_float_time_comparison():
+    """The actuator's cached onset row is the first n with n * dt >= onset - 1e-9,
+    exactly as the float product rounds (onsets on and next to the sample times)."""
+    from fddflight.plant.actuator import _first_row
+
+    rng = np.random.default_rng(11)
+    for dt in (1 / 120, 1 / 100, 1e-3, 0.01 * 3):
+        onsets = np.r_[rng.uniform(0, 30, 200), np.arange(0, 400) * dt, 0.0, -1.0]
+        for onset in onsets - 1e-9:
+            n = _first_row(float(onset), dt)
+            assert n * dt >= onset and (n == 0 or (n - 1) * dt < onset)
+    assert _first_row(math.inf, DT) > 10**15

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from fddflight.plant.actuator import (
@@ -124,3 +125,15 @@ def test_default_geometry_matches_jsbsim_737():
     assert 0.25 <= 2 * HP.elevator_area_ft2 / 348.0 <= 0.30
     assert -0.6 <= HP.Ch_delta_per_rad <= -0.3 and -0.3 <= HP.Ch_alpha_per_rad <= -0.1
     assert H.lever_arm_m == P.lever_arm_m
+
+
+def test_rod_load_function_equals_the_method_exactly():
+    """The loop's closure gives the method's values bit for bit, V ~ 0 included."""
+    f = H.rod_load_function()
+    rng = np.random.default_rng(5)
+    for qbar, alpha, q, vt, delta in zip(rng.uniform(0, 600, 50), rng.uniform(-0.2, 0.3, 50),
+                                         rng.uniform(-0.3, 0.3, 50),
+                                         np.r_[0.0, 0.5, rng.uniform(300, 900, 48)],
+                                         rng.uniform(-20, 20, 50), strict=True):
+        args = (float(qbar), float(alpha), float(q), float(vt), float(delta))
+        assert f(*args) == H.rod_load_N(*args)

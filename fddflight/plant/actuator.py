@@ -274,39 +274,46 @@ class HydraulicActuator:
     # -- hot path -------------------------------------------------------------------
     def _build(self, x: float, rate: float, k: float, pos_lim: bool, rate_lim: bool,
                u_applied: float, n: int, last_dt: float, pressure: float) -> None:
-        """(Re)create :attr:`advance` and its state accessors, starting from this state."""
+        """(Re)create :attr:`advance` and its state accessors, starting from this state.
+
+        Eq. 22 is evaluated as ``ratio = dP/dP0 - c_damp rate^2 -/+ c_load F_aero`` with
+        the constants folded; the constants that depend on ``dt`` (``-k0 dt``, the rate
+        limit per step, the first faulty row) are recomputed when ``dt`` changes.
+        """
         prm = self.params
-        k0, dP0, inv_S = prm.k0_1ps, prm.dP0_Pa, 1.0 / prm.piston_area_m2
-        kd, rod, rmax = prm.k_d_N_s2_per_m2, prm.rod_mps_per_dps, prm.rate_max_dps
+        k0, dP0, rmax = prm.k0_1ps, prm.dP0_Pa, prm.rate_max_dps
+        c_load = 1.0 / (prm.piston_area_m2 * dP0)  # ratio lost per newton of load
+        c_damp = prm.k_d_N_s2_per_m2 * prm.rod_mps_per_dps**2 * c_load  # per (deg/s)^2
         xmin, xmax = prm.x_min_deg, prm.x_max_deg
         fault = self.fault
         onset = math.inf if fault is None else float(fault.onset_s) - 1e-9
         apply = None if fault is None else fault.apply
-        p_dt = -1.0  # the dt that p = exp(-k0 dt) was computed for (linear model)
-        p = 0.0
+        p_rel = pressure / dP0
+        step_dt = -1.0  # the dt the constants below were computed for
+        nk0dt = rmax_dt = p = 0.0
+        n_onset = _NEVER
 
         def advance(u_deg: float, load_N: float, dt: float) -> tuple[float, bool, bool, float]:
-            nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, last_dt
+            nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, step_dt, nk0dt, rmax_dt, \
+                n_onset
+            if dt != step_dt:
+                step_dt, nk0dt, rmax_dt, n_onset = dt, -k0 * dt, rmax * dt, _first_row(onset, dt)
             x0 = x
-            t = n * dt
+            if n >= n_onset:
+                u_deg = apply(n * dt, u_deg, x0)
             n += 1
-            last_dt = dt
-            if t >= onset:
-                u_deg = apply(t, u_deg, x0)
             u_applied = u_deg
             e = u_deg - x0
-            v = rate * rod
-            f = kd * v * v
+            ratio = p_rel - c_damp * rate * rate
             if e > 0.0:
-                f += load_N
+                ratio -= c_load * load_N
             elif e < 0.0:
-                f -= load_N
-            ratio = (pressure - f * inv_S) / dP0
+                ratio += c_load * load_N
             if ratio > 0.0:
                 s = _sqrt(ratio)
                 k = k0 * s
-                x = u_deg - e * _exp(-k * dt)
-                lim = (rmax * s if s < 1.0 else rmax) * dt
+                x = u_deg - e * _exp(nk0dt * s)
+                lim = rmax_dt * s if s < 1.0 else rmax_dt
                 d = x - x0
                 if d > lim:
                     x = x0 + lim
@@ -333,25 +340,21 @@ class HydraulicActuator:
 
         def advance_linear(u_deg: float, load_N: float,
                            dt: float) -> tuple[float, bool, bool, float]:
-            nonlocal x, rate, pos_lim, rate_lim, u_applied, n, last_dt, p_dt, p
+            nonlocal x, rate, pos_lim, rate_lim, u_applied, n, step_dt, rmax_dt, n_onset, p
+            if dt != step_dt:
+                step_dt, p, rmax_dt, n_onset = dt, _exp(-k0 * dt), rmax * dt, _first_row(onset, dt)
             x0 = x
-            if dt != p_dt:
-                p_dt = dt
-                p = _exp(-k0 * dt)
-            t = n * dt
+            if n >= n_onset:
+                u_deg = apply(n * dt, u_deg, x0)
             n += 1
-            last_dt = dt
-            if t >= onset:
-                u_deg = apply(t, u_deg, x0)
             u_applied = u_deg
             x = u_deg + (x0 - u_deg) * p
-            lim = rmax * dt
             d = x - x0
-            if d > lim:
-                x = x0 + lim
+            if d > rmax_dt:
+                x = x0 + rmax_dt
                 rate_lim = True
-            elif d < -lim:
-                x = x0 - lim
+            elif d < -rmax_dt:
+                x = x0 - rmax_dt
                 rate_lim = True
             else:
                 rate_lim = False
@@ -367,15 +370,31 @@ class HydraulicActuator:
             return x, pos_lim, rate_lim, k0
 
         def state() -> tuple:
-            return x, rate, k, pos_lim, rate_lim, u_applied, n, last_dt, pressure
+            return (x, rate, k, pos_lim, rate_lim, u_applied, n,
+                    step_dt if step_dt > 0.0 else last_dt, pressure)
 
         def set_pressure(value: float) -> None:
-            nonlocal pressure
-            pressure = value
+            nonlocal pressure, p_rel
+            pressure, p_rel = value, value / dP0
 
         self.advance = advance_linear if self._linear else advance
         self._state = state
         self._set_pressure = set_pressure
+
+
+_NEVER = 1 << 62  # a row index no run reaches: the fault-free actuator's first faulty row
+
+
+def _first_row(onset_s: float, dt: float) -> int:
+    """The first row ``n`` with ``n * dt >= onset_s`` (as the float product is rounded)."""
+    if not math.isfinite(onset_s):
+        return _NEVER
+    n = max(0, math.ceil(onset_s / dt))
+    while n > 0 and (n - 1) * dt >= onset_s:
+        n -= 1
+    while n * dt < onset_s:
+        n += 1
+    return n
 
 
 class LinearActuator(HydraulicActuator):

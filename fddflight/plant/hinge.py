@@ -28,6 +28,7 @@ coefficients are neglected. Data and sources: ``aircraft/fdd737/actuator.yaml``
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -115,6 +116,20 @@ class HingeModel:
             return qbar_psf * (self.c0 + self.c_alpha * alpha_rad + self.c_qv * q_rps / vt_fps
                                + self.c_delta_deg * elevator_deg)
         return qbar_psf * (self.c0 + self.c_alpha * alpha_rad + self.c_delta_deg * elevator_deg)
+
+    def rod_load_function(self) -> Callable[[float, float, float, float, float], float]:
+        """:meth:`rod_load_N` as a closure over the folded constants, for the
+        simulation loop (it saves the attribute loads of every step); same values."""
+        c0, c_alpha, c_qv, c_delta = self.c0, self.c_alpha, self.c_qv, self.c_delta_deg
+
+        def rod_load_N(qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float,
+                       elevator_deg: float) -> float:
+            if vt_fps > 1.0:
+                return qbar_psf * (c0 + c_alpha * alpha_rad + c_qv * q_rps / vt_fps
+                                   + c_delta * elevator_deg)
+            return qbar_psf * (c0 + c_alpha * alpha_rad + c_delta * elevator_deg)
+
+        return rod_load_N
 
     # -- diagnostics (not the hot path) ----------------------------------------------------
     def tail_alpha_rad(self, alpha_rad: float, q_rps: float, vt_fps: float) -> float:

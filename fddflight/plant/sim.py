@@ -69,9 +69,9 @@ class Monitor(Protocol):
     def step(self, y: float, u: float) -> tuple[float, float, bool]: ...
 
 
-#: trace columns in row order: (name, unit conversion from the logged value)
+#: trace columns: ``t_s`` (``n * dt``, filled in after the loop), then the logged row
+#: in order: (name, unit conversion from the logged value)
 PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
-    ("t_s", 1.0),
     ("u_deg", 1.0),
     ("x_deg", 1.0),
     ("y_deg", 1.0),
@@ -127,30 +127,24 @@ class SimResult:
 
 
 def _empty_columns(with_monitor: bool) -> dict[str, np.ndarray]:
-    names = [n for n, _ in PLANT_COLUMNS] + (list(MONITOR_COLUMNS) if with_monitor else [])
+    names = ["t_s"] + [n for n, _ in PLANT_COLUMNS]
+    names += list(MONITOR_COLUMNS) if with_monitor else []
     names.append("load_factor")
     return {n: np.zeros(0, dtype=bool if n in BOOL_COLUMNS else float) for n in names}
 
 
-def _matrix(rows: list[tuple]) -> np.ndarray:
-    return np.fromiter(chain.from_iterable(rows), float, len(rows) * len(rows[0])).reshape(
-        len(rows), -1)
-
-
-def _columns(rows: list[tuple], monitor_rows: list[tuple] | None) -> dict[str, np.ndarray]:
-    with_monitor = monitor_rows is not None
+def _columns(rows: list[tuple], dt: float, with_monitor: bool) -> dict[str, np.ndarray]:
+    """The trace from the loop's rows: the plant columns, then the monitor's three."""
     if not rows:
         return _empty_columns(with_monitor)
-    out = {}
-    data = _matrix(rows)
-    for j, (name, scale) in enumerate(PLANT_COLUMNS):
+    data = np.fromiter(chain.from_iterable(rows), float, len(rows) * len(rows[0])).reshape(
+        len(rows), -1)
+    out = {"t_s": np.arange(len(rows)) * dt}  # the same float products as n * dt
+    names = list(PLANT_COLUMNS) + ([(n, 1.0) for n in MONITOR_COLUMNS] if with_monitor else [])
+    for j, (name, scale) in enumerate(names):
         col = data[:, j]
         out[name] = col.astype(bool) if name in BOOL_COLUMNS else (col * scale if scale != 1.0
                                                                     else col.copy())
-    if with_monitor:
-        mon = _matrix(monitor_rows)
-        for j, name in enumerate(MONITOR_COLUMNS):
-            out[name] = mon[:, j].astype(bool) if name in BOOL_COLUMNS else mon[:, j].copy()
     # The load factor: magnitude of the specific force over g (1/cos(bank) in a steady
     # coordinated level turn, whatever the angle of attack and thrust).
     out["load_factor"] = np.sqrt(out["nx_g"] ** 2 + out["ny_g"] ** 2 + out["nz_g"] ** 2)
@@ -262,7 +256,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     act.set_fault(None if fault is None else make_fault(
         fault.kind, fault.onset_s, amplitude=fault.amplitude,
         frequency_hz=getattr(fault, "frequency_hz", None)))
-    hinge_load = _default_hinge_model().rod_load_N
+    hinge_load = _default_hinge_model().rod_load_function()
     x = tr.elevator_rad * RAD2DEG
     act.reset(x)
     if with_monitor:
@@ -318,8 +312,8 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     run_fdm = fdm.run
     rows: list[tuple] = []
     append = rows.append
-    monitor_rows: list[tuple] = []
-    monitor_append = monitor_rows.append
+    r_fdd = theta_fdd = 0.0  # the monitor's outputs (not stored without a monitor)
+    alarm_fdd = False
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
     loop_start = time.process_time()
@@ -370,13 +364,13 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         y = x + noise_n
         load = hinge_load(qbar, alpha, q, vt, x)
         x_next, pos_limited, rate_limited, gain = act_advance(u, load, dt)
-        append((n * dt, u, x, y, pos_limited, rate_limited, gain, load,
-                h, cas, get_mach(), qbar, alpha, theta, phi, beta, psi, get_nx(), get_ny(), nz,
-                q, p, r, hdot, aileron, rudder, throttle))
         if with_monitor:
             if n == 0:  # start the detector in the steady state of row 0, as offline
                 monitor.reset(y, u)
-            monitor_append(monitor_step(y, u))
+            r_fdd, theta_fdd, alarm_fdd = monitor_step(y, u)
+        append((u, x, y, pos_limited, rate_limited, gain, load,
+                h, cas, get_mach(), qbar, alpha, theta, phi, beta, psi, get_nx(), get_ny(), nz,
+                q, p, r, hdot, aileron, rudder, throttle, r_fdd, theta_fdd, alarm_fdd))
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
@@ -386,6 +380,6 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     loop_time = time.process_time() - loop_start
     meta["status"] = status.value
     meta["reason"] = reason
-    columns = _columns(rows, monitor_rows if with_monitor else None)
+    columns = _columns(rows, dt, with_monitor)
     return SimResult(run.run_id, status, reason, columns, meta,
                      tr, time.perf_counter() - start, loop_time)
