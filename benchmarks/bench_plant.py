@@ -14,13 +14,17 @@ Figures are medians of ``--repeat`` interleaved triples: the stepping loop alone
 hand-over on both sides; the closed loop also builds its profiles and trace arrays),
 in CPU seconds.
 
-    python benchmarks/bench_plant.py [--steps 7200] [--repeat 9]
+    python benchmarks/bench_plant.py [--steps 7200] [--repeat 9] [--min-ratio R]
+
+``--min-ratio`` exits 1 when the closed loop's stepping-loop ratio is below ``R``
+(CI runs it with a generous bound, to catch a regression of the step, not noise).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 from fddflight.campaign.runner import build_detector
@@ -90,6 +94,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=7200)
     parser.add_argument("--repeat", type=int, default=9)
     parser.add_argument("--dt", type=float, default=1.0 / 120.0)
+    parser.add_argument("--min-ratio", type=float, default=None,
+                        help="exit 1 if the closed loop's stepping-loop ratio is below this")
     args = parser.parse_args()
     bare_rate(1000, args.dt)  # warm-up: model build and caches
     closed_rate(1000, args.dt)
@@ -104,6 +110,11 @@ def main() -> None:
             print(f"  {name:26s} {closed:8.0f} steps/s ({closed * args.dt:4.0f}x real time) "
                   f"| ratio {ratio:.3f}")
     print("target: stepping-loop ratio of the closed loop >= 0.6")
+    loop_ratio = statistics.median(t[1][0] / t[0][0] for t in triples)
+    if args.min_ratio is not None and loop_ratio < args.min_ratio:
+        print(f"FAIL: closed-loop stepping ratio {loop_ratio:.3f} < {args.min_ratio}",
+              file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":
