@@ -5,7 +5,12 @@ from __future__ import annotations
 import pytest
 from _campaign_common import SCENARIO
 
-from fddflight.campaign.batch import BatchStats, LocalPool, finished_records, run_batch
+from fddflight.campaign.batch import (
+    BatchStats,
+    campaign_pool,
+    finished_records,
+    run_batch,
+)
 from fddflight.campaign.expand import iter_runs
 from fddflight.campaign.fake import FakePlant
 from fddflight.scenario import parse_scenario
@@ -37,7 +42,7 @@ def test_local_pool_survives_a_crash_and_retries_errors(scenario, tmp_path):
     bad = runs[2].run_id
     stats = BatchStats()
     plant = FakePlant(crash_for=(bad,))
-    with LocalPool(2) as pool:
+    with campaign_pool(2) as pool:
         recs = run_batch(runs[:5], scenario.fdd, tmp_path, simulate=plant, stats=stats, pool=pool)
         by_id = {r["run_id"]: r for r in recs}
         assert by_id[bad]["status"] == "error"

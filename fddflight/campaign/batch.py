@@ -17,7 +17,8 @@ Duplicate ids in one call are run once.
 ``store_dir`` is a plain folder (created if missing; it needs no manifest): the
 caller owns it (and its lock, if any).
 
-Many small batches (one per generation of a search): pass a :class:`LocalPool` so the
+Many small batches (one per generation of a search): pass a pool from
+:func:`campaign_pool` (a :class:`~fddflight.campaign.executor.LocalPool`) so the
 worker processes (and the aircraft each has loaded, ~0.7 s per process) live across
 calls instead of a new pool per call. A pool break (a worker crash) falls back to
 :func:`~fddflight.campaign.executor.execute` for the runs it held, which isolates the
@@ -28,21 +29,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fddflight.campaign.executor import (
-    ExecSummary,
-    _init_worker,
-    _kill_pool,
-    _run_task,
-    execute,
-    mp_context,
-    one_line,
-)
+from fddflight.campaign.executor import ExecSummary, LocalPool, execute
 from fddflight.campaign.runner import (
     PRELOAD,
     SEARCH_TRACE_COLUMNS,
@@ -54,7 +45,7 @@ from fddflight.store import RETRY_STATUSES, Store, record_path
 
 Record = dict[str, Any]
 
-__all__ = ["BatchStats", "LocalPool", "finished_records", "run_batch"]
+__all__ = ["BatchStats", "LocalPool", "campaign_pool", "finished_records", "run_batch"]
 
 
 @dataclass
@@ -80,101 +71,10 @@ class BatchStats:
             self.counts[k] = self.counts.get(k, 0) + v
 
 
-class LocalPool:
-    """Local worker processes kept alive across :func:`run_batch` calls.
-
-    Use as a context manager (or call :meth:`close`). Workers are started like the
-    executor's (forkserver with the campaign's preloaded modules, Ctrl-C ignored, exit
-    with the parent). ``jobs`` defaults to ``os.cpu_count()``.
-    """
-
-    def __init__(self, jobs: int | None = None) -> None:
-        self.jobs = max(1, jobs or os.cpu_count() or 1)
-        self._pool: ProcessPoolExecutor | None = None
-        self.started = 0  # pools started (1 unless a worker crashed)
-
-    def __enter__(self) -> LocalPool:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    def _ensure(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            ctx = mp_context()
-            if ctx.get_start_method() == "forkserver":
-                ctx.set_forkserver_preload(list(PRELOAD))  # type: ignore[attr-defined]
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs,
-                mp_context=ctx,
-                initializer=_init_worker,
-                initargs=(os.getpid(),),
-            )
-            self.started += 1
-        return self._pool
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
-
-    def run(
-        self,
-        tasks: Sequence[tuple[str, Any]],
-        on_record: Callable[[Record], None],
-        on_lost: Callable[[str, Any, str], Record],
-    ) -> ExecSummary:
-        """Run every task (all submitted at once); the summary as ``execute`` gives it."""
-        import time
-
-        summary = ExecSummary()
-        t0 = time.perf_counter()
-
-        def deliver(record: Record) -> None:
-            summary.add(record)
-            on_record(record)
-
-        pool = self._ensure()
-        futures = {pool.submit(_run_task, execute_task, rid, p): (rid, p) for rid, p in tasks}
-        summary.submitted = len(futures)
-        broken: list[tuple[str, Any]] = []
-        try:
-            for fut in as_completed(futures):
-                rid, payload = futures[fut]
-                try:
-                    _, record, reason = fut.result()
-                except BrokenProcessPool:
-                    broken.append((rid, payload))
-                    continue
-                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
-                    record, reason = None, one_line(exc)
-                deliver(record if record is not None else on_lost(rid, payload, reason))
-        except KeyboardInterrupt:
-            summary.interrupted = True
-            _kill_pool(pool)
-            self._pool = None
-            summary.wall_time_s = time.perf_counter() - t0
-            return summary
-        if broken:  # a worker died: let the executor isolate the culprit, then rebuild
-            summary.crashes += 1
-            _kill_pool(pool)
-            self._pool = None
-            again = execute(
-                sorted(broken),
-                execute_task,
-                jobs=self.jobs,
-                quiet=True,
-                on_record=on_record,
-                on_lost=on_lost,
-                preload=PRELOAD,
-            )
-            for record_status, n in again.counts.items():
-                summary.counts[record_status] = summary.counts.get(record_status, 0) + n
-            summary.failures += again.failures
-            summary.crashes += again.crashes
-            summary.interrupted = again.interrupted
-        summary.wall_time_s = time.perf_counter() - t0
-        return summary
+def campaign_pool(jobs: int | None = None) -> LocalPool:
+    """A :class:`~fddflight.campaign.executor.LocalPool` running the campaign's worker
+    body (:func:`~fddflight.campaign.runner.execute_task`) with its preloaded modules."""
+    return LocalPool(jobs, execute_task, preload=PRELOAD)
 
 
 def finished_records(

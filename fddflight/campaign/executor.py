@@ -38,8 +38,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
@@ -368,6 +368,106 @@ def _execute_local(
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+class LocalPool:
+    """Local worker processes kept alive across many :meth:`run` calls of ``fn``.
+
+    For many small batches (one per generation of a search), where starting a pool per
+    call would cost more than the runs. Use as a context manager (or call
+    :meth:`close`). Workers are started as :func:`execute` starts them (forkserver with
+    ``preload``, Ctrl-C ignored, exit with the parent). ``jobs`` defaults to
+    ``os.cpu_count()``.
+    """
+
+    def __init__(self, jobs: int | None, fn: Callable[[Any], Record], *,
+                 preload: Iterable[str] = ()) -> None:
+        self.jobs = max(1, jobs or os.cpu_count() or 1)
+        self.fn = fn
+        self.preload = tuple(preload)
+        self._pool: ProcessPoolExecutor | None = None
+        self.started = 0  # pools started (1 unless a worker crashed)
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def _ensure(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            ctx = mp_context()
+            if ctx.get_start_method() == "forkserver" and self.preload:
+                ctx.set_forkserver_preload(list(self.preload))  # type: ignore[attr-defined]
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=ctx,
+                initializer=_init_worker,
+                initargs=(os.getpid(),),
+            )
+            self.started += 1
+        return self._pool
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def run(
+        self,
+        tasks: Sequence[tuple[str, Any]],
+        on_record: Callable[[Record], None],
+        on_lost: Callable[[str, Any, str], Record],
+    ) -> ExecSummary:
+        """Run every task (all submitted at once); the summary as :func:`execute` gives it."""
+        summary = ExecSummary()
+        t0 = time.perf_counter()
+
+        def deliver(record: Record) -> None:
+            summary.add(record)
+            on_record(record)
+
+        pool = self._ensure()
+        futures = {pool.submit(_run_task, self.fn, rid, p): (rid, p) for rid, p in tasks}
+        summary.submitted = len(futures)
+        broken: list[tuple[str, Any]] = []
+        try:
+            for fut in as_completed(futures):
+                rid, payload = futures[fut]
+                try:
+                    _, record, reason = fut.result()
+                except BrokenProcessPool:
+                    broken.append((rid, payload))
+                    continue
+                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
+                    record, reason = None, one_line(exc)
+                deliver(record if record is not None else on_lost(rid, payload, reason))
+        except KeyboardInterrupt:
+            summary.interrupted = True
+            _kill_pool(pool)
+            self._pool = None
+            summary.wall_time_s = time.perf_counter() - t0
+            return summary
+        if broken:  # a worker died: let the executor isolate the culprit, then rebuild
+            summary.crashes += 1
+            _kill_pool(pool)
+            self._pool = None
+            again = execute(
+                sorted(broken),
+                self.fn,
+                jobs=self.jobs,
+                quiet=True,
+                on_record=on_record,
+                on_lost=on_lost,
+                preload=self.preload,
+            )
+            for record_status, n in again.counts.items():
+                summary.counts[record_status] = summary.counts.get(record_status, 0) + n
+            summary.failures += again.failures
+            summary.crashes += again.crashes
+            summary.interrupted = again.interrupted
+        summary.wall_time_s = time.perf_counter() - t0
+        return summary
 
 
 def _kill_pool(pool: ProcessPoolExecutor) -> None:

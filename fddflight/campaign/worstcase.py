@@ -65,7 +65,13 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
-from fddflight.campaign.batch import BatchStats, LocalPool, finished_records, run_batch
+from fddflight.campaign.batch import (
+    BatchStats,
+    LocalPool,
+    campaign_pool,
+    finished_records,
+    run_batch,
+)
 from fddflight.campaign.expand import EXPAND_VERSION, iter_runs, make_run
 from fddflight.scenario import ENVELOPE_AXES, EnvelopePoint, RunSpec, Scenario, WorstCaseOptions
 
@@ -1500,7 +1506,7 @@ def run_worstcase(
         stack.enter_context(lock)
         stack.enter_context(wc_store.locked())
         wc_store.clean_temp()
-        pool = stack.enter_context(LocalPool(jobs)) if scheduler is None else None
+        pool = stack.enter_context(campaign_pool(jobs)) if scheduler is None else None
         address = _dask_address(stack, scheduler, jobs)
         backend = StoreBackend(
             scenario,

@@ -6,8 +6,9 @@ the campaign's ``StageContext.run_batch`` when the stage context offers one, els
 :class:`CampaignRunBatch` here, which wraps :func:`fddflight.campaign.batch.run_batch`
 (the campaign executor and worker body: traces and records stored exactly like the
 campaign's, finished runs skipped, ``error`` runs retried) with a persistent
-:class:`fddflight.campaign.batch.LocalPool`, so the many small batches of a bisection
-do not each start worker processes and load the aircraft again.
+pool of worker processes (:func:`fddflight.campaign.batch.campaign_pool`), so the many
+small batches of a bisection do not each start worker processes and load the aircraft
+again.
 """
 
 from __future__ import annotations
@@ -59,10 +60,10 @@ class CampaignRunBatch:
         self._pool: Any = None
 
     def __call__(self, runs: Sequence[Any], store_dir: Path | str) -> list[dict[str, Any]]:
-        from fddflight.campaign.batch import LocalPool, run_batch
+        from fddflight.campaign.batch import campaign_pool, run_batch
 
         if self._pool is None and self.scheduler is None:
-            self._pool = LocalPool(self.jobs)
+            self._pool = campaign_pool(self.jobs)
         return run_batch(
             list(runs),
             self.fdd_config,
