@@ -238,10 +238,10 @@ def test_advance_returns_the_step_and_its_flags(cls):
     assert act.n == 4 and act.t == pytest.approx(4 * DT, abs=1e-15)
 
 
-def test_docstring_examples():
+@pytest.mark.parametrize("name", ["actuator", "faults", "control"])
+def test_docstring_examples(name):
     import doctest
+    import importlib
 
-    from fddflight.plant import actuator
-
-    result = doctest.testmod(actuator)
+    result = doctest.testmod(importlib.import_module(f"fddflight.plant.{name}"))
     assert result.attempted > 0 and result.failed == 0

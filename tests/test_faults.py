@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fddflight.plant.actuator import HydraulicActuator, LinearActuator, load_actuator_params
-from fddflight.plant.faults import FAULT_KINDS, NO_FAULT, make_fault
+from fddflight.plant.faults import FAULT_KINDS, NEVER_ROW, NO_FAULT, make_fault, onset_row
 
 DT = 1.0 / 120.0
 P = load_actuator_params()
@@ -165,14 +165,13 @@ def test_kinds_and_spec():
 
 
 def test_first_faulty_row_matches_the_float_time_comparison():
-    """The actuator's cached onset row is the first n with n * dt >= onset - 1e-9,
-    exactly as the float product rounds (onsets on and next to the sample times)."""
-    from fddflight.plant.actuator import _first_row
-
+    """onset_row (the actuator's, the tuning's and the worst case's) is the first n with
+    n * dt >= onset - 1e-9, exactly as the float product rounds (onsets on and next to
+    the sample times)."""
     rng = np.random.default_rng(11)
     for dt in (1 / 120, 1 / 100, 1e-3, 0.01 * 3):
         onsets = np.r_[rng.uniform(0, 30, 200), np.arange(0, 400) * dt, 0.0, -1.0]
-        for onset in onsets - 1e-9:
-            n = _first_row(float(onset), dt)
-            assert n * dt >= onset and (n == 0 or (n - 1) * dt < onset)
-    assert _first_row(math.inf, DT) > 10**15
+        for onset in onsets:
+            n = onset_row(float(onset), dt)
+            assert n * dt >= onset - 1e-9 and (n == 0 or (n - 1) * dt < onset - 1e-9)
+    assert onset_row(math.inf, DT) == NEVER_ROW > 10**15

@@ -349,7 +349,7 @@ def test_cli_tune(tmp_path, capsys):
     assert set(PROBLEMS) == {"min_crb", "min_cdt", "min_clf", "weighted"}
 
 
-@pytest.mark.parametrize("name", ["problems", "fast", "clf", "traces"])
+@pytest.mark.parametrize("name", ["problems", "fast", "clf"])
 def test_docstring_examples(name):
     import doctest
     import importlib

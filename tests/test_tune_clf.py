@@ -17,9 +17,9 @@ from test_tune_support import A_POLE, LinearPlantBatch, make_scenario, synthetic
 
 from fddflight.fdd.criteria import Eta, evaluate, least_detectable_fault, window_samples
 from fddflight.fdd.evaluation import Narendra
+from fddflight.plant.faults import onset_row
 from fddflight.tune import ClfSearch, Node, load_trace_set, run_tuning
 from fddflight.tune.clf import clf_runs
-from fddflight.tune.traces import onset_row
 
 ETAS = [Eta(1.0, 0.0, 0.1), Eta(0.05, 1.0, 0.05), Eta(0.2, 1.5, 0.5)]
 

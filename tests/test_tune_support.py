@@ -18,9 +18,9 @@ from scipy import signal
 
 from fddflight.fdd.criteria import TraceSet
 from fddflight.fdd.residual import LinearResidual
+from fddflight.plant.faults import onset_row
 from fddflight.scenario import parse_scenario, scenario_hash
 from fddflight.store import Store, write_record, write_trace
-from fddflight.tune.traces import onset_row
 
 K0 = 15.7
 A_POLE = 10.0

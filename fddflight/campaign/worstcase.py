@@ -73,7 +73,9 @@ from fddflight.campaign.batch import (
     run_batch,
 )
 from fddflight.campaign.expand import EXPAND_VERSION, iter_runs, make_run
+from fddflight.plant.faults import onset_row
 from fddflight.scenario import ENVELOPE_AXES, EnvelopePoint, RunSpec, Scenario, WorstCaseOptions
+from fddflight.store import read_columns
 
 __all__ = [
     "CRITERIA",
@@ -113,6 +115,10 @@ PENALTY = 1e30
 DE_TOL = 0.01
 DE_MUTATION = (0.5, 1.0)
 DE_RECOMBINATION = 0.7
+
+
+#: the columns the search reads of each run's trace (Mach for the worst-point tables)
+_SEARCH_READ_COLUMNS = ("t_s", "y_deg", "u_deg", "mach")
 
 
 class WorstCaseError(ValueError):
@@ -377,11 +383,6 @@ def default_residual(scenario: Scenario) -> tuple[Any, float | None]:
     )
 
 
-def onset_row(onset_s: float, dt: float) -> int:
-    """First row ``n`` with ``n dt >= onset_s - 1e-9`` (the plant's rule, as the tuning's)."""
-    return max(0, int(math.ceil((float(onset_s) - 1e-9) / float(dt))))
-
-
 def trace_metrics(
     traces: Sequence[tuple[str, np.ndarray, np.ndarray, int | None]],
     etas: Sequence[EtaSpec],
@@ -521,32 +522,36 @@ class StoreBackend:
         return self._from_records(runs, records, main, etas, jth)
 
     def _from_records(self, runs, records, main, etas, jth) -> list[Measured]:
-        import pyarrow.parquet as pq
-
         out: dict[str, Measured] = {}
-        traces = []
+        to_read: dict[Path, list[str]] = {}
         for run in runs:
             rec = records[run.run_id]
             m = Measured(str(rec.get("status")), str(rec.get("reason") or ""))
             out[run.run_id] = m
-            name = rec.get("trace_file")
-            if not name or m.status != "ok":
-                continue  # as the tuning: only runs that finished ok enter the criteria
-            root = self.main_root if run.run_id in main else self.wc_root
-            table = pq.read_table(root / name, columns=["t_s", "y_deg", "u_deg", "mach"])
-            if run.run_id in main:
-                self.read_main += 1
-            else:
-                self.read_wc += 1
-            t = table.column("t_s").to_numpy()
-            if t.size == 0:
+            if rec.get("trace_file") and m.status == "ok":
+                # as the tuning: only runs that finished ok enter the criteria
+                root = self.main_root if run.run_id in main else self.wc_root
+                to_read.setdefault(Path(root), []).append(run.run_id)
+        data: dict[str, dict[str, np.ndarray]] = {}
+        for root, ids in to_read.items():
+            for rid, cols in zip(ids, read_columns(root, ids, _SEARCH_READ_COLUMNS), strict=True):
+                if isinstance(cols, str):
+                    raise WorstCaseError(f"{root}: trace of {rid}: {cols}")
+                data[rid] = cols
+        self.read_main += sum(1 for rid in data if rid in main)
+        self.read_wc += sum(1 for rid in data if rid not in main)
+        traces = []
+        for run in runs:
+            cols = data.get(run.run_id)
+            if cols is None or cols["t_s"].size == 0:
                 continue
-            mach = table.column("mach").to_numpy()
-            m.mach = float(mach[0]) if np.isfinite(mach[0]) else None
+            t = cols["t_s"]
+            mach = cols["mach"]
+            out[run.run_id].mach = float(mach[0]) if np.isfinite(mach[0]) else None
             on = None if run.fault is None else onset_row(run.fault.onset_s, run.sim.dt_s)
             if on is not None and on >= t.size:
                 continue  # ended before its fault: nothing to detect
-            y, u = table.column("y_deg").to_numpy(), table.column("u_deg").to_numpy()
+            y, u = cols["y_deg"], cols["u_deg"]
             if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u))):
                 good = np.isfinite(y) & np.isfinite(u)
                 stop = int(np.argmin(good)) if not good.all() else t.size

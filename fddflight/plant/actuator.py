@@ -58,6 +58,8 @@ from typing import Any
 
 import yaml
 
+from fddflight.plant.faults import NEVER_ROW, onset_row
+
 #: the project's actuator and hinge-moment data
 DEFAULT_DATA_PATH = Path(__file__).resolve().parents[2] / "aircraft" / "fdd737" / "actuator.yaml"
 
@@ -286,18 +288,18 @@ class HydraulicActuator:
         c_damp = prm.k_d_N_s2_per_m2 * prm.rod_mps_per_dps**2 * c_load  # per (deg/s)^2
         xmin, xmax = prm.x_min_deg, prm.x_max_deg
         fault = self.fault
-        onset = math.inf if fault is None else float(fault.onset_s) - 1e-9
+        onset = math.inf if fault is None else float(fault.onset_s)
         apply = None if fault is None else fault.apply
         p_rel = pressure / dP0
         step_dt = -1.0  # the dt the constants below were computed for
         nk0dt = rmax_dt = p = 0.0
-        n_onset = _NEVER
+        n_onset = NEVER_ROW
 
         def advance(u_deg: float, load_N: float, dt: float) -> tuple[float, bool, bool, float]:
             nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, step_dt, nk0dt, rmax_dt, \
                 n_onset
             if dt != step_dt:
-                step_dt, nk0dt, rmax_dt, n_onset = dt, -k0 * dt, rmax * dt, _first_row(onset, dt)
+                step_dt, nk0dt, rmax_dt, n_onset = dt, -k0 * dt, rmax * dt, onset_row(onset, dt)
             x0 = x
             if n >= n_onset:
                 u_deg = apply(n * dt, u_deg, x0)
@@ -342,7 +344,7 @@ class HydraulicActuator:
                            dt: float) -> tuple[float, bool, bool, float]:
             nonlocal x, rate, pos_lim, rate_lim, u_applied, n, step_dt, rmax_dt, n_onset, p
             if dt != step_dt:
-                step_dt, p, rmax_dt, n_onset = dt, _exp(-k0 * dt), rmax * dt, _first_row(onset, dt)
+                step_dt, p, rmax_dt, n_onset = dt, _exp(-k0 * dt), rmax * dt, onset_row(onset, dt)
             x0 = x
             if n >= n_onset:
                 u_deg = apply(n * dt, u_deg, x0)
@@ -380,21 +382,6 @@ class HydraulicActuator:
         self.advance = advance_linear if self._linear else advance
         self._state = state
         self._set_pressure = set_pressure
-
-
-_NEVER = 1 << 62  # a row index no run reaches: the fault-free actuator's first faulty row
-
-
-def _first_row(onset_s: float, dt: float) -> int:
-    """The first row ``n`` with ``n * dt >= onset_s`` (as the float product is rounded)."""
-    if not math.isfinite(onset_s):
-        return _NEVER
-    n = max(0, math.ceil(onset_s / dt))
-    while n > 0 and (n - 1) * dt >= onset_s:
-        n -= 1
-    while n * dt < onset_s:
-        n += 1
-    return n
 
 
 class LinearActuator(HydraulicActuator):

@@ -45,6 +45,32 @@ import math
 
 _sin = math.sin
 ONSET_TOL_S = 1e-9
+#: the row index :func:`onset_row` gives an infinite onset (no fault): no run reaches it
+NEVER_ROW = 1 << 62
+
+
+def onset_row(onset_s: float, dt: float) -> int:
+    """The first row ``n`` at which a fault with onset ``onset_s`` acts: the first with
+    ``n * dt >= onset_s - 1e-9``, the float product rounded as the plant's loop rounds
+    it; :data:`NEVER_ROW` for an infinite onset.
+
+    The actuator, the tuning and the worst-case search all take the onset row from
+    here, so a trace's faulty rows are the same to each of them.
+
+    Examples
+    --------
+    >>> onset_row(10.0, 1 / 120), onset_row(0.0, 0.1), onset_row(0.25, 0.1)
+    (1200, 0, 3)
+    """
+    onset, dt = float(onset_s) - ONSET_TOL_S, float(dt)
+    if not math.isfinite(onset):
+        return NEVER_ROW
+    n = max(0, math.ceil(onset / dt))
+    while n > 0 and (n - 1) * dt >= onset:
+        n -= 1
+    while n * dt < onset:
+        n += 1
+    return n
 
 #: fault kinds accepted by :func:`make_fault`
 FAULT_KINDS = ("none", "jam", "bias", "runaway", "oscillation", "loss_of_effectiveness")

@@ -28,6 +28,7 @@ from fddflight.store.store import (
 from fddflight.store.traces import (
     TraceError,
     canonical_json,
+    read_columns,
     read_trace,
     trace_metadata,
     trace_path,
@@ -51,6 +52,7 @@ __all__ = [
     "flatten",
     "iter_records",
     "parse_record",
+    "read_columns",
     "read_trace",
     "record_path",
     "scenario_identity",

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +140,32 @@ def write_trace(
 def read_trace(store_dir: Path | str, run_id: str) -> pa.Table:
     """One run's trace as an Arrow table (its metadata in ``table.schema.metadata``)."""
     return pq.read_table(trace_path(store_dir, run_id))
+
+
+def read_columns(
+    store_dir: Path | str,
+    run_ids: Sequence[str],
+    columns: Sequence[str],
+    *,
+    threads: int = 8,
+) -> list[dict[str, np.ndarray] | str]:
+    """Read ``columns`` of each run's trace, ``threads`` files at a time.
+
+    Returns, in the order of ``run_ids``, ``{column: array}`` for each run, or a
+    one-line string (the error) where a trace is missing or unreadable.
+    """
+
+    def one(run_id: str) -> dict[str, np.ndarray] | str:
+        try:
+            table = pq.read_table(trace_path(store_dir, run_id), columns=list(columns))
+            return {c: table.column(c).to_numpy() for c in columns}
+        except Exception as exc:  # noqa: BLE001 - reported per run by the caller
+            return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+    if not run_ids:
+        return []
+    with ThreadPoolExecutor(max_workers=max(1, min(threads, len(run_ids)))) as pool:
+        return list(pool.map(one, run_ids))
 
 
 def trace_metadata(path: Path | str) -> dict[str, Any]:

@@ -55,8 +55,10 @@ from scipy import signal
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
+from fddflight.plant.faults import onset_row
 from fddflight.scenario import RunSpec
-from fddflight.tune.traces import ExcludedRun, TuneError, onset_row, read_columns
+from fddflight.store import read_columns
+from fddflight.tune.traces import TRACE_COLUMNS, ExcludedRun, TuneError
 
 __all__ = [
     "CLF_DIR",
@@ -328,7 +330,7 @@ class ClfSearch:
                 )
             else:
                 ok.append(run)
-        data = read_columns(self.cache_dir, [r.run_id for r in ok])
+        data = read_columns(self.cache_dir, [r.run_id for r in ok], TRACE_COLUMNS)
         nw = window_samples(self.t_d, self.dt)
         ys, us, onsets, lengths, ids = [], [], [], [], []
         for run, cols in zip(ok, data, strict=True):

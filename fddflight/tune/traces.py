@@ -26,18 +26,17 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from fddflight.fdd.criteria import TraceSet
 from fddflight.fdd.residual import LinearResidual
-from fddflight.store import Store, StoreError, iter_records, trace_path
+from fddflight.plant.faults import onset_row
+from fddflight.store import Store, StoreError, iter_records, read_columns
 
 __all__ = [
     "LABEL_KEYS",
@@ -46,8 +45,6 @@ __all__ = [
     "LoadedTraces",
     "TuneError",
     "load_trace_set",
-    "onset_row",
-    "read_columns",
     "residual_for",
     "scenario_from_store",
 ]
@@ -68,9 +65,6 @@ LABEL_KEYS = (
     "fault_amplitude",
     "fault_onset_s",
 )
-#: tolerance of the plant's onset test ``t >= onset_s - ONSET_TOL_S``
-ONSET_TOL_S = 1e-9
-
 
 class TuneError(ValueError):
     """Traces or settings the tuning cannot work with; ``str()`` is one line."""
@@ -137,17 +131,6 @@ class LoadedTraces:
         return text
 
 
-def onset_row(onset_s: float, dt: float) -> int:
-    """First row ``n`` with ``n dt >= onset_s - 1e-9`` (the plant's onset test).
-
-    Examples
-    --------
-    >>> onset_row(10.0, 1 / 120), onset_row(0.0, 0.1), onset_row(0.25, 0.1)
-    (1200, 0, 3)
-    """
-    return max(0, int(math.ceil((float(onset_s) - ONSET_TOL_S) / float(dt))))
-
-
 def residual_for(fdd: Any, dt: float) -> tuple[LinearResidual, float | None]:
     """The residual generator of a scenario's ``fdd`` section and its ``k0`` (or None)."""
     res = fdd.residual
@@ -160,28 +143,6 @@ def residual_for(fdd: Any, dt: float) -> tuple[LinearResidual, float | None]:
         )
         return lin, None
     raise TuneError(f"unknown residual kind {res.kind!r}")  # pragma: no cover
-
-
-def read_columns(
-    store_dir: Path | str,
-    run_ids: Sequence[str],
-    columns: Sequence[str] = TRACE_COLUMNS,
-    *,
-    threads: int = 8,
-) -> list[dict[str, np.ndarray] | str]:
-    """Read ``columns`` of each run's trace; a string (the error) where one fails."""
-
-    def one(run_id: str) -> dict[str, np.ndarray] | str:
-        try:
-            table = pq.read_table(trace_path(store_dir, run_id), columns=list(columns))
-            return {c: table.column(c).to_numpy() for c in columns}
-        except Exception as exc:  # noqa: BLE001 - reported per run by the caller
-            return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-
-    if not run_ids:
-        return []
-    with ThreadPoolExecutor(max_workers=max(1, min(threads, len(run_ids)))) as pool:
-        return list(pool.map(one, run_ids))
 
 
 def _label(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -267,7 +228,7 @@ def load_trace_set(
     else:
         k0 = getattr(fdd.residual, "k0_1ps", None) if fdd is not None else None
 
-    data = read_columns(root, usable, threads=threads)
+    data = read_columns(root, usable, TRACE_COLUMNS, threads=threads)
     ys: list[np.ndarray] = []
     us: list[np.ndarray] = []
     onsets: list[int | None] = []
