@@ -197,7 +197,8 @@ class HydraulicActuator:
 
     The step is a closure over the parameters and the state, rebuilt by :meth:`reset`
     and :meth:`set_fault`: it runs inside the simulation loop, where attribute lookups
-    on ``self`` cost more than the arithmetic.
+    on ``self`` cost more than the arithmetic. Fetch ``advance`` after those calls; a
+    reference taken before them steps the old state.
 
     Examples
     --------
