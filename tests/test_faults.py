@@ -174,4 +174,7 @@ def test_first_faulty_row_matches_the_float_time_comparison():
         for onset in onsets:
             n = onset_row(float(onset), dt)
             assert n * dt >= onset - 1e-9 and (n == 0 or (n - 1) * dt < onset - 1e-9)
-    assert onset_row(math.inf, DT) == NEVER_ROW > 10**15
+    assert onset_row(math.inf, DT) == onset_row(math.nan, DT) == NEVER_ROW > 10**15
+    assert onset_row(-math.inf, DT) == 0 and onset_row(-3.0, DT) == 0
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        onset_row(1.0, -0.01)

@@ -46,7 +46,8 @@ to the command: the actuator counts its own steps, row ``n`` is at ``t_n = n * d
 after :meth:`reset` (the trace's row time), and a fault acts from the first row with
 ``t_n >= onset_s`` (1e-9 s tolerance). Fault-free, that costs one float comparison.
 
-The hot path is plain Python floats (no numpy, no allocation beyond float results).
+The hot path is plain Python floats (no numpy; one float result per operation and the
+returned 4-tuple per step).
 """
 
 from __future__ import annotations

@@ -52,7 +52,8 @@ NEVER_ROW = 1 << 62
 def onset_row(onset_s: float, dt: float) -> int:
     """The first row ``n`` at which a fault with onset ``onset_s`` acts: the first with
     ``n * dt >= onset_s - 1e-9``, the float product rounded as the plant's loop rounds
-    it; :data:`NEVER_ROW` for an infinite onset.
+    it; 0 for an onset of ``-inf``, :data:`NEVER_ROW` for ``inf`` or NaN (no row's time
+    compares as reaching it). ``dt`` must be > 0.
 
     The actuator, the tuning and the worst-case search all take the onset row from
     here, so a trace's faulty rows are the same to each of them.
@@ -63,6 +64,10 @@ def onset_row(onset_s: float, dt: float) -> int:
     (1200, 0, 3)
     """
     onset, dt = float(onset_s) - ONSET_TOL_S, float(dt)
+    if not dt > 0.0:
+        raise ValueError(f"onset_row: dt must be > 0, got {dt!r}")
+    if onset == -math.inf:
+        return 0
     if not math.isfinite(onset):
         return NEVER_ROW
     n = max(0, math.ceil(onset / dt))

@@ -205,9 +205,9 @@ def simulate(run, monitor: Monitor | None = None, gains: ControlGains | None = N
     start = time.perf_counter()
     meta: dict[str, Any] = {"inputs": run.to_dict(), "dt_s": run.sim.dt_s}
     with_monitor = monitor is not None
-    # The stepping loop allocates two tuples per row and no reference cycles: the cyclic
-    # collector would only rescan the growing trace (about 10 % of the loop's time), so
-    # it is paused for the run and restored after it.
+    # The stepping loop keeps a tuple per row alive and makes no reference cycles: the
+    # cyclic collector would only rescan the growing trace (about 10 % of the loop's
+    # time), so it is paused for the whole run (set-up and trim too) and restored after.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
