@@ -154,6 +154,22 @@ def mp_context() -> mp.context.BaseContext:
     return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+def _worker_context(preload: Iterable[str] = ()) -> mp.context.BaseContext:
+    """:func:`mp_context` with ``preload`` imported once in the forkserver."""
+    ctx = mp_context()
+    preload = list(preload)
+    if preload and ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(preload)  # type: ignore[attr-defined]
+    return ctx
+
+
+def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
+    """A local pool whose workers ignore Ctrl-C and exit with this process."""
+    return ProcessPoolExecutor(
+        max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
+    )
+
+
 # --------------------------------------------------------------------------- progress
 
 
@@ -266,16 +282,12 @@ def _execute_local(
     suspects: collections.deque[Task] = collections.deque()  # run alone after a pool break
     crashes: dict[str, int] = {}
     in_flight: dict[Future, Task] = {}
-    ctx = mp_context()
-    if preload and ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(list(preload))  # type: ignore[attr-defined]
+    ctx = _worker_context(preload)
     pool: ProcessPoolExecutor | None = None
     exhausted = False
 
     def new_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
-        )
+        return _new_pool(jobs, ctx)
 
     def submit(task: Task) -> bool:
         """Submit; False when the pool turned out to be broken (the task did not run)."""
@@ -396,15 +408,7 @@ class LocalPool:
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            ctx = mp_context()
-            if ctx.get_start_method() == "forkserver" and self.preload:
-                ctx.set_forkserver_preload(list(self.preload))  # type: ignore[attr-defined]
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.jobs,
-                mp_context=ctx,
-                initializer=_init_worker,
-                initargs=(os.getpid(),),
-            )
+            self._pool = _new_pool(self.jobs, _worker_context(self.preload))
             self.started += 1
         return self._pool
 
