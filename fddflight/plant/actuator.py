@@ -215,11 +215,10 @@ class HydraulicActuator:
                  fault: Any = None, x0_deg: float = 0.0) -> None:
         p = params if params is not None else load_actuator_params()
         self.params = p
-        self.fault = None
+        self.fault = fault
         pressure = p.dP0_Pa if pressure_Pa is None else float(pressure_Pa)
-        self._build(0.0, 0.0, 0.0, False, False, 0.0, 0, -1.0, pressure)
-        self.set_fault(fault)
-        self.reset(x0_deg)
+        self._build(0.0, 0.0, 0.0, False, False, 0.0, 0, -1.0, pressure)  # holds the pressure
+        self.reset(x0_deg)  # resets the fault and builds the step from rest at x0
 
     # -- setup (not the hot path) ---------------------------------------------------
     def set_fault(self, fault: Any) -> None:
