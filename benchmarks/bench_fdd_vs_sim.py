@@ -44,9 +44,12 @@ def main() -> None:
     free = [r for r in runs if r.fault is None]
     faulty = [r for r in runs if r.fault is not None]
     n_free_sample = max(1, args.sample * len(free) // len(runs))
-    picks = (free[:: max(1, len(free) // n_free_sample)][:n_free_sample]
-             + faulty[:: max(1, len(faulty) // (args.sample - n_free_sample))]
-             [: args.sample - n_free_sample])
+    picks = (
+        free[:: max(1, len(free) // n_free_sample)][:n_free_sample]
+        + faulty[:: max(1, len(faulty) // (args.sample - n_free_sample))][
+            : args.sample - n_free_sample
+        ]
+    )
     simulate(picks[0])  # warm-up: model build and caches
     cpu, traces = [], []
     for run in picks:
@@ -62,13 +65,20 @@ def main() -> None:
     # The campaign-sized trace set: the real traces repeated to the campaign's counts.
     free_tr = [t for t in traces if t[2] is None]
     fault_tr = [t for t in traces if t[2] is not None]
-    chosen = ([free_tr[i % len(free_tr)] for i in range(len(free))]
-              + [fault_tr[i % len(fault_tr)] for i in range(len(faulty))])
+    chosen = [free_tr[i % len(free_tr)] for i in range(len(free))] + [
+        fault_tr[i % len(fault_tr)] for i in range(len(faulty))
+    ]
     residual = LinearResidual.actuator_first_order(
-        scenario.fdd.residual.a_1ps, scenario.fdd.residual.k0_1ps, dt)
-    ts = TraceSet.from_runs([c[0] for c in chosen], [c[1] for c in chosen], dt,
-                            [c[2] for c in chosen], residual=residual,
-                            k0=scenario.fdd.residual.k0_1ps)
+        scenario.fdd.residual.a_1ps, scenario.fdd.residual.k0_1ps, dt
+    )
+    ts = TraceSet.from_runs(
+        [c[0] for c in chosen],
+        [c[1] for c in chosen],
+        dt,
+        [c[2] for c in chosen],
+        residual=residual,
+        k0=scenario.fdd.residual.k0_1ps,
+    )
     req = scenario.requirements
     evaluate(ts, (0.5, 0.5, 0.1), req.t_d_s, req.eps)  # fills the |r| cache
     rng = np.random.default_rng(0)
@@ -84,14 +94,21 @@ def main() -> None:
         t_pole.append(time.process_time() - t0)
     samples = int(ts.lengths.sum())
     ev, ev_a = statistics.median(t_eta), statistics.median(t_pole)
-    print(f"campaign: {len(runs)} runs ({len(free)} fault-free, {len(faulty)} fault), "
-          f"{samples} samples; {len(picks)} runs simulated for timing")
-    print(f"simulation: {sim_per_run * 1e3:.1f} ms CPU per run -> {sim_total:.1f} s for the "
-          "campaign")
-    print(f"criteria, new (alpha, beta, gamma): {ev * 1e3:7.1f} ms  ({samples / ev / 1e6:6.1f} "
-          f"M samples/s)  ratio to simulation {ev / sim_total:.2e}  (target <= 1.0e-03)")
-    print(f"criteria, new pole a too:           {ev_a * 1e3:7.1f} ms  "
-          f"({samples / ev_a / 1e6:6.1f} M samples/s)  ratio to simulation {ev_a / sim_total:.2e}")
+    print(
+        f"campaign: {len(runs)} runs ({len(free)} fault-free, {len(faulty)} fault), "
+        f"{samples} samples; {len(picks)} runs simulated for timing"
+    )
+    print(
+        f"simulation: {sim_per_run * 1e3:.1f} ms CPU per run -> {sim_total:.1f} s for the campaign"
+    )
+    print(
+        f"criteria, new (alpha, beta, gamma): {ev * 1e3:7.1f} ms  ({samples / ev / 1e6:6.1f} "
+        f"M samples/s)  ratio to simulation {ev / sim_total:.2e}  (target <= 1.0e-03)"
+    )
+    print(
+        f"criteria, new pole a too:           {ev_a * 1e3:7.1f} ms  "
+        f"({samples / ev_a / 1e6:6.1f} M samples/s)  ratio to simulation {ev_a / sim_total:.2e}"
+    )
 
 
 if __name__ == "__main__":

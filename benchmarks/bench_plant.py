@@ -43,8 +43,11 @@ from fddflight.scenario.models import (
 )
 
 POINT = EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
-ROUGH = Disturbance(id="rough", sensor_noise_deg=0.02,
-                    turbulence=Turbulence(model="milspec", severity=3, windspeed_20ft_kt=25))
+ROUGH = Disturbance(
+    id="rough",
+    sensor_noise_deg=0.02,
+    turbulence=Turbulence(model="milspec", severity=3, windspeed_20ft_kt=25),
+)
 
 
 def bare_rate(steps: int, dt: float) -> tuple[float, float]:
@@ -76,11 +79,19 @@ def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, fl
     the whole run in CPU time includes trim, set-up and building the trace arrays.
     """
     turn = Turn(id="turn", bank_deg=30.0, direction="left", start_s=12.0)
-    run = RunSpec(run_id="bench", seed=1, point=POINT, maneuver=turn, disturbance=ROUGH,
-                  fault=Jam(id="jam", onset_s=10.0, maneuver="turn"),
-                  sim=SimOptions(dt_s=dt, duration_s=steps * dt))
-    fdd = FDDConfig(residual=FirstOrderResidual(), evaluation=NarendraParams(
-        alpha=0.01, beta=0.8, gamma_1ps=0.2))
+    run = RunSpec(
+        run_id="bench",
+        seed=1,
+        point=POINT,
+        maneuver=turn,
+        disturbance=ROUGH,
+        fault=Jam(id="jam", onset_s=10.0, maneuver="turn"),
+        sim=SimOptions(dt_s=dt, duration_s=steps * dt),
+    )
+    fdd = FDDConfig(
+        residual=FirstOrderResidual(),
+        evaluation=NarendraParams(alpha=0.01, beta=0.8, gamma_1ps=0.2),
+    )
     t0 = time.process_time()
     result = simulate(run, monitor=build_detector(fdd, dt) if with_fdd else None)
     elapsed = time.process_time() - t0
@@ -94,26 +105,39 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=7200)
     parser.add_argument("--repeat", type=int, default=9)
     parser.add_argument("--dt", type=float, default=1.0 / 120.0)
-    parser.add_argument("--min-ratio", type=float, default=None,
-                        help="exit 1 if the closed loop's stepping-loop ratio is below this")
+    parser.add_argument(
+        "--min-ratio",
+        type=float,
+        default=None,
+        help="exit 1 if the closed loop's stepping-loop ratio is below this",
+    )
     args = parser.parse_args()
     bare_rate(1000, args.dt)  # warm-up: model build and caches
     closed_rate(1000, args.dt)
-    triples = [(bare_rate(args.steps, args.dt), closed_rate(args.steps, args.dt, False),
-                closed_rate(args.steps, args.dt, True)) for _ in range(args.repeat)]
+    triples = [
+        (
+            bare_rate(args.steps, args.dt),
+            closed_rate(args.steps, args.dt, False),
+            closed_rate(args.steps, args.dt, True),
+        )
+        for _ in range(args.repeat)
+    ]
     for label, k in (("stepping loop", 0), ("whole run", 1)):
         bare = statistics.median(t[0][k] for t in triples)
         print(f"{label}: bare fdm.run() {bare:8.0f} steps/s")
         for name, j in (("closed loop", 1), ("closed loop + online FDD", 2)):
             closed = statistics.median(t[j][k] for t in triples)
             ratio = statistics.median(t[j][k] / t[0][k] for t in triples)
-            print(f"  {name:26s} {closed:8.0f} steps/s ({closed * args.dt:4.0f}x real time) "
-                  f"| ratio {ratio:.3f}")
+            print(
+                f"  {name:26s} {closed:8.0f} steps/s ({closed * args.dt:4.0f}x real time) "
+                f"| ratio {ratio:.3f}"
+            )
     print("target: stepping-loop ratio of the closed loop >= 0.6")
     loop_ratio = statistics.median(t[1][0] / t[0][0] for t in triples)
     if args.min_ratio is not None and loop_ratio < args.min_ratio:
-        print(f"FAIL: closed-loop stepping ratio {loop_ratio:.3f} < {args.min_ratio}",
-              file=sys.stderr)
+        print(
+            f"FAIL: closed-loop stepping ratio {loop_ratio:.3f} < {args.min_ratio}", file=sys.stderr
+        )
         sys.exit(1)
 
 

@@ -209,14 +209,20 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
     return p
 
 
-@pytest.mark.parametrize("old,new,match", [
-    ("  rate_max_dps: 50.0", "  rate_max_dps: 50.0\n  rate_min_dps: 1.0",
-     r"act\.yaml: actuator\.rate_min_dps: unknown key"),
-    ("  lever_arm_m: 0.12\n", "", r"act\.yaml: actuator\.lever_arm_m: missing key"),
-    ("  k0_1ps: 15.7", "  k0_1ps: fast", r"act\.yaml: actuator\.k0_1ps: expected a number"),
-    ("actuator:\n", "actuators:\n", r"act\.yaml: actuators: unknown section"),
-    ("  piston_area_m2: 3.0e-3", "  piston_area_m2: -3.0e-3", r"act\.yaml: actuator: .*> 0"),
-])
+@pytest.mark.parametrize(
+    "old,new,match",
+    [
+        (
+            "  rate_max_dps: 50.0",
+            "  rate_max_dps: 50.0\n  rate_min_dps: 1.0",
+            r"act\.yaml: actuator\.rate_min_dps: unknown key",
+        ),
+        ("  lever_arm_m: 0.12\n", "", r"act\.yaml: actuator\.lever_arm_m: missing key"),
+        ("  k0_1ps: 15.7", "  k0_1ps: fast", r"act\.yaml: actuator\.k0_1ps: expected a number"),
+        ("actuator:\n", "actuators:\n", r"act\.yaml: actuators: unknown section"),
+        ("  piston_area_m2: 3.0e-3", "  piston_area_m2: -3.0e-3", r"act\.yaml: actuator: .*> 0"),
+    ],
+)
 def test_data_errors_name_file_and_key(tmp_path, old, new, match):
     with pytest.raises(ActuatorDataError, match=match):
         load_actuator_params(_variant(tmp_path, old, new))
@@ -234,7 +240,11 @@ def test_advance_returns_the_step_and_its_flags(cls):
     for u, load in ((1.0, 0.0), (12.0, 3000.0), (30.0, -2000.0), (-30.0, 0.0)):
         x, pos_limited, rate_limited, gain = act.advance(u, load, DT)
         assert (x, pos_limited, rate_limited, gain) == (
-            act.x, act.pos_limited, act.rate_limited, act.gain_1ps)
+            act.x,
+            act.pos_limited,
+            act.rate_limited,
+            act.gain_1ps,
+        )
     assert act.n == 4 and act.t == pytest.approx(4 * DT, abs=1e-15)
 
 

@@ -19,8 +19,14 @@ def _variant(tmp_path, name, **overrides):
 
 def test_post_simulation_sections_keep_the_store_and_simulated_ones_change_it(tmp_path):
     base = expand.campaign_identity(load_scenario(TURN))[2]
-    retuned = _variant(tmp_path, "retuned", tuning={"popsize": 7},
-                       worstcase={"maxiter": 3}, stages=["simulate"], description="x")
+    retuned = _variant(
+        tmp_path,
+        "retuned",
+        tuning={"popsize": 7},
+        worstcase={"maxiter": 3},
+        stages=["simulate"],
+        description="x",
+    )
     assert expand.campaign_identity(retuned)[2] == base
     longer = _variant(tmp_path, "longer", sim={"duration_s": 61.0})
     other_seed = _variant(tmp_path, "seed", seed=1)

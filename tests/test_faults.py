@@ -72,8 +72,9 @@ def test_oscillation_amplitude():
     fault = make_fault("oscillation", 0.25, amplitude=A, frequency_hz=f)
     w = 2 * math.pi * f
     for t in (0.25, 0.4, 1.0):
-        assert fault.command(t, 1.0, 0.0) == pytest.approx(1.0 + A * math.sin(w * (t - 0.25)),
-                                                           abs=1e-15)
+        assert fault.command(t, 1.0, 0.0) == pytest.approx(
+            1.0 + A * math.sin(w * (t - 0.25)), abs=1e-15
+        )
     assert fault.command(0.2, 1.0, 0.0) == 1.0
     # rod amplitude: exact discrete response of the ZOH first-order actuator
     p = math.exp(-15.7 * DT)
@@ -93,8 +94,9 @@ def test_oscillation_amplitude():
 
 @pytest.mark.parametrize("fraction", [0.0, 0.4, 1.0])
 def test_loss_of_effectiveness_scales_response(fraction):
-    act = HydraulicActuator(P, x0_deg=1.0,
-                            fault=make_fault("loss_of_effectiveness", 0.5, amplitude=fraction))
+    act = HydraulicActuator(
+        P, x0_deg=1.0, fault=make_fault("loss_of_effectiveness", 0.5, amplitude=fraction)
+    )
     run(act, lambda t: 1.0 if t < 1.0 else 3.0, 480)
     assert act.fault.x_onset == 1.0
     assert act.x == pytest.approx(1.0 + (1.0 - fraction) * 2.0, abs=1e-9)
@@ -113,8 +115,12 @@ def test_external_command_matches_internal_application():
     def u(t):
         return 1.5 * math.sin(2.0 * t)
 
-    for spec in (("jam", 0.7, None, None), ("bias", 0.7, 0.9, None),
-                 ("oscillation", 0.7, 0.5, 2.0), ("loss_of_effectiveness", 0.7, 0.5, None)):
+    for spec in (
+        ("jam", 0.7, None, None),
+        ("bias", 0.7, 0.9, None),
+        ("oscillation", 0.7, 0.5, 2.0),
+        ("loss_of_effectiveness", 0.7, 0.5, None),
+    ):
         inside = HydraulicActuator(P, fault=make_fault(*spec))
         a = run(inside, u, 300, load=2000.0)
         fault = make_fault(*spec)
@@ -138,30 +144,43 @@ def test_reset_clears_captured_onset_state():
     assert act.fault.x_onset == rows[12, 2] and act.x == rows[12, 2]
 
 
-@pytest.mark.parametrize("args,match", [
-    (("stuck", 1.0), "unknown fault kind"),
-    (("jam", 1.0, 2.0), "jam: takes no amplitude"),
-    (("bias", 1.0), "bias: amplitude is required"),
-    (("bias", -1.0, 1.0), "onset_s must be >= 0"),
-    (("bias", math.nan, 1.0), "onset_s must be a finite"),
-    (("runaway", 1.0, math.inf), "amplitude must be a finite"),
-    (("oscillation", 1.0, 1.0), "frequency_hz is required"),
-    (("oscillation", 1.0, 1.0, 0.0), "frequency_hz must be > 0"),
-    (("bias", 1.0, 1.0, 2.0), "frequency_hz applies to oscillation only"),
-    (("loss_of_effectiveness", 1.0, 1.5), r"lost fraction in \[0, 1\]"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (("stuck", 1.0), "unknown fault kind"),
+        (("jam", 1.0, 2.0), "jam: takes no amplitude"),
+        (("bias", 1.0), "bias: amplitude is required"),
+        (("bias", -1.0, 1.0), "onset_s must be >= 0"),
+        (("bias", math.nan, 1.0), "onset_s must be a finite"),
+        (("runaway", 1.0, math.inf), "amplitude must be a finite"),
+        (("oscillation", 1.0, 1.0), "frequency_hz is required"),
+        (("oscillation", 1.0, 1.0, 0.0), "frequency_hz must be > 0"),
+        (("bias", 1.0, 1.0, 2.0), "frequency_hz applies to oscillation only"),
+        (("loss_of_effectiveness", 1.0, 1.5), r"lost fraction in \[0, 1\]"),
+    ],
+)
 def test_factory_rejects_bad_specs(args, match):
     with pytest.raises(ValueError, match=match):
         make_fault(*args)
 
 
 def test_kinds_and_spec():
-    assert set(FAULT_KINDS) == {"none", "jam", "bias", "runaway", "oscillation",
-                                "loss_of_effectiveness"}
+    assert set(FAULT_KINDS) == {
+        "none",
+        "jam",
+        "bias",
+        "runaway",
+        "oscillation",
+        "loss_of_effectiveness",
+    }
     f = make_fault("oscillation", 2.0, amplitude=0.5, frequency_hz=3.0)
     assert f.kind == "oscillation"
-    assert f.spec() == {"kind": "oscillation", "onset_s": 2.0, "amplitude": 0.5,
-                        "frequency_hz": 3.0}
+    assert f.spec() == {
+        "kind": "oscillation",
+        "onset_s": 2.0,
+        "amplitude": 0.5,
+        "frequency_hz": 3.0,
+    }
 
 
 def test_first_faulty_row_matches_the_float_time_comparison():

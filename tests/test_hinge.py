@@ -131,9 +131,13 @@ def test_rod_load_function_equals_the_method_exactly():
     """The loop's closure gives the method's values bit for bit, V ~ 0 included."""
     f = H.rod_load_function()
     rng = np.random.default_rng(5)
-    for qbar, alpha, q, vt, delta in zip(rng.uniform(0, 600, 50), rng.uniform(-0.2, 0.3, 50),
-                                         rng.uniform(-0.3, 0.3, 50),
-                                         np.r_[0.0, 0.5, rng.uniform(300, 900, 48)],
-                                         rng.uniform(-20, 20, 50), strict=True):
+    for qbar, alpha, q, vt, delta in zip(
+        rng.uniform(0, 600, 50),
+        rng.uniform(-0.2, 0.3, 50),
+        rng.uniform(-0.3, 0.3, 50),
+        np.r_[0.0, 0.5, rng.uniform(300, 900, 48)],
+        rng.uniform(-20, 20, 50),
+        strict=True,
+    ):
         args = (float(qbar), float(alpha), float(q), float(vt), float(delta))
         assert f(*args) == H.rod_load_N(*args)

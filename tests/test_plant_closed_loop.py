@@ -15,9 +15,17 @@ CALM = Disturbance(id="calm")
 
 def _run(point=CENTRE, maneuver=None, disturbance=CALM, fault=None, duration=45.0, seed=7):
     maneuver = maneuver or Level(id="level")
-    return simulate(RunSpec(run_id="test", seed=seed, point=point, maneuver=maneuver,
-                            disturbance=disturbance, fault=fault,
-                            sim=SimOptions(duration_s=duration)))
+    return simulate(
+        RunSpec(
+            run_id="test",
+            seed=seed,
+            point=point,
+            maneuver=maneuver,
+            disturbance=disturbance,
+            fault=fault,
+            sim=SimOptions(duration_s=duration),
+        )
+    )
 
 
 TURN_POINTS = [
@@ -62,23 +70,26 @@ def test_jam_before_turn_freezes_rod_while_command_departs_and_aircraft_descends
     t = c["t_s"]
     onset = int(np.searchsorted(t, 10.0 - 1e-9))
     frozen = c["x_deg"][onset:]
-    assert np.all(frozen == frozen[0])                 # rod frozen exactly
-    assert np.max(np.abs(c["u_deg"][onset:] - frozen[0])) > 5.0   # command departs
+    assert np.all(frozen == frozen[0])  # rod frozen exactly
+    assert np.max(np.abs(c["u_deg"][onset:] - frozen[0])) > 5.0  # command departs
     healthy = _run(maneuver=turn, duration=60.0).columns
     loss = healthy["altitude_ft"][-1] - c["altitude_ft"][-1]
-    assert loss > 500.0                                 # it cannot hold altitude in the turn
+    assert loss > 500.0  # it cannot hold altitude in the turn
 
 
 def test_same_seed_bit_identical_other_seed_other_turbulence():
-    rough = Disturbance(id="rough", sensor_noise_deg=0.02,
-                        turbulence=Turbulence(model="milspec", severity=4, windspeed_20ft_kt=30))
+    rough = Disturbance(
+        id="rough",
+        sensor_noise_deg=0.02,
+        turbulence=Turbulence(model="milspec", severity=4, windspeed_20ft_kt=30),
+    )
     a = _run(disturbance=rough, duration=20.0, seed=11).columns
     b = _run(disturbance=rough, duration=20.0, seed=11).columns
     c = _run(disturbance=rough, duration=20.0, seed=12).columns
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert np.max(np.abs(a["alpha_deg"] - c["alpha_deg"])) > 1e-3
-    assert np.max(np.abs(a["y_deg"] - a["x_deg"])) > 0.0       # noise on the measurement
+    assert np.max(np.abs(a["y_deg"] - a["x_deg"])) > 0.0  # noise on the measurement
     calm = _run(duration=20.0, seed=11).columns
     assert np.std(np.diff(a["alpha_deg"])) > 10 * np.std(np.diff(calm["alpha_deg"]))
 
@@ -93,24 +104,32 @@ def test_gust_disturbs_then_the_law_recovers():
 
 def test_nan_and_absurd_inputs_end_as_diverged_with_a_reason():
     nan_gust = Disturbance.model_construct(
-        id="nan", turbulence=None, sensor_noise_deg=0.0,
-        gust=Gust.model_construct(start_s=1.0, duration_s=1.0, amplitude_fps=math.nan,
-                                  axis="vertical", shape="one_minus_cosine"))
+        id="nan",
+        turbulence=None,
+        sensor_noise_deg=0.0,
+        gust=Gust.model_construct(
+            start_s=1.0,
+            duration_s=1.0,
+            amplitude_fps=math.nan,
+            axis="vertical",
+            shape="one_minus_cosine",
+        ),
+    )
     result = _run(disturbance=nan_gust, duration=5.0)
     assert result.status is RunStatus.DIVERGED
     assert "non-finite" in result.reason
-    assert 0 < result.n_rows < 5 * 120          # the rows before the divergence are kept
+    assert 0 < result.n_rows < 5 * 120  # the rows before the divergence are kept
 
-    violent = Disturbance(id="violent", gust=Gust(start_s=1.0, duration_s=1.0,
-                                                  amplitude_fps=200.0))
+    violent = Disturbance(id="violent", gust=Gust(start_s=1.0, duration_s=1.0, amplitude_fps=200.0))
     result = _run(disturbance=violent, duration=10.0)
     assert result.status is RunStatus.DIVERGED
     assert "at t =" in result.reason
 
 
 def test_an_unreachable_point_is_recorded_not_raised():
-    point = EnvelopePoint.model_construct(altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0,
-                                          cg_mac=25.0)
+    point = EnvelopePoint.model_construct(
+        altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0, cg_mac=25.0
+    )
     result = _run(point=point, duration=1.0)
     assert result.status is RunStatus.TRIM_FAILED
     assert "mass_t=30" in result.reason and result.n_rows == 0
@@ -127,8 +146,9 @@ def test_the_garbage_collector_is_restored_after_a_run(enabled):
         gc.enable() if enabled else gc.disable()
         assert _run(duration=0.5).status is RunStatus.OK
         assert gc.isenabled() is enabled
-        bad = EnvelopePoint.model_construct(altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0,
-                                            cg_mac=25.0)
+        bad = EnvelopePoint.model_construct(
+            altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0, cg_mac=25.0
+        )
         assert _run(point=bad, duration=0.5).status is RunStatus.TRIM_FAILED
         assert gc.isenabled() is enabled
     finally:

@@ -9,8 +9,10 @@ from fddflight.plant.aircraft import KG_PER_T, LBS_PER_KG, build_aircraft, creat
 from fddflight.plant.trim import TrimError, trim
 from fddflight.scenario import EnvelopePoint
 
-CORNERS = [EnvelopePoint(altitude_ft=a, cas_kt=v, mass_t=m, cg_mac=c)
-           for a, v, m, c in itertools.product((15000, 20500), (260, 290), (42, 82), (20, 30))]
+CORNERS = [
+    EnvelopePoint(altitude_ft=a, cas_kt=v, mass_t=m, cg_mac=c)
+    for a, v, m, c in itertools.product((15000, 20500), (260, 290), (42, 82), (20, 30))
+]
 CENTRE = EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
 
 
@@ -43,12 +45,14 @@ def test_payload_raises_pitch_inertia():
 
 def test_unreachable_point_is_a_trim_error_naming_the_point():
     fdm = create_fdm()
-    point = EnvelopePoint.model_construct(altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0,
-                                          cg_mac=25.0)
+    point = EnvelopePoint.model_construct(
+        altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0, cg_mac=25.0
+    )
     with pytest.raises(TrimError, match="mass_t=30"):
         trim(fdm, point)
-    nan_point = EnvelopePoint.model_construct(altitude_ft=float("nan"), cas_kt=275.0,
-                                              mass_t=62.0, cg_mac=25.0)
+    nan_point = EnvelopePoint.model_construct(
+        altitude_ft=float("nan"), cas_kt=275.0, mass_t=62.0, cg_mac=25.0
+    )
     with pytest.raises(TrimError, match="non-finite"):
         trim(create_fdm(), nan_point)
 
@@ -79,4 +83,3 @@ def test_handover_to_the_external_elevator_path_is_bumpless():
     h_ext, pitch_ext, _ = _fly_held(external=True)
     assert abs(h_ext - h_fcs) < 0.01
     assert abs(pitch_ext - pitch_fcs) < 1e-6
-

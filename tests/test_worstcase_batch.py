@@ -66,8 +66,9 @@ def test_search_runs_keep_the_compact_trace_and_campaign_runs_all_columns(scenar
     run = list(iter_runs(scenario))[0]
     run_batch([run], scenario.fdd, tmp_path / "search", jobs=1, simulate=FakePlant())
     full = execute_run(run, scenario.fdd, tmp_path / "grid", simulate=FakePlant())
-    search_cols = set(pq.read_schema(tmp_path / "search" / "traces" / f"{run.run_id}.parquet")
-                      .names)
+    search_cols = set(
+        pq.read_schema(tmp_path / "search" / "traces" / f"{run.run_id}.parquet").names
+    )
     grid_cols = set(pq.read_schema(tmp_path / "grid" / full["trace_file"]).names)
     assert search_cols == {"run_id"} | (set(SEARCH_TRACE_COLUMNS) & grid_cols)
     assert {"t_s", "u_deg", "y_deg"} <= search_cols < grid_cols

@@ -177,8 +177,10 @@ def run_batch(
         def keep(record: Record) -> None:
             records[str(record["run_id"])] = record
 
-        tasks = [(r.run_id, RunTask(r, fdd_config, store_dir, t_d_s, simulate, trace_columns))
-                 for r in todo]
+        tasks = [
+            (r.run_id, RunTask(r, fdd_config, store_dir, t_d_s, simulate, trace_columns))
+            for r in todo
+        ]
         if pool is not None and scheduler is None:
             summary = pool.run(tasks, keep, lost_record(store_dir))
         else:

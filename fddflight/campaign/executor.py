@@ -392,8 +392,9 @@ class LocalPool:
     ``os.cpu_count()``.
     """
 
-    def __init__(self, jobs: int | None, fn: Callable[[Any], Record], *,
-                 preload: Iterable[str] = ()) -> None:
+    def __init__(
+        self, jobs: int | None, fn: Callable[[Any], Record], *, preload: Iterable[str] = ()
+    ) -> None:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self.fn = fn
         self.preload = tuple(preload)

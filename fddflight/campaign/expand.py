@@ -60,8 +60,9 @@ def campaign_identity(scenario: Scenario) -> tuple[str, dict[str, Any], str]:
 
     data = json.loads(canonical_json(scenario))
     simulated = {k: v for k, v in data.items() if k not in POST_SIMULATION_KEYS}
-    text = _canonical({"scenario": simulated, "plant": model_fingerprint(),
-                       "expand_version": EXPAND_VERSION})
+    text = _canonical(
+        {"scenario": simulated, "plant": model_fingerprint(), "expand_version": EXPAND_VERSION}
+    )
     return scenario.name, data, hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -101,8 +102,9 @@ def disturbance_seed(scenario_seed: int, disturbance_id: str) -> int:
     return derive_seed(scenario_seed, f"disturbance:{disturbance_id}")
 
 
-def make_run(scenario: Scenario, point: Any, maneuver: Any, disturbance: Any,
-             fault: Any = None) -> RunSpec:
+def make_run(
+    scenario: Scenario, point: Any, maneuver: Any, disturbance: Any, fault: Any = None
+) -> RunSpec:
     """The scenario's run for these inputs, with its stable id and derived seed.
 
     Any point (a grid point, a worst-case search point, a ``sim run --point``) gets the
@@ -112,8 +114,15 @@ def make_run(scenario: Scenario, point: Any, maneuver: Any, disturbance: Any,
         prefix = f"ff-{maneuver.id}-{disturbance.id}"
     else:
         prefix = f"f-{fault.id}-{disturbance.id}"
-    draft = RunSpec(run_id="draft", seed=0, sim=scenario.sim, point=point, maneuver=maneuver,
-                    disturbance=disturbance, fault=fault)
+    draft = RunSpec(
+        run_id="draft",
+        seed=0,
+        sim=scenario.sim,
+        point=point,
+        maneuver=maneuver,
+        disturbance=disturbance,
+        fault=fault,
+    )
     run_id = f"{prefix}-{inputs_hash(run_inputs(draft))}"
     seed = disturbance_seed(scenario.seed, disturbance.id)
     return draft.model_copy(update={"run_id": run_id, "seed": seed})

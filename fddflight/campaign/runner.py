@@ -102,9 +102,22 @@ def base_record(run: Any) -> dict[str, Any]:
 
 #: the trace columns kept for search runs (worst case, C_LF): what the criteria, the
 #: maps and a look at the flight need; a campaign's grid runs keep every column
-SEARCH_TRACE_COLUMNS = ("t_s", "u_deg", "x_deg", "y_deg", "r_deg", "theta", "alarm",
-                        "altitude_ft", "cas_kt", "mach", "alpha_deg", "bank_deg", "nz_g",
-                        "load_factor")
+SEARCH_TRACE_COLUMNS = (
+    "t_s",
+    "u_deg",
+    "x_deg",
+    "y_deg",
+    "r_deg",
+    "theta",
+    "alarm",
+    "altitude_ft",
+    "cas_kt",
+    "mach",
+    "alpha_deg",
+    "bank_deg",
+    "nz_g",
+    "load_factor",
+)
 
 
 def execute_run(
@@ -141,8 +154,11 @@ def execute_run(
                 "plant": dict(result.metadata or {}),
                 "fdd": None if fdd_config is None else fdd_config.model_dump(mode="json"),
             }
-            kept = columns if trace_columns is None else {
-                k: v for k, v in columns.items() if k in trace_columns}
+            kept = (
+                columns
+                if trace_columns is None
+                else {k: v for k, v in columns.items() if k in trace_columns}
+            )
             path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
             trace = (f"traces/{path.name}", rows, nbytes)
         onset = None if run.fault is None else float(run.fault.onset_s)
@@ -176,8 +192,14 @@ class RunTask:
 
 def execute_task(task: RunTask) -> dict[str, Any]:
     """The executor's worker function: :func:`execute_run` on a :class:`RunTask`."""
-    return execute_run(task.run, task.fdd, task.store_dir, simulate=task.simulate,
-                       t_d_s=task.t_d_s, trace_columns=task.trace_columns)
+    return execute_run(
+        task.run,
+        task.fdd,
+        task.store_dir,
+        simulate=task.simulate,
+        t_d_s=task.t_d_s,
+        trace_columns=task.trace_columns,
+    )
 
 
 # --------------------------------------------------------------------------- parent side

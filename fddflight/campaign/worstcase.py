@@ -1415,8 +1415,10 @@ def scenario_of_store(root: Path) -> Scenario:
     except StoreError as exc:
         raise WorstCaseError(str(exc)) from None
     if campaign_identity(scenario)[2] != store.scenario_hash:
-        raise WorstCaseError(f"{root}: the results were made by another scenario or plant "
-                             "version: rerun the campaign (--restart)")
+        raise WorstCaseError(
+            f"{root}: the results were made by another scenario or plant "
+            "version: rerun the campaign (--restart)"
+        )
     return scenario
 
 

@@ -23,11 +23,18 @@ from fddflight.cli import UserError
 def register(subparsers) -> None:
     sim = subparsers.add_parser("sim", help="fly single closed-loop runs")
     sub = sim.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="fly one run of a scenario and write its trace",
-                         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    run = sub.add_parser(
+        "run",
+        help="fly one run of a scenario and write its trace",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     run.add_argument("scenario", type=Path, help="scenario YAML file")
-    run.add_argument("--point", default="",
-                     help="envelope point, e.g. altitude_ft=17750,cas_kt=275,mass_t=62,cg_mac=25")
+    run.add_argument(
+        "--point",
+        default="",
+        help="envelope point, e.g. altitude_ft=17750,cas_kt=275,mass_t=62,cg_mac=25",
+    )
     run.add_argument("--maneuver", help="maneuver id (default: the fault's, else the first)")
     run.add_argument("--disturbance", help="disturbance id (default: the first)")
     run.add_argument("--fault", help="fault id (default: none, a fault-free run)")
@@ -45,8 +52,10 @@ def _parse_point(text: str, reference):
     for item in filter(None, (s.strip() for s in text.split(","))):
         key, sep, value = item.partition("=")
         if not sep or key not in ENVELOPE_AXES:
-            raise UserError(f"--point: {item!r}: expected AXIS=VALUE with AXIS one of "
-                            f"{', '.join(ENVELOPE_AXES)}")
+            raise UserError(
+                f"--point: {item!r}: expected AXIS=VALUE with AXIS one of "
+                f"{', '.join(ENVELOPE_AXES)}"
+            )
         try:
             values[key] = float(value)
         except ValueError:
@@ -102,8 +111,10 @@ def _run(args) -> int:
     if result.reason:
         summary += f" ({result.reason})"
     if result.n_rows:
-        summary += (f", {result.n_rows} rows, altitude change "
-                    f"{c['altitude_ft'][-1] - c['altitude_ft'][0]:+.1f} ft, max theta "
-                    f"{c['theta'].max():.4g}, {result.wall_time_s:.2f} s wall -> {args.out}")
+        summary += (
+            f", {result.n_rows} rows, altitude change "
+            f"{c['altitude_ft'][-1] - c['altitude_ft'][0]:+.1f} ft, max theta "
+            f"{c['theta'].max():.4g}, {result.wall_time_s:.2f} s wall -> {args.out}"
+        )
     print(summary)
     return 0 if result.status is RunStatus.OK else 1

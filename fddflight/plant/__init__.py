@@ -28,7 +28,8 @@ def model_fingerprint() -> str:
 
     digest = hashlib.sha256(f"jsbsim {version('jsbsim')}\n".encode())
     files = sorted(_PACKAGE_DIR.glob("*.py")) + sorted(
-        p for p in _AIRCRAFT_DIR.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"})
+        p for p in _AIRCRAFT_DIR.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"}
+    )
     for path in files:
         rel = path.name if path.parent == _PACKAGE_DIR else path.relative_to(_AIRCRAFT_DIR)
         digest.update(f"{rel}\n".encode())

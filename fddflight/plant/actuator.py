@@ -73,8 +73,12 @@ class ActuatorDataError(ValueError):
     """Bad actuator/hinge data file; ``str()`` is ``FILE: key: message``."""
 
 
-def load_data_section(path: str | Path | None, section: str, names: tuple[str, ...],
-                      known_sections: tuple[str, ...] = ("actuator", "hinge")) -> dict[str, Any]:
+def load_data_section(
+    path: str | Path | None,
+    section: str,
+    names: tuple[str, ...],
+    known_sections: tuple[str, ...] = ("actuator", "hinge"),
+) -> dict[str, Any]:
     """Read ``section`` of a data file, requiring exactly the keys ``names``.
 
     Values must be numbers (int or float, not bool). Unknown or missing keys, a missing
@@ -115,23 +119,29 @@ def load_data_section(path: str | Path | None, section: str, names: tuple[str, .
 class ActuatorParams:
     """Servo-control data (paper eq. 21-24); see ``aircraft/fdd737/actuator.yaml``."""
 
-    k0_1ps: float            #: linear gain at dP0, no load (eq. 24)
-    dP0_Pa: float            #: nominal differential supply pressure
-    dP_ref_Pa: float         #: servo-valve reference pressure (fully open valve)
-    piston_area_m2: float    #: S
-    lever_arm_m: float       #: horn arm, rod [m] = lever_arm_m * surface [rad]
-    k_d_N_s2_per_m2: float   #: damping load of the adjacent actuator, k_d v_rod^2
-    x_min_deg: float         #: surface travel stops
+    k0_1ps: float  #: linear gain at dP0, no load (eq. 24)
+    dP0_Pa: float  #: nominal differential supply pressure
+    dP_ref_Pa: float  #: servo-valve reference pressure (fully open valve)
+    piston_area_m2: float  #: S
+    lever_arm_m: float  #: horn arm, rod [m] = lever_arm_m * surface [rad]
+    k_d_N_s2_per_m2: float  #: damping load of the adjacent actuator, k_d v_rod^2
+    x_min_deg: float  #: surface travel stops
     x_max_deg: float
-    rate_max_dps: float      #: maximum surface rate at dP0, no load
+    rate_max_dps: float  #: maximum surface rate at dP0, no load
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if not math.isfinite(v):
                 raise ValueError(f"ActuatorParams.{f.name}: not finite: {v!r}")
-        for name in ("k0_1ps", "dP0_Pa", "dP_ref_Pa", "piston_area_m2", "lever_arm_m",
-                     "rate_max_dps"):
+        for name in (
+            "k0_1ps",
+            "dP0_Pa",
+            "dP_ref_Pa",
+            "piston_area_m2",
+            "lever_arm_m",
+            "rate_max_dps",
+        ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"ActuatorParams.{name}: must be > 0, got {getattr(self, name)}")
         if self.k_d_N_s2_per_m2 < 0.0:
@@ -158,15 +168,21 @@ class ActuatorParams:
         """Rod speed [m/s] per surface rate [deg/s]."""
         return self.lever_arm_m * _DEG
 
-    def gain_1ps(self, load_N: float = 0.0, rate_dps: float = 0.0,
-                 pressure_Pa: float | None = None, direction: float = 1.0) -> float:
+    def gain_1ps(
+        self,
+        load_N: float = 0.0,
+        rate_dps: float = 0.0,
+        pressure_Pa: float | None = None,
+        direction: float = 1.0,
+    ) -> float:
         """Eq. 22 evaluated once (not the hot path): the gain for a rod moving in
         ``direction`` (sign) against ``load_N`` at ``rate_dps``, clipped at 0."""
         dp = self.dP0_Pa if pressure_Pa is None else pressure_Pa
         v = rate_dps * self.rod_mps_per_dps
         sgn = (direction > 0.0) - (direction < 0.0)
-        ratio = (dp - (sgn * load_N + self.k_d_N_s2_per_m2 * v * v) / self.piston_area_m2) \
-            / self.dP0_Pa
+        ratio = (
+            dp - (sgn * load_N + self.k_d_N_s2_per_m2 * v * v) / self.piston_area_m2
+        ) / self.dP0_Pa
         return self.k0_1ps * math.sqrt(ratio) if ratio > 0.0 else 0.0
 
 
@@ -211,8 +227,14 @@ class HydraulicActuator:
     __slots__ = ("params", "fault", "advance", "_state", "_set_pressure")
     _linear = False  # LinearActuator: eq. 24's constant gain
 
-    def __init__(self, params: ActuatorParams | None = None, *, pressure_Pa: float | None = None,
-                 fault: Any = None, x0_deg: float = 0.0) -> None:
+    def __init__(
+        self,
+        params: ActuatorParams | None = None,
+        *,
+        pressure_Pa: float | None = None,
+        fault: Any = None,
+        x0_deg: float = 0.0,
+    ) -> None:
         p = params if params is not None else load_actuator_params()
         self.params = p
         self.fault = fault
@@ -238,8 +260,9 @@ class HydraulicActuator:
         x0 = float(x0_deg)
         p = self.params
         if not (p.x_min_deg <= x0 <= p.x_max_deg):
-            raise ValueError(f"actuator reset: x0 = {x0_deg!r} deg outside "
-                             f"[{p.x_min_deg}, {p.x_max_deg}]")
+            raise ValueError(
+                f"actuator reset: x0 = {x0_deg!r} deg outside [{p.x_min_deg}, {p.x_max_deg}]"
+            )
         if self.fault is not None and hasattr(self.fault, "reset"):
             self.fault.reset()
         *_, last_dt, pressure = self._state()
@@ -275,8 +298,18 @@ class HydraulicActuator:
         return self.advance(u_deg, load_N, dt)[0]
 
     # -- hot path -------------------------------------------------------------------
-    def _build(self, x: float, rate: float, k: float, pos_lim: bool, rate_lim: bool,
-               u_applied: float, n: int, last_dt: float, pressure: float) -> None:
+    def _build(
+        self,
+        x: float,
+        rate: float,
+        k: float,
+        pos_lim: bool,
+        rate_lim: bool,
+        u_applied: float,
+        n: int,
+        last_dt: float,
+        pressure: float,
+    ) -> None:
         """(Re)create :attr:`advance` and its state accessors, starting from this state.
 
         Eq. 22 is evaluated as ``ratio = dP/dP0 - c_damp rate^2 -/+ c_load F_aero`` with
@@ -297,8 +330,7 @@ class HydraulicActuator:
         n_onset = NEVER_ROW
 
         def advance(u_deg: float, load_N: float, dt: float) -> tuple[float, bool, bool, float]:
-            nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, step_dt, nk0dt, rmax_dt, \
-                n_onset
+            nonlocal x, rate, k, pos_lim, rate_lim, u_applied, n, step_dt, nk0dt, rmax_dt, n_onset
             if dt != step_dt:
                 step_dt, nk0dt, rmax_dt, n_onset = dt, -k0 * dt, rmax * dt, onset_row(onset, dt)
             x0 = x
@@ -341,8 +373,9 @@ class HydraulicActuator:
             rate = (x - x0) / dt
             return x, pos_lim, rate_lim, k
 
-        def advance_linear(u_deg: float, load_N: float,
-                           dt: float) -> tuple[float, bool, bool, float]:
+        def advance_linear(
+            u_deg: float, load_N: float, dt: float
+        ) -> tuple[float, bool, bool, float]:
             nonlocal x, rate, pos_lim, rate_lim, u_applied, n, step_dt, rmax_dt, n_onset, p
             if dt != step_dt:
                 step_dt, p, rmax_dt, n_onset = dt, _exp(-k0 * dt), rmax * dt, onset_row(onset, dt)
@@ -373,8 +406,17 @@ class HydraulicActuator:
             return x, pos_lim, rate_lim, k0
 
         def state() -> tuple:
-            return (x, rate, k, pos_lim, rate_lim, u_applied, n,
-                    step_dt if step_dt > 0.0 else last_dt, pressure)
+            return (
+                x,
+                rate,
+                k,
+                pos_lim,
+                rate_lim,
+                u_applied,
+                n,
+                step_dt if step_dt > 0.0 else last_dt,
+                pressure,
+            )
 
         def set_pressure(value: float) -> None:
             nonlocal pressure, p_rel
@@ -395,9 +437,14 @@ class LinearActuator(HydraulicActuator):
     _linear = True
 
 
-def make_actuator(params: ActuatorParams | None = None, *, linear: bool = False,
-                  pressure_Pa: float | None = None, fault: Any = None,
-                  x0_deg: float = 0.0) -> HydraulicActuator:
+def make_actuator(
+    params: ActuatorParams | None = None,
+    *,
+    linear: bool = False,
+    pressure_Pa: float | None = None,
+    fault: Any = None,
+    x0_deg: float = 0.0,
+) -> HydraulicActuator:
     """:class:`LinearActuator` if ``linear`` else :class:`HydraulicActuator`."""
     cls = LinearActuator if linear else HydraulicActuator
     return cls(params, pressure_Pa=pressure_Pa, fault=fault, x0_deg=x0_deg)

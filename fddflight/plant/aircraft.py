@@ -106,8 +106,9 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
 
     def station(key: str) -> PayloadStation:
         s = _require(payload, key, path, "payload.")
-        return PayloadStation(*(float(_require(s, k, path, f"payload.{key}.")) for k in
-                                ("x_in", "y_in", "z_in")))
+        return PayloadStation(
+            *(float(_require(s, k, path, f"payload.{key}.")) for k in ("x_in", "y_in", "z_in"))
+        )
 
     source = Path(__file__).read_bytes()
     return AircraftPatch(
@@ -166,7 +167,8 @@ def _patch_xml(tree: ET.ElementTree, patch: AircraftPatch) -> None:
     tanks = root.find("propulsion").findall("tank")
     if len(tanks) != len(patch.fuel_lbs):
         raise AircraftDataError(
-            f"fuel_lbs: {len(patch.fuel_lbs)} values for {len(tanks)} tanks of the base model")
+            f"fuel_lbs: {len(patch.fuel_lbs)} values for {len(tanks)} tanks of the base model"
+        )
     for tank, fuel in zip(tanks, patch.fuel_lbs, strict=True):
         tank.find("contents").text = f"{fuel:.1f}"
 
@@ -197,8 +199,7 @@ def build_aircraft(name: str = "fdd737", cache_dir: Path | None = None) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=root.parent))
     try:
         (tmp / "aircraft" / name).mkdir(parents=True)
-        tree.write(tmp / "aircraft" / name / f"{name}.xml", encoding="utf-8",
-                   xml_declaration=True)
+        tree.write(tmp / "aircraft" / name / f"{name}.xml", encoding="utf-8", xml_declaration=True)
         for sub in ("engine", "systems"):
             os.symlink(jsb_root / sub, tmp / sub, target_is_directory=True)
         try:
@@ -212,8 +213,9 @@ def build_aircraft(name: str = "fdd737", cache_dir: Path | None = None) -> Path:
     return root
 
 
-def create_fdm(name: str = "fdd737", dt: float = 1.0 / 120.0,
-               cache_dir: Path | None = None) -> jsbsim.FGFDMExec:
+def create_fdm(
+    name: str = "fdd737", dt: float = 1.0 / 120.0, cache_dir: Path | None = None
+) -> jsbsim.FGFDMExec:
     """A fresh, silent FGFDMExec with the patched aircraft loaded."""
     root = build_aircraft(name, cache_dir)
     fdm = jsbsim.FGFDMExec(str(root), None)

@@ -83,9 +83,16 @@ class ControlLaw:
 
     __slots__ = ("gains", "outer", "inner", "outer_every")
 
-    def __init__(self, gains: ControlGains, pitch_trim_rad: float, elevator_trim_deg: float,
-                 throttle_trim: float, qbar_ref_psf: float, alpha_trim_rad: float = 0.0,
-                 dt: float = 1.0 / 120.0) -> None:
+    def __init__(
+        self,
+        gains: ControlGains,
+        pitch_trim_rad: float,
+        elevator_trim_deg: float,
+        throttle_trim: float,
+        qbar_ref_psf: float,
+        alpha_trim_rad: float = 0.0,
+        dt: float = 1.0 / 120.0,
+    ) -> None:
         self.gains = g = gains
         # The loops are closures over plain float constants and nonlocal integrator
         # states: they run inside the simulation loop, where attribute lookups would
@@ -112,8 +119,14 @@ class ControlLaw:
         cos = math.cos
         i_gamma = i_bank = i_beta = i_cas = 0.0
 
-        def outer(h_err_ft: float, hdot_fps: float, hdot_ref_fps: float, vt_fps: float,
-                  beta_rad: float, cas_err_kt: float) -> tuple[float, float]:
+        def outer(
+            h_err_ft: float,
+            hdot_fps: float,
+            hdot_ref_fps: float,
+            vt_fps: float,
+            beta_rad: float,
+            cas_err_kt: float,
+        ) -> tuple[float, float]:
             """Outer loops, every ``outer_every`` steps: (rudder norm, throttle norm).
 
             Updates the held pitch-attitude command. ``h_err_ft`` is reference minus
@@ -161,8 +174,14 @@ class ControlLaw:
                 i_cas = i_new
             return rudder, throttle
 
-        def inner(pitch_rad: float, q_rps: float, bank_err_rad: float, bank_rate_rps: float,
-                  bank_rad: float, qbar_psf: float) -> tuple[float, float]:
+        def inner(
+            pitch_rad: float,
+            q_rps: float,
+            bank_err_rad: float,
+            bank_rate_rps: float,
+            bank_rad: float,
+            qbar_psf: float,
+        ) -> tuple[float, float]:
             """Inner loops, every step: (elevator command deg, aileron norm).
 
             ``bank_err_rad`` is bank command minus bank. Roll damping acts on the Euler

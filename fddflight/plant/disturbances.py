@@ -47,7 +47,8 @@ def apply_turbulence(fdm, turbulence, seed: int) -> None:
         return
     fdm["atmosphere/turb-type"] = TURBULENCE_TYPE[turbulence.model]
     fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = (
-        turbulence.windspeed_20ft_kt * KT_TO_FPS)
+        turbulence.windspeed_20ft_kt * KT_TO_FPS
+    )
     fdm["atmosphere/turbulence/milspec/severity"] = turbulence.severity
 
 

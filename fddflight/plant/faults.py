@@ -77,6 +77,7 @@ def onset_row(onset_s: float, dt: float) -> int:
         n += 1
     return n
 
+
 #: fault kinds accepted by :func:`make_fault`
 FAULT_KINDS = ("none", "jam", "bias", "runaway", "oscillation", "loss_of_effectiveness")
 
@@ -87,8 +88,9 @@ class Fault:
     __slots__ = ("onset_s", "amplitude", "frequency_hz", "_x0")
     kind = "none"
 
-    def __init__(self, onset_s: float, amplitude: float | None = None,
-                 frequency_hz: float | None = None) -> None:
+    def __init__(
+        self, onset_s: float, amplitude: float | None = None, frequency_hz: float | None = None
+    ) -> None:
         self.onset_s = float(onset_s)
         self.amplitude = amplitude
         self.frequency_hz = frequency_hz
@@ -115,8 +117,12 @@ class Fault:
         return self._x0
 
     def spec(self) -> dict[str, float | str | None]:
-        return {"kind": self.kind, "onset_s": self.onset_s, "amplitude": self.amplitude,
-                "frequency_hz": self.frequency_hz}
+        return {
+            "kind": self.kind,
+            "onset_s": self.onset_s,
+            "amplitude": self.amplitude,
+            "frequency_hz": self.frequency_hz,
+        }
 
     def __repr__(self) -> str:
         extra = "" if self.amplitude is None else f", amplitude={self.amplitude!r}"
@@ -197,7 +203,10 @@ class LossOfEffectiveness(Fault):
 NO_FAULT = NoFault()
 
 _CLASSES: dict[str, type[Fault]] = {
-    "jam": Jam, "bias": Bias, "runaway": Runaway, "oscillation": Oscillation,
+    "jam": Jam,
+    "bias": Bias,
+    "runaway": Runaway,
+    "oscillation": Oscillation,
     "loss_of_effectiveness": LossOfEffectiveness,
 }
 
@@ -208,8 +217,12 @@ def _finite(name: str, kind: str, value: object) -> float:
     return float(value)
 
 
-def make_fault(kind: str, onset_s: float = math.inf, amplitude: float | None = None,
-               frequency_hz: float | None = None) -> Fault:
+def make_fault(
+    kind: str,
+    onset_s: float = math.inf,
+    amplitude: float | None = None,
+    frequency_hz: float | None = None,
+) -> Fault:
     """Build a fault object; a ``ValueError`` names the kind and the bad value.
 
     ``kind == "none"`` returns :data:`NO_FAULT` (onset, amplitude, frequency ignored).
@@ -242,7 +255,9 @@ def make_fault(kind: str, onset_s: float = math.inf, amplitude: float | None = N
         return Oscillation(onset, a, f)
     if kind == "loss_of_effectiveness":
         if not 0.0 <= a <= 1.0:
-            raise ValueError(f"fault loss_of_effectiveness: amplitude is the lost fraction "
-                             f"in [0, 1], got {amplitude!r}")
+            raise ValueError(
+                f"fault loss_of_effectiveness: amplitude is the lost fraction "
+                f"in [0, 1], got {amplitude!r}"
+            )
         return LossOfEffectiveness(onset, a)
     return cls(onset, a)

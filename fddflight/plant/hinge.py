@@ -39,7 +39,7 @@ from fddflight.plant.actuator import (
     load_data_section,
 )
 
-PSF_TO_PA = 47.88025898033584   # 1 lbf/ft^2 in Pa (0.45359237 kg * 9.80665 / 0.3048^2)
+PSF_TO_PA = 47.88025898033584  # 1 lbf/ft^2 in Pa (0.45359237 kg * 9.80665 / 0.3048^2)
 FT_TO_M = 0.3048
 _DEG = math.pi / 180.0
 
@@ -48,9 +48,9 @@ _DEG = math.pi / 180.0
 class HingeParams:
     """Elevator hinge-moment data (``hinge`` section of ``actuator.yaml``)."""
 
-    elevator_area_ft2: float     #: S_e, per side
-    elevator_chord_ft: float     #: c_e, mean chord aft of the hinge line
-    tail_arm_ft: float           #: l_t
+    elevator_area_ft2: float  #: S_e, per side
+    elevator_chord_ft: float  #: c_e, mean chord aft of the hinge line
+    tail_arm_ft: float  #: l_t
     deps_dalpha: float
     i_h_rad: float
     eps0_rad: float
@@ -88,7 +88,7 @@ class HingeModel:
     c_alpha: float
     c_qv: float
     c_delta_deg: float
-    moment_per_psf: float     #: S_e c_e [m^3] * PSF_TO_PA: H [N m] = this * qbar_psf * Ch
+    moment_per_psf: float  #: S_e c_e [m^3] * PSF_TO_PA: H [N m] = this * qbar_psf * Ch
 
     @classmethod
     def from_params(cls, params: HingeParams, lever_arm_m: float) -> HingeModel:
@@ -109,12 +109,17 @@ class HingeModel:
         )
 
     # -- hot path ---------------------------------------------------------------------
-    def rod_load_N(self, qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float,
-                   elevator_deg: float) -> float:
+    def rod_load_N(
+        self, qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float, elevator_deg: float
+    ) -> float:
         """Rod load F_aero [N] on each active actuator; positive opposes positive motion."""
         if vt_fps > 1.0:
-            return qbar_psf * (self.c0 + self.c_alpha * alpha_rad + self.c_qv * q_rps / vt_fps
-                               + self.c_delta_deg * elevator_deg)
+            return qbar_psf * (
+                self.c0
+                + self.c_alpha * alpha_rad
+                + self.c_qv * q_rps / vt_fps
+                + self.c_delta_deg * elevator_deg
+            )
         return qbar_psf * (self.c0 + self.c_alpha * alpha_rad + self.c_delta_deg * elevator_deg)
 
     def rod_load_function(self) -> Callable[[float, float, float, float, float], float]:
@@ -122,11 +127,13 @@ class HingeModel:
         simulation loop (it saves the attribute loads of every step); same values."""
         c0, c_alpha, c_qv, c_delta = self.c0, self.c_alpha, self.c_qv, self.c_delta_deg
 
-        def rod_load_N(qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float,
-                       elevator_deg: float) -> float:
+        def rod_load_N(
+            qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float, elevator_deg: float
+        ) -> float:
             if vt_fps > 1.0:
-                return qbar_psf * (c0 + c_alpha * alpha_rad + c_qv * q_rps / vt_fps
-                                   + c_delta * elevator_deg)
+                return qbar_psf * (
+                    c0 + c_alpha * alpha_rad + c_qv * q_rps / vt_fps + c_delta * elevator_deg
+                )
             return qbar_psf * (c0 + c_alpha * alpha_rad + c_delta * elevator_deg)
 
         return rod_load_N
@@ -137,17 +144,25 @@ class HingeModel:
         qv = q_rps * p.tail_arm_ft / vt_fps if vt_fps > 1.0 else 0.0
         return alpha_rad * (1.0 - p.deps_dalpha) + p.i_h_rad - p.eps0_rad + qv
 
-    def hinge_coefficient(self, alpha_rad: float, q_rps: float, vt_fps: float,
-                          elevator_deg: float) -> float:
+    def hinge_coefficient(
+        self, alpha_rad: float, q_rps: float, vt_fps: float, elevator_deg: float
+    ) -> float:
         p = self.params
-        return (p.Ch0 + p.Ch_alpha_per_rad * self.tail_alpha_rad(alpha_rad, q_rps, vt_fps)
-                + p.Ch_delta_per_rad * elevator_deg * _DEG)
+        return (
+            p.Ch0
+            + p.Ch_alpha_per_rad * self.tail_alpha_rad(alpha_rad, q_rps, vt_fps)
+            + p.Ch_delta_per_rad * elevator_deg * _DEG
+        )
 
-    def hinge_moment_Nm(self, qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float,
-                        elevator_deg: float) -> float:
+    def hinge_moment_Nm(
+        self, qbar_psf: float, alpha_rad: float, q_rps: float, vt_fps: float, elevator_deg: float
+    ) -> float:
         """Hinge moment per side [N m], positive trailing edge down."""
-        return self.moment_per_psf * qbar_psf * self.hinge_coefficient(
-            alpha_rad, q_rps, vt_fps, elevator_deg)
+        return (
+            self.moment_per_psf
+            * qbar_psf
+            * self.hinge_coefficient(alpha_rad, q_rps, vt_fps, elevator_deg)
+        )
 
 
 def load_hinge_params(path: str | Path | None = None) -> HingeParams:

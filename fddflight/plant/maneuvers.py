@@ -41,8 +41,8 @@ class Profiles:
     cas_kt: list[float]
     elevator_pilot_deg: list[float]
     aileron_pilot_norm: list[float]
-    heading_rad: float | None      # target heading of a heading change, else None
-    heading_start: int             # first step of the heading mode
+    heading_rad: float | None  # target heading of a heading change, else None
+    heading_start: int  # first step of the heading mode
     max_bank_rad: float
 
 
@@ -52,8 +52,9 @@ def _ramp_to(t: np.ndarray, start: float, target: float, rate: float) -> np.ndar
     return np.sign(target) * mag
 
 
-def _doublet(t: np.ndarray, start: float, half_period: float, amplitude: float,
-             rise: float = 0.0) -> np.ndarray:
+def _doublet(
+    t: np.ndarray, start: float, half_period: float, amplitude: float, rise: float = 0.0
+) -> np.ndarray:
     """+amplitude for ``half_period``, then -amplitude, each edge a ramp of ``rise`` s."""
     if rise <= 0.0:
         out = np.zeros_like(t)
@@ -61,14 +62,21 @@ def _doublet(t: np.ndarray, start: float, half_period: float, amplitude: float,
         out[(t >= start + half_period) & (t < start + 2 * half_period)] = -amplitude
         return out
     rise = min(rise, half_period)
-    knots = [start, start + rise, start + half_period, start + half_period + rise,
-             start + 2 * half_period, start + 2 * half_period + rise]
+    knots = [
+        start,
+        start + rise,
+        start + half_period,
+        start + half_period + rise,
+        start + 2 * half_period,
+        start + 2 * half_period + rise,
+    ]
     values = [0.0, amplitude, amplitude, -amplitude, -amplitude, 0.0]
     return np.interp(t, knots, values, left=0.0, right=0.0)
 
 
-def reference_profiles(maneuver, n_steps: int, dt: float, altitude_ft: float, cas_kt: float,
-                       heading_rad: float) -> Profiles:
+def reference_profiles(
+    maneuver, n_steps: int, dt: float, altitude_ft: float, cas_kt: float, heading_rad: float
+) -> Profiles:
     """Sample a maneuver into :class:`Profiles` for ``n_steps`` steps of ``dt``.
 
     Parameters
@@ -95,11 +103,17 @@ def reference_profiles(maneuver, n_steps: int, dt: float, altitude_ft: float, ca
         if maneuver.duration_s is not None:
             bank = bank - _ramp_to(t, start + maneuver.duration_s, target, rate)
     elif kind == "pitch_doublet":
-        elev_pilot = _doublet(t, start, maneuver.half_period_s, maneuver.amplitude_deg,
-                              maneuver.rise_s)
+        elev_pilot = _doublet(
+            t, start, maneuver.half_period_s, maneuver.amplitude_deg, maneuver.rise_s
+        )
     elif kind == "roll_doublet":
-        ail_pilot = _doublet(t, start, maneuver.half_period_s,
-                             maneuver.amplitude_deg / AILERON_DEG_PER_NORM, maneuver.rise_s)
+        ail_pilot = _doublet(
+            t,
+            start,
+            maneuver.half_period_s,
+            maneuver.amplitude_deg / AILERON_DEG_PER_NORM,
+            maneuver.rise_s,
+        )
     elif kind == "altitude_change":
         vs = maneuver.vertical_speed_fpm / 60.0
         ramp = _ramp_to(t, start, maneuver.delta_ft, vs)
@@ -119,5 +133,14 @@ def reference_profiles(maneuver, n_steps: int, dt: float, altitude_ft: float, ca
         cas = cas_kt + _ramp_to(t, start, maneuver.delta_kt, 1.0)
     else:
         raise ValueError(f"unknown maneuver kind {kind!r}")
-    return Profiles(bank.tolist(), alt.tolist(), hdot.tolist(), cas.tolist(),
-                    elev_pilot.tolist(), ail_pilot.tolist(), heading, heading_start, max_bank)
+    return Profiles(
+        bank.tolist(),
+        alt.tolist(),
+        hdot.tolist(),
+        cas.tolist(),
+        elev_pilot.tolist(),
+        ail_pilot.tolist(),
+        heading,
+        heading_start,
+        max_bank,
+    )

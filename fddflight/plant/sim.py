@@ -138,30 +138,50 @@ def _columns(rows: list[tuple], dt: float, with_monitor: bool) -> dict[str, np.n
     if not rows:
         return _empty_columns(with_monitor)
     data = np.fromiter(chain.from_iterable(rows), float, len(rows) * len(rows[0])).reshape(
-        len(rows), -1)
+        len(rows), -1
+    )
     out = {"t_s": np.arange(len(rows)) * dt}  # the same float products as n * dt
     names = list(PLANT_COLUMNS) + ([(n, 1.0) for n in MONITOR_COLUMNS] if with_monitor else [])
     for j, (name, scale) in enumerate(names):
         col = data[:, j]
-        out[name] = col.astype(bool) if name in BOOL_COLUMNS else (col * scale if scale != 1.0
-                                                                    else col.copy())
+        out[name] = (
+            col.astype(bool)
+            if name in BOOL_COLUMNS
+            else (col * scale if scale != 1.0 else col.copy())
+        )
     # The load factor: magnitude of the specific force over g (1/cos(bank) in a steady
     # coordinated level turn, whatever the angle of attack and thrust).
     out["load_factor"] = np.sqrt(out["nx_g"] ** 2 + out["ny_g"] ** 2 + out["nz_g"] ** 2)
     return out
 
 
-def _divergence_reason(limits, h_min: float, h: float, alpha: float, nz: float, q: float,
-                       p: float, r: float, x: float, t: float) -> str:
+def _divergence_reason(
+    limits,
+    h_min: float,
+    h: float,
+    alpha: float,
+    nz: float,
+    q: float,
+    p: float,
+    r: float,
+    x: float,
+    t: float,
+) -> str:
     checks = (
         ("non-finite state", not all(math.isfinite(v) for v in (h, alpha, nz, q, p, r, x))),
         (f"altitude {h:.0f} ft below {h_min:.0f} ft", h <= h_min),
-        (f"angle of attack {alpha * RAD2DEG:.1f} deg beyond {limits.max_alpha_deg:g} deg",
-         abs(alpha) >= limits.max_alpha_deg * DEG),
-        (f"load factor {nz:.2f} g outside [{limits.min_nz_g:g}, {limits.max_nz_g:g}] g",
-         not limits.min_nz_g < nz < limits.max_nz_g),
-        (f"body rate beyond {limits.max_rate_dps:g} deg/s",
-         max(abs(q), abs(p), abs(r)) >= limits.max_rate_dps * DEG),
+        (
+            f"angle of attack {alpha * RAD2DEG:.1f} deg beyond {limits.max_alpha_deg:g} deg",
+            abs(alpha) >= limits.max_alpha_deg * DEG,
+        ),
+        (
+            f"load factor {nz:.2f} g outside [{limits.min_nz_g:g}, {limits.max_nz_g:g}] g",
+            not limits.min_nz_g < nz < limits.max_nz_g,
+        ),
+        (
+            f"body rate beyond {limits.max_rate_dps:g} deg/s",
+            max(abs(q), abs(p), abs(r)) >= limits.max_rate_dps * DEG,
+        ),
     )
     what = next((msg for msg, failed in checks if failed), "health check failed")
     return f"{what} at t = {t:.3f} s"
@@ -181,8 +201,12 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def simulate(run, monitor: Monitor | None = None, gains: ControlGains | None = None,
-             actuator: HydraulicActuator | None = None) -> SimResult:
+def simulate(
+    run,
+    monitor: Monitor | None = None,
+    gains: ControlGains | None = None,
+    actuator: HydraulicActuator | None = None,
+) -> SimResult:
     """Fly one run (a :class:`fddflight.scenario.RunSpec`) and return its trace.
 
     Parameters
@@ -215,8 +239,15 @@ def simulate(run, monitor: Monitor | None = None, gains: ControlGains | None = N
     except Exception as exc:  # recorded, never fatal to the caller
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
         meta["traceback"] = traceback.format_exc(limit=5)
-        return SimResult(run.run_id, RunStatus.ERROR, reason, _empty_columns(with_monitor), meta,
-                         None, time.perf_counter() - start)
+        return SimResult(
+            run.run_id,
+            RunStatus.ERROR,
+            reason,
+            _empty_columns(with_monitor),
+            meta,
+            None,
+            time.perf_counter() - start,
+        )
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -232,8 +263,15 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     try:
         tr = trim(fdm, run.point, heading_deg=0.0, patch=patch)
     except TrimError as exc:
-        return SimResult(run.run_id, RunStatus.TRIM_FAILED, str(exc), _empty_columns(with_monitor),
-                         meta, None, time.perf_counter() - start)
+        return SimResult(
+            run.run_id,
+            RunStatus.TRIM_FAILED,
+            str(exc),
+            _empty_columns(with_monitor),
+            meta,
+            None,
+            time.perf_counter() - start,
+        )
     meta["trim"] = asdict(tr)
     rng = np.random.default_rng(run.seed)
     disturbance = run.disturbance
@@ -249,13 +287,27 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         gust_first = gust_last = -1
 
     prof = reference_profiles(run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0)
-    law = ControlLaw(gains, tr.pitch_rad, tr.elevator_rad * RAD2DEG, tr.throttle_norm,
-                     tr.qbar_psf, tr.alpha_rad, dt)
+    law = ControlLaw(
+        gains,
+        tr.pitch_rad,
+        tr.elevator_rad * RAD2DEG,
+        tr.throttle_norm,
+        tr.qbar_psf,
+        tr.alpha_rad,
+        dt,
+    )
     act = actuator or HydraulicActuator(_default_actuator_params())
     fault = run.fault
-    act.set_fault(None if fault is None else make_fault(
-        fault.kind, fault.onset_s, amplitude=fault.amplitude,
-        frequency_hz=getattr(fault, "frequency_hz", None)))
+    act.set_fault(
+        None
+        if fault is None
+        else make_fault(
+            fault.kind,
+            fault.onset_s,
+            amplitude=fault.amplitude,
+            frequency_hz=getattr(fault, "frequency_hz", None),
+        )
+    )
     hinge_load = _default_hinge_model().rod_load_function()
     x = tr.elevator_rad * RAD2DEG
     act.reset(x)
@@ -317,8 +369,17 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
     loop_start = time.process_time()
-    refs = zip(range(n_steps), prof.bank_rad, prof.altitude_ft, prof.hdot_fps, prof.cas_kt,
-               prof.elevator_pilot_deg, prof.aileron_pilot_norm, noise, strict=True)
+    refs = zip(
+        range(n_steps),
+        prof.bank_rad,
+        prof.altitude_ft,
+        prof.hdot_fps,
+        prof.cas_kt,
+        prof.elevator_pilot_deg,
+        prof.aileron_pilot_norm,
+        noise,
+        strict=True,
+    )
     for n, bank_r, alt_r, hdot_r, cas_r, elev_p, ail_p, noise_n in refs:
         h = get_h()
         alpha = get_alpha()
@@ -328,8 +389,14 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         r = get_r()
         # Health: chained comparisons are False for NaN, so this also catches NaN (a NaN
         # rod position, clamped to its limits otherwise, makes the state NaN a step on).
-        if not (h > h_min and -a_max < alpha < a_max and nz_lo < nz < nz_hi
-                and -w_max < q < w_max and -w_max < p < w_max and -w_max < r < w_max):
+        if not (
+            h > h_min
+            and -a_max < alpha < a_max
+            and nz_lo < nz < nz_hi
+            and -w_max < q < w_max
+            and -w_max < p < w_max
+            and -w_max < r < w_max
+        ):
             status = RunStatus.DIVERGED
             reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt)
             break
@@ -348,8 +415,11 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             elif target < -max_bank:
                 target = -max_bank
             step_ = target - bank_cmd
-            step_ = max_roll_step if step_ > max_roll_step else (
-                -max_roll_step if step_ < -max_roll_step else step_)
+            step_ = (
+                max_roll_step
+                if step_ > max_roll_step
+                else (-max_roll_step if step_ < -max_roll_step else step_)
+            )
             bank_cmd += step_
         else:
             bank_cmd = bank_r
@@ -368,9 +438,39 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             if n == 0:  # start the detector in the steady state of row 0, as offline
                 monitor.reset(y, u)
             r_fdd, theta_fdd, alarm_fdd = monitor_step(y, u)
-        append((u, x, y, pos_limited, rate_limited, gain, load,
-                h, cas, get_mach(), qbar, alpha, theta, phi, beta, psi, get_nx(), get_ny(), nz,
-                q, p, r, hdot, aileron, rudder, throttle, r_fdd, theta_fdd, alarm_fdd))
+        append(
+            (
+                u,
+                x,
+                y,
+                pos_limited,
+                rate_limited,
+                gain,
+                load,
+                h,
+                cas,
+                get_mach(),
+                qbar,
+                alpha,
+                theta,
+                phi,
+                beta,
+                psi,
+                get_nx(),
+                get_ny(),
+                nz,
+                q,
+                p,
+                r,
+                hdot,
+                aileron,
+                rudder,
+                throttle,
+                r_fdd,
+                theta_fdd,
+                alarm_fdd,
+            )
+        )
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
@@ -381,5 +481,6 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     meta["status"] = status.value
     meta["reason"] = reason
     columns = _columns(rows, dt, with_monitor)
-    return SimResult(run.run_id, status, reason, columns, meta,
-                     tr, time.perf_counter() - start, loop_time)
+    return SimResult(
+        run.run_id, status, reason, columns, meta, tr, time.perf_counter() - start, loop_time
+    )

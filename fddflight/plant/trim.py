@@ -59,12 +59,15 @@ class TrimResult:
 
 
 def describe(point: PointLike) -> str:
-    return (f"altitude_ft={point.altitude_ft:g}, cas_kt={point.cas_kt:g}, "
-            f"mass_t={point.mass_t:g}, cg_mac={point.cg_mac:g}")
+    return (
+        f"altitude_ft={point.altitude_ft:g}, cas_kt={point.cas_kt:g}, "
+        f"mass_t={point.mass_t:g}, cg_mac={point.cg_mac:g}"
+    )
 
 
-def payload_weights(point: PointLike, base_weight_lbs: float, base_cg_in: float,
-                    patch: AircraftPatch) -> tuple[float, float]:
+def payload_weights(
+    point: PointLike, base_weight_lbs: float, base_cg_in: float, patch: AircraftPatch
+) -> tuple[float, float]:
     """Forward and aft payload weights (lbs) giving the point's mass and CG.
 
     Solves ``W_f + W_a = P`` and ``W_f x_f + W_a x_a = (W0 + P) x_cg - W0 x0``.
@@ -78,8 +81,10 @@ def payload_weights(point: PointLike, base_weight_lbs: float, base_cg_in: float,
     total = point.mass_t * KG_PER_T * LBS_PER_KG
     payload = total - base_weight_lbs
     if payload < 0:
-        raise TrimError(f"mass {point.mass_t:g} t is below the aircraft's empty weight plus "
-                        f"fuel ({base_weight_lbs / LBS_PER_KG / KG_PER_T:.2f} t)")
+        raise TrimError(
+            f"mass {point.mass_t:g} t is below the aircraft's empty weight plus "
+            f"fuel ({base_weight_lbs / LBS_PER_KG / KG_PER_T:.2f} t)"
+        )
     x_f, x_a = patch.forward.x_in, patch.aft.x_in
     moment = total * patch.cg_station_in(point.cg_mac) - base_weight_lbs * base_cg_in
     aft = (moment - payload * x_f) / (x_a - x_f)
@@ -96,8 +101,12 @@ def _base_mass_properties(fdm: jsbsim.FGFDMExec) -> tuple[float, float]:
     return fdm["inertia/weight-lbs"], fdm["inertia/cg-x-in"]
 
 
-def trim(fdm: jsbsim.FGFDMExec, point: PointLike, heading_deg: float = 0.0,
-         patch: AircraftPatch | None = None) -> TrimResult:
+def trim(
+    fdm: jsbsim.FGFDMExec,
+    point: PointLike,
+    heading_deg: float = 0.0,
+    patch: AircraftPatch | None = None,
+) -> TrimResult:
     """Trim ``fdm`` in straight and level flight at ``point``.
 
     The elevator is left on the stock FCS path (``fcs/elevator-external = 0``);
@@ -151,8 +160,9 @@ def trim(fdm: jsbsim.FGFDMExec, point: PointLike, heading_deg: float = 0.0,
         payload_forward_lbs=fwd,
         payload_aft_lbs=aft,
     )
-    if not all(math.isfinite(v) for v in (result.elevator_rad, result.pitch_rad,
-                                           result.throttle_norm)):
+    if not all(
+        math.isfinite(v) for v in (result.elevator_rad, result.pitch_rad, result.throttle_norm)
+    ):
         raise TrimError(f"trim failed at {describe(point)}: non-finite trimmed state")
     if abs(result.elevator_rad) >= patch.elevator_limit_rad - 1e-9:
         raise TrimError(f"trim failed at {describe(point)}: elevator at its stop")

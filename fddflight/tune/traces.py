@@ -66,6 +66,7 @@ LABEL_KEYS = (
     "fault_onset_s",
 )
 
+
 class TuneError(ValueError):
     """Traces or settings the tuning cannot work with; ``str()`` is one line."""
 
