@@ -32,9 +32,10 @@ from pathlib import Path
 
 import psutil
 
-from fddflight.campaign.executor import execute
-from fddflight.campaign.fake import FakePlant
-from fddflight.campaign.runner import PRELOAD, run_campaign
+from fddflight.campaign.runner import run_campaign
+from fddflight.execution.executor import execute
+from fddflight.execution.fake import FakePlant
+from fddflight.execution.worker import PRELOAD
 
 ROOT = Path(__file__).resolve().parents[1]
 TURN = ROOT / "scenarios" / "turn.yaml"

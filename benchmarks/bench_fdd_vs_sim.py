@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fddflight.campaign.expand import expand
+from fddflight.execution.expand import expand
 from fddflight.fdd.criteria import TraceSet, evaluate
 from fddflight.fdd.residual import LinearResidual
 from fddflight.plant.sim import RunStatus, simulate

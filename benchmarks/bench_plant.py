@@ -27,7 +27,7 @@ import statistics
 import sys
 import time
 
-from fddflight.campaign.runner import build_detector
+from fddflight.evidence.detector import build_detector
 from fddflight.plant.aircraft import create_fdm, load_patch
 from fddflight.plant.disturbances import apply_turbulence
 from fddflight.plant.sim import RunStatus, simulate

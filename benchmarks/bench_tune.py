@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> None:
 
     sim_now = math.nan
     if args.resimulate > 0:
-        from fddflight.campaign.expand import iter_runs
-        from fddflight.campaign.runner import build_detector
+        from fddflight.evidence.detector import build_detector
+        from fddflight.execution.expand import iter_runs
         from fddflight.plant.sim import simulate
 
         specs = {r.run_id: r for r in iter_runs(sc)}

@@ -19,15 +19,12 @@ from _campaign_common import (
     write_scenario,
 )
 
-from fddflight.campaign.executor import WORKER_CRASHED, execute
-from fddflight.campaign.expand import derive_seed, expand
-from fddflight.campaign.fake import FakePlant
-from fddflight.campaign.runner import (
-    STAGES,
-    execute_run,
-    run_campaign,
-)
+from fddflight.campaign.runner import STAGES, run_campaign
 from fddflight.cli import main
+from fddflight.execution.executor import WORKER_CRASHED, execute
+from fddflight.execution.expand import derive_seed, expand
+from fddflight.execution.fake import FakePlant
+from fddflight.execution.worker import execute_run
 from fddflight.scenario import Scenario
 from fddflight.store import Store, read_trace, trace_metadata
 
@@ -89,7 +86,7 @@ def test_ids_and_seeds_do_not_depend_on_order():
     assert all(reseeded[k] != a[k] for k in a)
     # derive_seed is hashlib-based: a fixed value, whatever PYTHONHASHSEED
     assert derive_seed(7, "x") == derive_seed(7, "x") != derive_seed(7, "y")
-    code = "from fddflight.campaign.expand import derive_seed; print(derive_seed(7, 'x'))"
+    code = "from fddflight.execution.expand import derive_seed; print(derive_seed(7, 'x'))"
     out = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,

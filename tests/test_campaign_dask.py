@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 from _campaign_common import N_RUNS, assert_same_store, write_scenario
 
-from fddflight.campaign.executor import WORKER_CRASHED
-from fddflight.campaign.fake import FakePlant
 from fddflight.campaign.runner import run_campaign
+from fddflight.execution.executor import WORKER_CRASHED
+from fddflight.execution.fake import FakePlant
 
 distributed = pytest.importorskip("distributed")
 

@@ -15,8 +15,8 @@ import psutil
 import pytest
 from _campaign_common import N_RUNS, assert_same_store, temp_files, write_scenario
 
-from fddflight.campaign.fake import FakePlant
 from fddflight.campaign.runner import run_campaign
+from fddflight.execution.fake import FakePlant
 
 CLI = [sys.executable, "-m", "fddflight"]
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fddflight.campaign.runner import build_detector
+from fddflight.evidence.detector import build_detector
 from fddflight.fdd.criteria import TraceSet, evaluate
 from fddflight.fdd.detector import OnlineDetector
 from fddflight.fdd.evaluation import Narendra
@@ -121,7 +121,7 @@ def test_a_campaign_fault_run_is_its_fault_free_run_until_the_onset():
     """A disturbance is one signal of D: same seed for the fault run and its twin."""
     from pathlib import Path
 
-    from fddflight.campaign.expand import expand
+    from fddflight.execution.expand import expand
     from fddflight.scenario import load_scenario
 
     turn = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "turn.yaml")

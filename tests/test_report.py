@@ -290,8 +290,8 @@ def test_html_report_says_not_run(tmp_path: Path) -> None:
 def test_report_stage_and_campaign(tmp_path: Path) -> None:
     from _campaign_common import write_scenario
 
-    from fddflight.campaign.fake import FakePlant
     from fddflight.campaign.runner import run_campaign
+    from fddflight.execution.fake import FakePlant
     from fddflight.report.stage import run_stage
     from fddflight.store import Store
 

@@ -82,7 +82,7 @@ def test_sim_run_rejects_a_bad_point_with_one_line_and_exit_2(tmp_path):
 
 
 def test_sim_run_flies_the_campaigns_run_for_the_same_inputs(tmp_path):
-    from fddflight.campaign.expand import expand
+    from fddflight.execution.expand import expand
     from fddflight.scenario import load_scenario
 
     corner = next(

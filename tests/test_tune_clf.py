@@ -128,7 +128,7 @@ def test_min_clf_problem_end_to_end(tmp_path):
 
 
 def test_campaign_run_batch_stores_like_the_campaign_and_resumes(tmp_path):
-    from fddflight.campaign.fake import FakePlant
+    from fddflight.execution.fake import FakePlant
     from fddflight.store import read_trace
     from fddflight.tune.batch import CampaignRunBatch
 

@@ -170,7 +170,7 @@ def test_synthetic_same_seed_same_answer(turn, synthetic):
 
 
 def test_space_maps_grid_runs_to_their_ids(turn):
-    from fddflight.campaign.expand import iter_runs
+    from fddflight.execution.expand import iter_runs
 
     spaces = {k: Space(turn, k) for k in ("free", "fault")}
     for run in list(iter_runs(turn))[::37]:
@@ -373,7 +373,7 @@ def test_campaign_stage_with_fake_plant(tmp_path, monkeypatch):
     from _campaign_common import write_scenario
 
     from fddflight.campaign import runner
-    from fddflight.campaign.fake import FakePlant
+    from fddflight.execution.fake import FakePlant
 
     monkeypatch.setitem(runner.STAGES, "worstcase", "fddflight.campaign.worstcase:run_stage")
     path = write_scenario(

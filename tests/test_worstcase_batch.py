@@ -5,14 +5,14 @@ from __future__ import annotations
 import pytest
 from _campaign_common import SCENARIO
 
-from fddflight.campaign.batch import (
+from fddflight.execution.batch import (
     BatchStats,
     campaign_pool,
     finished_records,
     run_batch,
 )
-from fddflight.campaign.expand import iter_runs
-from fddflight.campaign.fake import FakePlant
+from fddflight.execution.expand import iter_runs
+from fddflight.execution.fake import FakePlant
 from fddflight.scenario import parse_scenario
 
 
@@ -61,7 +61,7 @@ def test_local_pool_survives_a_crash_and_retries_errors(scenario, tmp_path):
 def test_search_runs_keep_the_compact_trace_and_campaign_runs_all_columns(scenario, tmp_path):
     import pyarrow.parquet as pq
 
-    from fddflight.campaign.runner import SEARCH_TRACE_COLUMNS, execute_run
+    from fddflight.execution.worker import SEARCH_TRACE_COLUMNS, execute_run
 
     run = list(iter_runs(scenario))[0]
     run_batch([run], scenario.fdd, tmp_path / "search", jobs=1, simulate=FakePlant())

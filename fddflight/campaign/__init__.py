@@ -1,14 +1,9 @@
-"""fddflight.campaign: a scenario expanded into runs, executed in parallel into the store.
+"""fddflight.campaign: the campaign stage, a scenario file in, a results folder out.
 
-- :mod:`~fddflight.campaign.expand`: ``expand(scenario) -> list[RunSpec]`` with stable
-  run ids and seeds derived from (scenario seed, run id);
-- :mod:`~fddflight.campaign.executor`: ``execute(tasks, fn, jobs=, scheduler=)`` on a
-  local process pool (forkserver) or a Dask cluster, bounded, crash-tolerant;
-- :mod:`~fddflight.campaign.runner`: ``execute_run`` (one run: detector, simulate,
-  trace, summary, record) and ``run_campaign`` (load, store, expand, resume, execute,
-  consolidate, later stages);
-- :mod:`~fddflight.campaign.summary`: the per-run metrics of ``runs.parquet``;
-- :mod:`~fddflight.campaign.fake`: a deterministic fake plant for tests and benchmarks.
+- :mod:`~fddflight.campaign.runner`: ``run_campaign`` (load, store, expand, resume,
+  execute, consolidate, later stages).
 
-Submodules are imported on demand (``fddflight --help`` stays fast).
+The machinery it runs on (expansion into runs, the executor, the worker body, batches
+of new runs, the fake plant) is :mod:`fddflight.execution`, shared with tune and
+worst case. Submodules are imported on demand (``fddflight --help`` stays fast).
 """

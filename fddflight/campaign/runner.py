@@ -5,36 +5,32 @@ expands the runs, skips those already finished, executes the rest (worker body:
 :func:`execute_run`), consolidates ``runs.parquet`` and then runs the scenario's later
 stages through :data:`STAGES`.
 
-:func:`execute_run` is what a worker does for one run: build the online detector from
-the FDD config, fly the run (``fddflight.plant.sim.simulate`` unless a ``simulate``
-hook is given, e.g. :class:`fddflight.campaign.fake.FakePlant` in tests), write the
-trace, summarise it and write the record, in that order. It never raises for a bad
-run: an exception becomes an ``error`` record.
+The worker body (:func:`fddflight.execution.worker.execute_run`) lives in
+:mod:`fddflight.execution`, so tune and worst case run new simulations without
+importing this stage.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import importlib
-import math
 import os
-import socket
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from fddflight.campaign.executor import ExecSummary, execute, one_line
-from fddflight.campaign.expand import (
+from fddflight.evidence.summary import METRIC_TYPES
+from fddflight.execution.executor import ExecSummary, execute, one_line
+from fddflight.execution.expand import (
     EXPAND_VERSION,
     campaign_identity,
     check_unique,
     iter_runs,
 )
-from fddflight.campaign.summary import METRIC_TYPES, METRICS, summarize
-from fddflight.store import Store, write_record, write_trace
+from fddflight.execution.worker import PRELOAD, RunTask, execute_task, lost_record
+from fddflight.store import Store
 
 Simulate = Callable[..., Any]
 
@@ -47,160 +43,6 @@ STAGES: dict[str, str] = {
     "worstcase": "fddflight.campaign.worstcase:run_stage",
     "report": "fddflight.report.stage:run_stage",
 }
-
-#: imported once by the forkserver, so every local worker starts with them loaded
-PRELOAD = ("fddflight.campaign.runner", "fddflight.fdd.detector", "fddflight.plant.sim")
-
-# --------------------------------------------------------------------------- worker side
-
-
-def build_detector(fdd_config: Any, dt_s: float) -> Any:
-    """The online detector (``fddflight.fdd.detector.OnlineDetector``) for an FDD config.
-
-    ``threshold: null`` (derive ``(1 + eps) J_f`` later) gives an infinite threshold
-    online: theta and r are still logged, the alarm column stays False.
-    """
-    from fddflight.fdd.detector import OnlineDetector
-    from fddflight.fdd.evaluation import Narendra
-    from fddflight.fdd.residual import LinearResidual
-
-    res = fdd_config.residual
-    if res.kind == "actuator_first_order":
-        residual = LinearResidual.actuator_first_order(a=res.a_1ps, k0=res.k0_1ps, dt=dt_s)
-    elif res.kind == "transfer_function":
-        residual = LinearResidual.from_continuous(
-            res.y_num, res.y_den, res.u_num, res.u_den, dt_s, method=res.method
-        )
-    else:  # pragma: no cover - the scenario union is closed
-        raise ValueError(f"unknown residual kind {res.kind!r}")
-    ev = fdd_config.evaluation
-    narendra = Narendra(ev.alpha, ev.beta, ev.gamma_1ps, dt_s)
-    threshold = math.inf if fdd_config.threshold is None else fdd_config.threshold
-    return OnlineDetector(residual, narendra, threshold)
-
-
-def _real_simulate() -> Simulate:
-    from fddflight.plant.sim import simulate
-
-    return simulate
-
-
-def _status(value: Any) -> str:
-    return str(getattr(value, "value", value))
-
-
-def worker_name() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def base_record(run: Any) -> dict[str, Any]:
-    """``run_id``, ``status``/``reason`` placeholders and the run's flattened inputs."""
-    inputs = run.to_dict()
-    inputs.pop("run_id", None)
-    return {"run_id": run.run_id, "status": "error", "reason": "", **inputs}
-
-
-#: the trace columns kept for search runs (worst case, C_LF): what the criteria, the
-#: maps and a look at the flight need; a campaign's grid runs keep every column
-SEARCH_TRACE_COLUMNS = (
-    "t_s",
-    "u_deg",
-    "x_deg",
-    "y_deg",
-    "r_deg",
-    "theta",
-    "alarm",
-    "altitude_ft",
-    "cas_kt",
-    "mach",
-    "alpha_deg",
-    "bank_deg",
-    "nz_g",
-    "load_factor",
-)
-
-
-def execute_run(
-    run: Any,
-    fdd_config: Any,
-    store_dir: str | os.PathLike[str],
-    *,
-    simulate: Simulate | None = None,
-    t_d_s: float | None = None,
-    trace_columns: tuple[str, ...] | None = None,
-) -> dict[str, Any]:
-    """Fly one run, write its trace and its record to the store; return the record.
-
-    The trace is written first, the record last (the record is the proof the run is
-    finished). A run without rows (trim failure, early error) has no trace file.
-    ``trace_columns`` keeps only those columns in the trace (the summary metrics are
-    computed from all of them first); None keeps every column.
-    """
-    t0 = time.perf_counter()
-    record = base_record(run)
-    metrics: dict[str, Any] = dict.fromkeys(METRICS)
-    trace: tuple[str | None, int, int | None] = (None, 0, None)
-    try:
-        monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
-        result = (simulate or _real_simulate())(run, monitor=monitor)
-        status, reason = _status(result.status), str(result.reason or "")
-        columns = result.columns or {}
-        n = len(next(iter(columns.values()))) if columns else 0
-        if n > 0:
-            meta = {
-                "run": run.to_dict(),
-                "status": status,
-                "reason": reason,
-                "plant": dict(result.metadata or {}),
-                "fdd": None if fdd_config is None else fdd_config.model_dump(mode="json"),
-            }
-            kept = (
-                columns
-                if trace_columns is None
-                else {k: v for k, v in columns.items() if k in trace_columns}
-            )
-            path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
-            trace = (f"traces/{path.name}", rows, nbytes)
-        onset = None if run.fault is None else float(run.fault.onset_s)
-        metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
-    except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
-        status, reason = "error", one_line(exc)
-    record.update(status=status, reason=reason, **metrics)
-    record.update(
-        wall_time_s=round(time.perf_counter() - t0, 6),
-        worker=worker_name(),
-        finished_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
-        trace_file=trace[0],
-        trace_rows=trace[1],
-        trace_bytes=trace[2],
-    )
-    write_record(store_dir, record)
-    return record
-
-
-@dataclass(frozen=True)
-class RunTask:
-    """What a worker receives for one run (small and picklable)."""
-
-    run: Any
-    fdd: Any
-    store_dir: str
-    t_d_s: float | None = None
-    simulate: Simulate | None = None
-    trace_columns: tuple[str, ...] | None = None
-
-
-def execute_task(task: RunTask) -> dict[str, Any]:
-    """The executor's worker function: :func:`execute_run` on a :class:`RunTask`."""
-    return execute_run(
-        task.run,
-        task.fdd,
-        task.store_dir,
-        simulate=task.simulate,
-        t_d_s=task.t_d_s,
-        trace_columns=task.trace_columns,
-    )
-
 
 # --------------------------------------------------------------------------- parent side
 
@@ -277,26 +119,6 @@ class CampaignSummary:
         return "\n".join(lines)
 
 
-def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
-    """The executor's ``on_lost``: record a run whose worker returned none as ``error``."""
-
-    def on_lost(run_id: str, payload: Any, reason: str) -> dict[str, Any]:
-        record = base_record(payload.run) if isinstance(payload, RunTask) else {}
-        record.update(run_id=run_id, status="error", reason=reason, **dict.fromkeys(METRICS))
-        record.update(
-            wall_time_s=None,
-            worker=None,
-            finished_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
-            trace_file=None,
-            trace_rows=0,
-            trace_bytes=None,
-        )
-        write_record(store_dir, record)
-        return record
-
-    return on_lost
-
-
 def _resolve_stage(spec: str) -> Callable[[StageContext], Any] | None:
     module_name, _, attr = spec.partition(":")
     try:
@@ -351,7 +173,7 @@ def run_campaign(
     then. Prints the summary to ``stream`` (default stdout) unless ``quiet``.
 
     ``simulate`` replaces ``fddflight.plant.sim.simulate`` (a picklable callable with
-    its signature, e.g. :class:`fddflight.campaign.fake.FakePlant`); ``max_in_flight``
+    its signature, e.g. :class:`fddflight.execution.fake.FakePlant`); ``max_in_flight``
     bounds the tasks submitted at once (default ``2 * jobs``). Local workers are
     forked from a forkserver that imports the calling script as ``__mp_main__``: as
     with any multiprocessing code, guard a script's entry point with
@@ -451,12 +273,8 @@ def campaign_status(store_dir: str | os.PathLike[str]) -> dict[str, Any]:
 __all__ = [
     "STAGES",
     "CampaignSummary",
-    "RunTask",
     "StageContext",
-    "build_detector",
     "campaign_status",
-    "execute_run",
-    "execute_task",
     "run_campaign",
     "run_stages",
 ]

@@ -32,7 +32,7 @@ Design (see ``docs/worstcase.md``):
   point found (discrete choice fixed): 2 x axes poll points per step, step halved when
   no poll improves, at most :data:`REFINE_STEPS` steps.
 - Every evaluated point is a RunSpec whose id and seed derive from its inputs exactly
-  as the campaign's (``fddflight.campaign.expand``): a point equal to a grid run *is*
+  as the campaign's (``fddflight.execution.expand``): a point equal to a grid run *is*
   that grid run (read from the main store), any other is simulated once into
   ``results/<name>/worstcase/`` (records + traces) and reused by every later search,
   every eta and every rerun (a search resumes at no cost).
@@ -65,14 +65,14 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
-from fddflight.campaign.batch import (
+from fddflight.execution.batch import (
     BatchStats,
     LocalPool,
     campaign_pool,
     finished_records,
     run_batch,
 )
-from fddflight.campaign.expand import EXPAND_VERSION, iter_runs, make_run
+from fddflight.execution.expand import EXPAND_VERSION, iter_runs, make_run
 from fddflight.plant.faults import onset_row
 from fddflight.scenario import ENVELOPE_AXES, EnvelopePoint, RunSpec, Scenario, WorstCaseOptions
 from fddflight.store import read_columns
@@ -466,7 +466,7 @@ class StoreBackend:
     """Measure runs from the stores: the campaign's (grid runs) or the worst-case one.
 
     A run already finished in the main store (a grid run) is read from there; any other
-    is run with :func:`fddflight.campaign.batch.run_batch` into ``wc_root`` (which skips
+    is run with :func:`fddflight.execution.batch.run_batch` into ``wc_root`` (which skips
     those already finished there). Traces are read back (``t_s, y_deg, u_deg, mach``)
     and every eta is evaluated on them.
     """
@@ -1406,7 +1406,7 @@ def _run_from_record(
 
 def scenario_of_store(root: Path) -> Scenario:
     """The scenario a campaign folder was run with; refused if made by another plant."""
-    from fddflight.campaign.expand import campaign_identity
+    from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store, StoreError
 
     try:
@@ -1461,7 +1461,7 @@ def run_worstcase(
     stream : text stream, optional
         Where progress goes (default stderr).
     """
-    from fddflight.campaign.expand import campaign_identity
+    from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store
 
     root = Path(store_dir)

@@ -9,7 +9,7 @@ store of another scenario without ``--restart``, a folder in use); 130 Ctrl-C
 ``error``), 1 it is not, 2 it is not a results folder.
 
 Testing hook: with ``FDDFLIGHT_FAKE_PLANT`` set (JSON options of
-:class:`fddflight.campaign.fake.FakePlant`, or ``1``), ``run`` flies the fake plant
+:class:`fddflight.execution.fake.FakePlant`, or ``1``), ``run`` flies the fake plant
 instead of JSBSim.
 """
 
@@ -66,10 +66,10 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fddflight.campaign.executor import ExecutorError
-    from fddflight.campaign.expand import ExpansionError
-    from fddflight.campaign.fake import from_env
     from fddflight.campaign.runner import run_campaign
+    from fddflight.execution.executor import ExecutorError
+    from fddflight.execution.expand import ExpansionError
+    from fddflight.execution.fake import from_env
     from fddflight.scenario.loader import ScenarioError
     from fddflight.store import StoreError
 
@@ -111,7 +111,7 @@ def _status(args: argparse.Namespace) -> int:
     try:
         with store.locked():
             store.clean_temp()
-            from fddflight.campaign.summary import METRIC_TYPES
+            from fddflight.evidence.summary import METRIC_TYPES
 
             store.consolidate(types=METRIC_TYPES)
     except StoreError:

@@ -79,8 +79,8 @@ def _pick(items, wanted: str | None, option: str):
 def _run(args) -> int:
     import pyarrow.parquet as pq
 
-    from fddflight.campaign.expand import make_run
-    from fddflight.campaign.runner import build_detector
+    from fddflight.evidence.detector import build_detector
+    from fddflight.execution.expand import make_run
     from fddflight.plant.sim import RunStatus, simulate
     from fddflight.scenario import ScenarioError, load_scenario
     from fddflight.store._atomic import atomic_write_with

@@ -90,7 +90,7 @@ def register(subparsers: Any) -> None:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from fddflight.campaign.fake import from_env
+    from fddflight.execution.fake import from_env
     from fddflight.store import Store, StoreError
     from fddflight.tune.batch import CampaignRunBatch
     from fddflight.tune.run import default_log, run_tuning

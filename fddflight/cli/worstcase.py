@@ -53,8 +53,8 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fddflight.campaign.fake import from_env
     from fddflight.campaign.worstcase import WorstCaseError, run_worstcase, scenario_of_store
+    from fddflight.execution.fake import from_env
     from fddflight.scenario import ScenarioError
     from fddflight.store import StoreError
 

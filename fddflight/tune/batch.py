@@ -3,10 +3,10 @@
 ``C_LF`` simulates new fault amplitudes. The tuning takes any callable
 ``run_batch(runs, store_dir) -> records`` (see :data:`fddflight.tune.clf.RunBatch`):
 the campaign's ``StageContext.run_batch`` when the stage context offers one, else
-:class:`CampaignRunBatch` here, which wraps :func:`fddflight.campaign.batch.run_batch`
+:class:`CampaignRunBatch` here, which wraps :func:`fddflight.execution.batch.run_batch`
 (the campaign executor and worker body: traces and records stored exactly like the
 campaign's, finished runs skipped, ``error`` runs retried) with a persistent
-pool of worker processes (:func:`fddflight.campaign.batch.campaign_pool`), so the many
+pool of worker processes (:func:`fddflight.execution.batch.campaign_pool`), so the many
 small batches of a bisection do not each start worker processes and load the aircraft
 again.
 """
@@ -21,7 +21,7 @@ __all__ = ["CampaignRunBatch", "executor_run_batch"]
 
 
 class CampaignRunBatch:
-    """``run_batch(runs, store_dir)`` on :func:`fddflight.campaign.batch.run_batch`.
+    """``run_batch(runs, store_dir)`` on :func:`fddflight.execution.batch.run_batch`.
 
     Parameters
     ----------
@@ -48,7 +48,7 @@ class CampaignRunBatch:
         t_d_s: float | None = None,
         fdd_config: Any = None,
     ) -> None:
-        from fddflight.campaign.batch import BatchStats
+        from fddflight.execution.batch import BatchStats
 
         self.jobs = jobs
         self.scheduler = scheduler
@@ -60,7 +60,7 @@ class CampaignRunBatch:
         self._pool: Any = None
 
     def __call__(self, runs: Sequence[Any], store_dir: Path | str) -> list[dict[str, Any]]:
-        from fddflight.campaign.batch import campaign_pool, run_batch
+        from fddflight.execution.batch import campaign_pool, run_batch
 
         if self._pool is None and self.scheduler is None:
             self._pool = campaign_pool(self.jobs)

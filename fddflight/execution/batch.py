@@ -2,26 +2,26 @@
 
 :func:`run_batch` is the building block of every stage that needs new simulations
 after the campaign (the worst-case search, the C_LF amplitude bisection of tuning):
-it runs the given runs through :func:`fddflight.campaign.executor.execute` with the
-campaign's worker body (:func:`fddflight.campaign.runner.execute_task` on a
-:class:`~fddflight.campaign.runner.RunTask`: fly, write the trace, write the record),
+it runs the given runs through :func:`fddflight.execution.executor.execute` with the
+campaign's worker body (:func:`fddflight.execution.worker.execute_task` on a
+:class:`~fddflight.execution.worker.RunTask`: fly, write the trace, write the record),
 so a batch run is stored exactly like a campaign run (``runs/<id>.json`` +
 ``traces/<id>.parquet``).
 
 Resume: a run whose record in ``store_dir`` is intact (parsable, its trace present
 with the recorded size) and whose status is not ``error`` is not run again; its
 stored record is returned. Run ids are the cache keys, so give runs ids derived from
-their inputs (``fddflight.campaign.expand``): then a re-evaluated point costs nothing.
+their inputs (``fddflight.execution.expand``): then a re-evaluated point costs nothing.
 Duplicate ids in one call are run once.
 
 ``store_dir`` is a plain folder (created if missing; it needs no manifest): the
 caller owns it (and its lock, if any).
 
 Many small batches (one per generation of a search): pass a pool from
-:func:`campaign_pool` (a :class:`~fddflight.campaign.executor.LocalPool`) so the
+:func:`campaign_pool` (a :class:`~fddflight.execution.executor.LocalPool`) so the
 worker processes (and the aircraft each has loaded, ~0.7 s per process) live across
 calls instead of a new pool per call. A pool break (a worker crash) falls back to
-:func:`~fddflight.campaign.executor.execute` for the runs it held, which isolates the
+:func:`~fddflight.execution.executor.execute` for the runs it held, which isolates the
 culprit as usual, and the pool is rebuilt for the next call.
 """
 
@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fddflight.campaign.executor import ExecSummary, LocalPool, execute
-from fddflight.campaign.runner import (
+from fddflight.execution.executor import ExecSummary, LocalPool, execute
+from fddflight.execution.worker import (
     PRELOAD,
     SEARCH_TRACE_COLUMNS,
     RunTask,
@@ -72,8 +72,8 @@ class BatchStats:
 
 
 def campaign_pool(jobs: int | None = None) -> LocalPool:
-    """A :class:`~fddflight.campaign.executor.LocalPool` running the campaign's worker
-    body (:func:`~fddflight.campaign.runner.execute_task`) with its preloaded modules."""
+    """A :class:`~fddflight.execution.executor.LocalPool` running the campaign's worker
+    body (:func:`~fddflight.execution.worker.execute_task`) with its preloaded modules."""
     return LocalPool(jobs, execute_task, preload=PRELOAD)
 
 
@@ -130,7 +130,7 @@ def run_batch(
     store_dir : path
         Folder receiving ``runs/<id>.json`` and ``traces/<id>.parquet``.
     jobs, scheduler : optional
-        As for :func:`fddflight.campaign.executor.execute` (local processes by default,
+        As for :func:`fddflight.execution.executor.execute` (local processes by default,
         ``"local"`` or a Dask scheduler address).
     quiet : bool
         No progress bar.
@@ -149,7 +149,7 @@ def run_batch(
         per call.
     trace_columns : tuple of str or None
         Columns kept in each trace (default
-        :data:`~fddflight.campaign.runner.SEARCH_TRACE_COLUMNS`: search runs are many,
+        :data:`~fddflight.execution.worker.SEARCH_TRACE_COLUMNS`: search runs are many,
         and a full trace is about 1 MB); None keeps every column.
 
     Returns

@@ -1,0 +1,182 @@
+"""What a worker does for one run: build the detector, fly, write the trace and the record.
+
+:func:`execute_run` builds the online detector from the FDD config, flies the run
+(``fddflight.plant.sim.simulate`` unless a ``simulate`` hook is given, e.g.
+:class:`fddflight.execution.fake.FakePlant` in tests), writes the trace, summarises it
+and writes the record, in that order. It never raises for a bad run: an exception
+becomes an ``error`` record.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from fddflight.evidence.detector import build_detector
+from fddflight.evidence.summary import METRICS, summarize
+from fddflight.execution.executor import one_line
+from fddflight.store import write_record, write_trace
+
+Simulate = Callable[..., Any]
+
+#: imported once by the forkserver, so every local worker starts with them loaded
+PRELOAD = ("fddflight.execution.worker", "fddflight.fdd.detector", "fddflight.plant.sim")
+
+
+def _real_simulate() -> Simulate:
+    from fddflight.plant.sim import simulate
+
+    return simulate
+
+
+def _status(value: Any) -> str:
+    return str(getattr(value, "value", value))
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def base_record(run: Any) -> dict[str, Any]:
+    """``run_id``, ``status``/``reason`` placeholders and the run's flattened inputs."""
+    inputs = run.to_dict()
+    inputs.pop("run_id", None)
+    return {"run_id": run.run_id, "status": "error", "reason": "", **inputs}
+
+
+#: the trace columns kept for search runs (worst case, C_LF): what the criteria, the
+#: maps and a look at the flight need; a campaign's grid runs keep every column
+SEARCH_TRACE_COLUMNS = (
+    "t_s",
+    "u_deg",
+    "x_deg",
+    "y_deg",
+    "r_deg",
+    "theta",
+    "alarm",
+    "altitude_ft",
+    "cas_kt",
+    "mach",
+    "alpha_deg",
+    "bank_deg",
+    "nz_g",
+    "load_factor",
+)
+
+
+def execute_run(
+    run: Any,
+    fdd_config: Any,
+    store_dir: str | os.PathLike[str],
+    *,
+    simulate: Simulate | None = None,
+    t_d_s: float | None = None,
+    trace_columns: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
+    """Fly one run, write its trace and its record to the store; return the record.
+
+    The trace is written first, the record last (the record is the proof the run is
+    finished). A run without rows (trim failure, early error) has no trace file.
+    ``trace_columns`` keeps only those columns in the trace (the summary metrics are
+    computed from all of them first); None keeps every column.
+    """
+    t0 = time.perf_counter()
+    record = base_record(run)
+    metrics: dict[str, Any] = dict.fromkeys(METRICS)
+    trace: tuple[str | None, int, int | None] = (None, 0, None)
+    try:
+        monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
+        result = (simulate or _real_simulate())(run, monitor=monitor)
+        status, reason = _status(result.status), str(result.reason or "")
+        columns = result.columns or {}
+        n = len(next(iter(columns.values()))) if columns else 0
+        if n > 0:
+            meta = {
+                "run": run.to_dict(),
+                "status": status,
+                "reason": reason,
+                "plant": dict(result.metadata or {}),
+                "fdd": None if fdd_config is None else fdd_config.model_dump(mode="json"),
+            }
+            kept = (
+                columns
+                if trace_columns is None
+                else {k: v for k, v in columns.items() if k in trace_columns}
+            )
+            path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
+            trace = (f"traces/{path.name}", rows, nbytes)
+        onset = None if run.fault is None else float(run.fault.onset_s)
+        metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
+    except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
+        status, reason = "error", one_line(exc)
+    record.update(status=status, reason=reason, **metrics)
+    record.update(
+        wall_time_s=round(time.perf_counter() - t0, 6),
+        worker=worker_name(),
+        finished_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
+        trace_file=trace[0],
+        trace_rows=trace[1],
+        trace_bytes=trace[2],
+    )
+    write_record(store_dir, record)
+    return record
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """What a worker receives for one run (small and picklable)."""
+
+    run: Any
+    fdd: Any
+    store_dir: str
+    t_d_s: float | None = None
+    simulate: Simulate | None = None
+    trace_columns: tuple[str, ...] | None = None
+
+
+def execute_task(task: RunTask) -> dict[str, Any]:
+    """The executor's worker function: :func:`execute_run` on a :class:`RunTask`."""
+    return execute_run(
+        task.run,
+        task.fdd,
+        task.store_dir,
+        simulate=task.simulate,
+        t_d_s=task.t_d_s,
+        trace_columns=task.trace_columns,
+    )
+
+
+def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
+    """The executor's ``on_lost``: record a run whose worker returned none as ``error``."""
+
+    def on_lost(run_id: str, payload: Any, reason: str) -> dict[str, Any]:
+        record = base_record(payload.run) if isinstance(payload, RunTask) else {}
+        record.update(run_id=run_id, status="error", reason=reason, **dict.fromkeys(METRICS))
+        record.update(
+            wall_time_s=None,
+            worker=None,
+            finished_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds"),
+            trace_file=None,
+            trace_rows=0,
+            trace_bytes=None,
+        )
+        write_record(store_dir, record)
+        return record
+
+    return on_lost
+
+
+__all__ = [
+    "PRELOAD",
+    "SEARCH_TRACE_COLUMNS",
+    "RunTask",
+    "base_record",
+    "execute_run",
+    "execute_task",
+    "lost_record",
+]
