@@ -4,7 +4,7 @@ from pathlib import Path
 
 import yaml
 
-from fddflight.campaign import expand
+from fddflight.execution import expand
 from fddflight.plant import model_fingerprint
 from fddflight.scenario import load_scenario
 

@@ -21,7 +21,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fddflight.campaign.worstcase import (
+from fddflight.scenario import ENVELOPE_AXES, load_scenario
+from fddflight.worstcase import (
     CRITERIA,
     DECIMALS,
     POINT_COLUMNS,
@@ -32,7 +33,6 @@ from fddflight.campaign.worstcase import (
     run_worstcase,
     worst_case,
 )
-from fddflight.scenario import ENVELOPE_AXES, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 TURN = ROOT / "scenarios" / "turn.yaml"
@@ -342,8 +342,8 @@ def test_cli_worstcase(tiny, capsys, tmp_path):
 
 def test_trace_metrics_nan_free_and_window(tiny):
     """The per-run window max is the max over [t_f, t_f + t_d] of theta, recomputed by hand."""
-    from fddflight.campaign.worstcase import default_residual, trace_metrics
     from fddflight.store import iter_records, read_trace
+    from fddflight.worstcase import default_residual, trace_metrics
 
     scenario, out, result = tiny
     rec = next(r for r in iter_records(out) if r["fault_id"])
@@ -375,7 +375,7 @@ def test_campaign_stage_with_fake_plant(tmp_path, monkeypatch):
     from fddflight.campaign import runner
     from fddflight.execution.fake import FakePlant
 
-    monkeypatch.setitem(runner.STAGES, "worstcase", "fddflight.campaign.worstcase:run_stage")
+    monkeypatch.setitem(runner.STAGES, "worstcase", "fddflight.worstcase:run_stage")
     path = write_scenario(
         tmp_path,
         stages=["simulate", "worstcase"],

@@ -40,7 +40,7 @@ Simulate = Callable[..., Any]
 #: and report add their entry point here.
 STAGES: dict[str, str] = {
     "tune": "fddflight.tune.stage:run_stage",
-    "worstcase": "fddflight.campaign.worstcase:run_stage",
+    "worstcase": "fddflight.worstcase:run_stage",
     "report": "fddflight.report.stage:run_stage",
 }
 

@@ -53,10 +53,10 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fddflight.campaign.worstcase import WorstCaseError, run_worstcase, scenario_of_store
     from fddflight.execution.fake import from_env
     from fddflight.scenario import ScenarioError
     from fddflight.store import StoreError
+    from fddflight.worstcase import WorstCaseError, run_worstcase, scenario_of_store
 
     try:
         fake = from_env()

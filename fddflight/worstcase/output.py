@@ -1,0 +1,324 @@
+"""The outputs: Table 2 (Markdown, CSV), the points table and the per-eta JSON files."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fddflight.scenario import ENVELOPE_AXES, Scenario
+from fddflight.worstcase.algorithm import SearchLog, WorstCaseResult
+from fddflight.worstcase.etas import _g
+from fddflight.worstcase.space import CRITERIA
+
+# --------------------------------------------------------------------------- outputs
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "n/a"
+        if v == math.inf:
+            return "inf"
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _secs(v: Any) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    if v == math.inf:
+        return "inf (missed)"
+    return f"{v:.2f} s"
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, float):
+        if math.isnan(obj):
+            return None
+        if math.isinf(obj):
+            return "inf" if obj > 0 else "-inf"
+        return obj
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _json_safe(obj.item())
+    return obj
+
+
+def _choice_text(w: Mapping[str, Any]) -> str:
+    if w.get("fault_id"):
+        return f"{w['fault_id']} ({w['maneuver_id']})"
+    return str(w.get("maneuver_id"))
+
+
+def table2_markdown(result: WorstCaseResult, scenario: Scenario) -> str:
+    """Table 2 as Markdown: criteria on Pi_N and Pi, then the worst points."""
+    eps = scenario.requirements.eps
+    lines = [
+        f"# Table 2: worst case over the continuous envelope (scenario {scenario.name})",
+        "",
+        f"J_th = (1 + eps) J_f(Pi_N) with eps = {eps:g} (the grid-tuned threshold); "
+        "C_RB = J_f / J_d; C_DT is the worst detection time with that J_th. Pi_N: the "
+        f"campaign's grid ({len(scenario.points())} points); Pi: the continuous envelope "
+        "(grid and every point the searches evaluated).",
+        "",
+        "| eta | alpha;beta;gamma | C_RB(Pi_N) | C_RB(Pi) | C_DT(Pi_N) | C_DT(Pi) | "
+        "J_f(Pi_N) | J_f(Pi) | J_d(Pi_N) | J_d(Pi) | J_th |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in result.rows:
+        spec_txt = f"{_g(r['alpha'])};{_g(r['beta'])};{_g(r['gamma'])}"
+        if r["a"] is not None:
+            spec_txt += f"; a={_g(r['a'])}"
+        lines.append(
+            f"| {r['eta']} | {spec_txt} | {_num(r['C_RB_grid'], 3)} | {_num(r['C_RB_cont'], 3)} | "
+            f"{_secs(r['C_DT_grid'])} | {_secs(r['C_DT_cont'])} | {_num(r['J_f_grid'])} | "
+            f"{_num(r['J_f_cont'])} | {_num(r['J_d_grid'])} | {_num(r['J_d_cont'])} | "
+            f"{_num(r['J_th'])} |"
+        )
+    lines += [
+        "",
+        "Worst points over Pi (value: max theta for J_f, window max of theta for J_d, "
+        "detection time [s] for C_DT; found: grid, or the search that first evaluated it):",
+        "",
+        "| eta | criterion | value | altitude [ft] | CAS [kt] | Mach | mass [t] | CG [% MAC] | "
+        "maneuver / fault | disturbance | found | run id |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in result.rows:
+        for crit in CRITERIA:
+            w = r["worst"].get(crit)
+            if w is None:
+                continue
+            val = _secs(w["value"]) if crit == "C_DT" else _num(w["value"])
+            lines.append(
+                f"| {r['eta']} | {crit} | {val} | {w['altitude_ft']:.0f} | {w['cas_kt']:.2f} | "
+                f"{_num(w['mach'], 3)} | {w['mass_t']:.3f} | {w['cg_mac']:.2f} | "
+                f"{_choice_text(w)} | {w['disturbance_id']} | {w['found_by'] or w['source']} | "
+                f"`{w['run_id']}` |"
+            )
+    flags = []
+    for r in result.rows:
+        if r["false_alarm_cont"]:
+            flags.append(
+                f"- {r['eta']}: J_f(Pi) = {_num(r['J_f_cont'])} exceeds J_th = {_num(r['J_th'])}: "
+                "the grid threshold gives a false alarm somewhere in the continuous envelope."
+            )
+        if r["missed_cont"]:
+            flags.append(
+                f"- {r['eta']}: {r['missed_cont']} fault point(s) not detected with J_th "
+                f"({r['missed_grid']} of them on the grid)."
+            )
+        if not r["searched"]:
+            flags.append(f"- {r['eta']}: not searched in this call (values over the points known).")
+    skipped = [s for s in result.searches if s.skipped]
+    for s in skipped:
+        flags.append(f"- {s.label} {s.criterion}: not searched ({s.skipped}).")
+    flags += [f"- {n}" for n in result.notes]
+    if flags:
+        lines += ["", "Notes:", "", *flags]
+    return "\n".join(lines) + "\n"
+
+
+TABLE2_COLUMNS = (
+    "eta",
+    "alpha",
+    "beta",
+    "gamma",
+    "a",
+    "J_th",
+    "C_RB_grid",
+    "C_RB_cont",
+    "C_DT_grid",
+    "C_DT_cont",
+    "J_f_grid",
+    "J_f_cont",
+    "J_d_grid",
+    "J_d_cont",
+    "false_alarm_cont",
+    "missed_cont",
+    "missed_grid",
+)
+WORST_FIELDS = (
+    "value",
+    "altitude_ft",
+    "cas_kt",
+    "mach",
+    "mass_t",
+    "cg_mac",
+    "maneuver_id",
+    "disturbance_id",
+    "fault_id",
+    "source",
+    "found_by",
+    "run_id",
+)
+
+
+def table2_csv(result: WorstCaseResult) -> str:
+    """Table 2 as CSV: one row per eta; worst points as ``worst_<criterion>_<field>``."""
+    header = list(TABLE2_COLUMNS)
+    for crit in CRITERIA:
+        header += [f"worst_{crit}_{f}" for f in WORST_FIELDS]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in result.rows:
+        row = [_csv_val(r.get(c)) for c in TABLE2_COLUMNS]
+        for crit in CRITERIA:
+            pt = r["worst"].get(crit) or {}
+            row += [_csv_val(pt.get(f)) for f in WORST_FIELDS]
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def _csv_val(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        if math.isnan(v):
+            return ""
+        if math.isinf(v):
+            return "inf"
+        return repr(v)
+    return v
+
+
+POINT_COLUMNS = (
+    "run_id",
+    "kind",
+    "source",
+    "found_by",
+    "status",
+    "reason",
+    "altitude_ft",
+    "cas_kt",
+    "mass_t",
+    "cg_mac",
+    "mach",
+    "maneuver_id",
+    "disturbance_id",
+    "fault_id",
+    "eta",
+    "alpha",
+    "beta",
+    "gamma",
+    "a",
+    "J_th",
+    "max_theta",
+    "max_theta_pre",
+    "window_max",
+    "t_det",
+    "detected",
+)
+
+
+def points_table(result: WorstCaseResult) -> Any:
+    """``points.parquet`` as an Arrow table: one row per (point, eta); see docs/worstcase.md."""
+    import pyarrow as pa
+
+    cols: dict[str, list[Any]] = {c: [] for c in POINT_COLUMNS}
+    etas = result.archive.etas
+    jth = result.archive.jth
+    for p in sorted(result.archive.points.values(), key=lambda p: (p.kind, p.source, p.run_id)):
+        for spec in etas:
+            m = p.metrics.get(spec.label, {})
+            cols["run_id"].append(p.run_id)
+            cols["kind"].append(p.kind)
+            cols["source"].append(p.source)
+            cols["found_by"].append(p.found_by)
+            cols["status"].append(p.status)
+            cols["reason"].append(p.reason or None)
+            for ax in ENVELOPE_AXES:
+                cols[ax].append(float(p.labels[ax]))
+            cols["mach"].append(p.mach)
+            cols["maneuver_id"].append(p.labels["maneuver_id"])
+            cols["disturbance_id"].append(p.labels["disturbance_id"])
+            cols["fault_id"].append(p.labels["fault_id"])
+            cols["eta"].append(spec.label)
+            cols["alpha"].append(spec.alpha)
+            cols["beta"].append(spec.beta)
+            cols["gamma"].append(spec.gamma)
+            cols["a"].append(spec.a)
+            cols["J_th"].append(_finite_or_none(jth.get(spec.label)))
+            for k in ("max_theta", "max_theta_pre", "window_max", "t_det"):
+                v = m.get(k)
+                cols[k].append(
+                    None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+                )
+            t = m.get("t_det")
+            cols["detected"].append(
+                None if p.kind == "free" or t is None or math.isnan(t) else bool(math.isfinite(t))
+            )
+    types = {
+        "altitude_ft": pa.float64(),
+        "cas_kt": pa.float64(),
+        "mass_t": pa.float64(),
+        "cg_mac": pa.float64(),
+        "mach": pa.float64(),
+        "alpha": pa.float64(),
+        "beta": pa.float64(),
+        "gamma": pa.float64(),
+        "a": pa.float64(),
+        "J_th": pa.float64(),
+        "max_theta": pa.float64(),
+        "max_theta_pre": pa.float64(),
+        "window_max": pa.float64(),
+        "t_det": pa.float64(),
+        "detected": pa.bool_(),
+    }
+    arrays = {c: pa.array(v, type=types.get(c, pa.string())) for c, v in cols.items()}
+    return pa.table(arrays)
+
+
+def _finite_or_none(v: Any) -> float | None:
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def write_outputs(
+    result: WorstCaseResult, scenario: Scenario, out_dir: Path, summary: Mapping[str, Any]
+) -> dict[str, str]:
+    """table2.md/csv, points.parquet, etas/<label>.json and summary.json (atomically)."""
+    import pyarrow.parquet as pq
+
+    from fddflight.store import atomic_write_bytes, atomic_write_with
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "table2_md": out_dir / "table2.md",
+        "table2_csv": out_dir / "table2.csv",
+        "points": out_dir / "points.parquet",
+        "summary": out_dir / "summary.json",
+    }
+    atomic_write_bytes(paths["table2_md"], table2_markdown(result, scenario).encode())
+    atomic_write_bytes(paths["table2_csv"], table2_csv(result).encode())
+    table = points_table(result)
+    atomic_write_with(paths["points"], lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    etas_dir = out_dir / "etas"
+    etas_dir.mkdir(exist_ok=True)
+    by_label: dict[str, list[SearchLog]] = {}
+    for s in result.searches:
+        by_label.setdefault(s.label, []).append(s)
+    for row in result.rows:
+        data = {**row, "searches": [s.as_dict() for s in by_label.get(row["eta"], [])]}
+        path = etas_dir / f"{row['eta']}.json"
+        atomic_write_bytes(path, (json.dumps(_json_safe(data), indent=2) + "\n").encode())
+        paths[f"eta_{row['eta']}"] = path
+    atomic_write_bytes(
+        paths["summary"], (json.dumps(_json_safe(dict(summary)), indent=2) + "\n").encode()
+    )
+    return {k: str(v) for k, v in paths.items()}

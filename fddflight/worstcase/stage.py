@@ -1,0 +1,368 @@
+"""The worst-case stage: on a finished campaign folder, from the CLI or the campaign."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from fddflight.execution.batch import (
+    BatchStats,
+    campaign_pool,
+    finished_records,
+)
+from fddflight.execution.expand import EXPAND_VERSION, iter_runs
+from fddflight.scenario import RunSpec, Scenario, WorstCaseOptions
+from fddflight.worstcase.algorithm import (
+    DE_MUTATION,
+    DE_RECOMBINATION,
+    DE_TOL,
+    REFINE_STEP0,
+    REFINE_STEPS,
+    SearchLog,
+    WorstCaseResult,
+    worst_case,
+)
+from fddflight.worstcase.archive import Archive
+from fddflight.worstcase.backend import StoreBackend
+from fddflight.worstcase.etas import WorstCaseError, find_etas, load_eta_file
+from fddflight.worstcase.output import _num, write_outputs
+from fddflight.worstcase.space import DECIMALS, WORSTCASE_DIR, Space
+
+# --------------------------------------------------------------------------- entry points
+
+
+def _stored_points(scenario: Scenario, backend: StoreBackend) -> Callable[[Archive], None]:
+    """Add the points of earlier calls (records in the worst-case store) to the archive.
+
+    Their ``found_by`` comes from the previous ``points.parquet`` (``earlier`` if unknown).
+    """
+    from fddflight.store import iter_records
+
+    tags = _previous_tags(backend.wc_root / "points.parquet")
+
+    def add(archive: Archive) -> None:
+        spaces = {k: Space(scenario, k) for k in ("free", "fault")}
+        todo: dict[tuple[str, str], list[RunSpec]] = {}
+        for rec in iter_records(backend.wc_root):
+            rid = rec["run_id"]
+            if rid in archive.points or rec.get("status") == "error":
+                continue
+            run = _run_from_record(scenario, spaces, rec)
+            if run is None or run.run_id != rid:
+                continue  # not a point of this scenario's spaces
+            kind = "fault" if run.fault is not None else "free"
+            todo.setdefault((kind, tags.get(rid) or "earlier"), []).append(run)
+        for (kind, tag), runs in sorted(todo.items()):
+            for i in range(0, len(runs), 256):
+                archive.evaluate_runs(spaces[kind], runs[i : i + 256], tag)
+
+    return add
+
+
+def _previous_tags(path: Path) -> dict[str, str]:
+    try:
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(path, columns=["run_id", "found_by"])
+    except Exception:  # noqa: BLE001 - no or unreadable earlier table: no tags
+        return {}
+    return {
+        r: f
+        for r, f in zip(
+            t.column("run_id").to_pylist(), t.column("found_by").to_pylist(), strict=True
+        )
+        if f
+    }
+
+
+def _run_from_record(
+    scenario: Scenario, spaces: Mapping[str, Space], rec: Mapping[str, Any]
+) -> RunSpec | None:
+    try:
+        kind = "fault" if rec.get("fault_id") else "free"
+        space = spaces[kind]
+        if space.empty:
+            return None
+        x = space.encode(rec)
+        run = space.run_for(x)
+        fixed_ok = all(float(rec[ax]) == v for ax, v in space.fixed.items())
+        return run if fixed_ok else None
+    except (KeyError, ValueError, TypeError):
+        return None
+
+
+def scenario_of_store(root: Path) -> Scenario:
+    """The scenario a campaign folder was run with; refused if made by another plant."""
+    from fddflight.execution.expand import campaign_identity
+    from fddflight.store import Store, StoreError
+
+    try:
+        store = Store.open(root)
+        scenario = store.scenario()
+    except StoreError as exc:
+        raise WorstCaseError(str(exc)) from None
+    if campaign_identity(scenario)[2] != store.scenario_hash:
+        raise WorstCaseError(
+            f"{root}: the results were made by another scenario or plant "
+            "version: rerun the campaign (--restart)"
+        )
+    return scenario
+
+
+def run_worstcase(
+    store_dir: str | os.PathLike[str],
+    *,
+    scenario: Scenario | None = None,
+    etas: Sequence[str | os.PathLike[str]] | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    quiet: bool = False,
+    simulate: Callable[..., Any] | None = None,
+    options: WorstCaseOptions | None = None,
+    lock_main: bool = True,
+    stream: TextIO | None = None,
+) -> WorstCaseResult:
+    """The worst-case stage on a finished campaign in ``store_dir`` (``results/<name>``).
+
+    Parameters
+    ----------
+    store_dir : path
+        The campaign's results folder (its grid runs must be there).
+    scenario : Scenario, optional
+        Default: the one in the folder's manifest.
+    etas : sequence of str or path, optional
+        Which etas to search: ``"nominal"`` or a tuning JSON file (``{"eta": ...}``).
+        Default: the nominal and every ``tuning/*.json``. Table 2 always lists the
+        nominal and every tuned eta, with values over every point known.
+    jobs, scheduler : optional
+        Parallel simulations (local processes, ``"local"`` Dask or a scheduler address).
+    quiet : bool
+        No progress.
+    simulate : callable, optional
+        Replaces the JSBSim plant (tests).
+    options : WorstCaseOptions, optional
+        Default ``scenario.worstcase_options``.
+    lock_main : bool
+        Hold the campaign folder's lock (False when called from inside the campaign,
+        which holds it).
+    stream : text stream, optional
+        Where progress goes (default stderr).
+    """
+    from fddflight.execution.expand import campaign_identity
+    from fddflight.store import Store
+
+    root = Path(store_dir)
+    if scenario is None:
+        scenario = scenario_of_store(root)
+    options = options or scenario.worstcase_options
+    out = stream or sys.stderr
+
+    def log(msg: str) -> None:
+        if not quiet:
+            print(msg, file=out, flush=True)
+
+    all_etas = find_etas(scenario, root)
+    if etas is None:
+        selected = [e.label for e in all_etas]
+    else:
+        selected = []
+        for item in etas:
+            if str(item) == "nominal":
+                selected.append("nominal")
+                continue
+            spec = load_eta_file(item, scenario)
+            match = [e for e in all_etas if e.label == spec.label]
+            if match and match[0].key() != spec.key():
+                spec = load_eta_file(item, scenario, label=f"{spec.label}_file")
+            if not any(e.label == spec.label for e in all_etas):
+                all_etas.append(spec)
+            selected.append(spec.label)
+    grid = list(iter_runs(scenario))
+    done = finished_records(root, (r.run_id for r in grid))
+    if not done:
+        raise WorstCaseError(f"{root}: no finished campaign runs: run the campaign first")
+    grid = [r for r in grid if r.run_id in done]
+    wc_root = root / WORSTCASE_DIR
+    name, data, digest = campaign_identity(scenario)
+    wc_store = Store.open_for(
+        wc_root,
+        name=name,
+        scenario=data,
+        scenario_hash=digest,
+        extra={"expand_version": EXPAND_VERSION, "kind": "worstcase"},
+    )
+    main_store = Store.open(root)
+    stats = BatchStats()
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    lock = main_store.locked() if lock_main else contextlib.nullcontext()
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(lock)
+        stack.enter_context(wc_store.locked())
+        wc_store.clean_temp()
+        pool = stack.enter_context(campaign_pool(jobs)) if scheduler is None else None
+        address = _dask_address(stack, scheduler, jobs)
+        backend = StoreBackend(
+            scenario,
+            root,
+            wc_root,
+            jobs=jobs,
+            scheduler=address,
+            quiet=True,
+            simulate=simulate,
+            stats=stats,
+            pool=pool,
+        )
+        log(
+            f"worstcase {name}: etas {', '.join(e.label for e in all_etas)}; searching "
+            f"{', '.join(selected)}; maxiter {options.maxiter}, popsize {options.popsize}, "
+            f"refine {options.refine}"
+        )
+        result = worst_case(
+            scenario,
+            all_etas,
+            backend,
+            search=selected,
+            options=options,
+            grid_runs=grid,
+            extra_points=_stored_points(scenario, backend),
+            log=log,
+        )
+        result.stats = stats
+        result.seconds = time.perf_counter() - t0
+        _merge_earlier_searches(result, wc_root)
+        _cross_check(result)
+        wall = result.seconds
+        summary = {
+            "scenario": name,
+            "scenario_hash": digest,
+            "etas": [e.eta | {"label": e.label, "source": e.source} for e in all_etas],
+            "searched": selected,
+            "options": options.model_dump(),
+            "design": {
+                "de_tol": DE_TOL,
+                "mutation": DE_MUTATION,
+                "recombination": DE_RECOMBINATION,
+                "refine_steps": REFINE_STEPS,
+                "refine_step0": REFINE_STEP0,
+                "decimals": DECIMALS,
+            },
+            "points": {
+                "grid": sum(1 for p in result.archive.points.values() if p.source == "grid"),
+                "search": sum(1 for p in result.archive.points.values() if p.source == "search"),
+            },
+            "evaluations": result.archive.requested,
+            "simulated": stats.simulated,
+            "reused_from_store": stats.reused,
+            "simulation_statuses": stats.counts,
+            "simulation_wall_time_s": round(stats.wall_time_s, 3),
+            "wall_time_s": round(wall, 3),
+            "parent_cpu_s": round(time.process_time() - cpu0, 3),
+            "jobs": jobs or os.cpu_count(),
+            "scheduler": scheduler,
+            "searches": [s.as_dict() for s in result.searches],
+        }
+        result.paths = write_outputs(result, scenario, wc_root, summary)
+        wc_store.update_manifest(
+            last_worstcase={
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "simulated": stats.simulated,
+                "wall_time_s": round(wall, 3),
+                "searched": selected,
+            }
+        )
+    log(
+        f"worstcase: {stats.simulated} new simulations ({stats.reused} reused from the store), "
+        f"{len(result.archive.points)} points, {wall:.1f} s; tables in {wc_root}"
+    )
+    return result
+
+
+def _dask_address(stack: contextlib.ExitStack, scheduler: str | None, jobs: int | None) -> Any:
+    """The scheduler to give each batch: ``"local"`` starts one LocalCluster for all."""
+    if scheduler != "local":
+        return scheduler
+    import logging
+
+    import dask
+    from distributed import LocalCluster
+
+    n = max(1, jobs or os.cpu_count() or 1)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
+    stack.enter_context(cluster)
+    return cluster.scheduler_address
+
+
+def _merge_earlier_searches(result: WorstCaseResult, wc_root: Path) -> None:
+    """Keep the search logs of etas not searched now from their earlier etas/<label>.json."""
+    searched = {s.label for s in result.searches}
+    for row in result.rows:
+        if row["eta"] in searched:
+            continue
+        path = wc_root / "etas" / f"{row['eta']}.json"
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if [old.get(k) for k in ("alpha", "beta", "gamma", "a")] != [
+            row[k] for k in ("alpha", "beta", "gamma", "a")
+        ]:
+            continue
+        for s in old.get("searches") or []:
+            try:
+                result.searches.append(SearchLog(**s))
+            except TypeError:
+                continue
+        row["searched"] = bool(old.get("searches"))
+
+
+def _cross_check(result: WorstCaseResult) -> None:
+    """Note where a tuning file's grid criteria differ from the ones recomputed here."""
+    for row in result.rows:
+        tun = row.get("tuning") or {}
+        for ours, theirs in (("J_f_grid", "J_f"), ("J_d_grid", "J_d"), ("C_DT_grid", "C_DT")):
+            v = tun.get(theirs)
+            if isinstance(v, int | float) and math.isfinite(float(v)):
+                mine = row[ours]
+                if not (
+                    math.isfinite(mine) and math.isclose(mine, float(v), rel_tol=1e-6, abs_tol=1e-9)
+                ):
+                    result.notes.append(
+                        f"{row['eta']}: {theirs} on the grid is {_num(float(v), 6)} in "
+                        f"{row['source']} but {_num(mine, 6)} recomputed here"
+                    )
+
+
+def run_stage(ctx: Any) -> str:
+    """The ``worstcase`` stage of ``fddflight campaign run`` (``ctx``: a StageContext)."""
+    root = Path(ctx.store.root)
+    result = run_worstcase(
+        root,
+        scenario=ctx.scenario,
+        jobs=ctx.jobs,
+        scheduler=ctx.scheduler,
+        quiet=ctx.quiet,
+        simulate=getattr(ctx, "simulate", None),
+        lock_main=False,
+    )
+    if not ctx.quiet:
+        print(Path(result.paths["table2_md"]).read_text(), end="", flush=True)
+    stats = result.stats or BatchStats()
+    return (
+        f"{len(result.rows)} etas, {stats.simulated} new runs, "
+        f"{result.seconds:.0f} s: {Path(result.paths['table2_md']).relative_to(root)}"
+    )
