@@ -42,16 +42,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--popsize", type=int, default=None)
     args = parser.parse_args(argv)
 
+    from fddflight.evidence import load_traces, scenario_of_results
     from fddflight.tune.fast import GridEvaluator
     from fddflight.tune.optimize import EvalPool, solve
     from fddflight.tune.problems import ParameterSpace
-    from fddflight.tune.traces import load_trace_set, scenario_from_store
 
     root = Path(args.dir)
-    sc = scenario_from_store(root)
+    sc = scenario_of_results(root)
     tuning = sc.tuning
     t0 = time.perf_counter()
-    loaded = load_trace_set(root, fdd=sc.fdd)
+    loaded = load_traces(root, sc)
     t_load = time.perf_counter() - t0
     ts = loaded.trace_set
     space = ParameterSpace.from_scenario(sc)

@@ -248,7 +248,7 @@ def test_advance_returns_the_step_and_its_flags(cls):
     assert act.n == 4 and act.t == pytest.approx(4 * DT, abs=1e-15)
 
 
-@pytest.mark.parametrize("name", ["actuator", "faults", "control"])
+@pytest.mark.parametrize("name", ["actuator", "control"])
 def test_docstring_examples(name):
     import doctest
     import importlib

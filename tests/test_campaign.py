@@ -13,13 +13,14 @@ from _campaign_common import (
     N_RUNS,
     SCENARIO,
     assert_same_store,
+    probe_stage,
     runs_frame,
     temp_files,
     trace_bytes,
     write_scenario,
 )
 
-from fddflight.campaign.runner import STAGES, run_campaign
+from fddflight.campaign.runner import run_campaign
 from fddflight.cli import main
 from fddflight.execution.executor import WORKER_CRASHED, execute
 from fddflight.execution.expand import derive_seed, expand
@@ -317,15 +318,35 @@ def test_cli_exit_codes(tmp_path, scenario_file):
     assert res.returncode == 2 and res.stderr.count("\n") == 1
 
 
-def test_later_stages_are_reported_not_silently_dropped(tmp_path, monkeypatch):
-    assert set(STAGES) == {"tune", "worstcase", "report"}
-    monkeypatch.setitem(STAGES, "worstcase", "fddflight.no_such_stage:run_stage")
-    monkeypatch.setitem(STAGES, "report", "_campaign_common:probe_stage")
+def test_later_stages_run_in_order_and_a_failure_is_reported(tmp_path):
+    from fddflight.pipeline import STAGES
+    from fddflight.scenario import STAGES as NAMES
+
+    assert list(STAGES) == [n for n in NAMES if n != "simulate"]
+
+    def broken(ctx):
+        raise RuntimeError("boom")
+
     path = write_scenario(tmp_path, stages=["simulate", "worstcase", "report"])
-    summary = run_campaign(path, tmp_path / "s", jobs=1, quiet=True, simulate=FakePlant())
+    summary = run_campaign(
+        path,
+        tmp_path / "s",
+        jobs=1,
+        quiet=True,
+        simulate=FakePlant(),
+        stages={"worstcase": broken, "report": probe_stage},
+    )
     assert summary.stages == {
         "simulate": "done",
-        "worstcase": "skipped (not built yet)",
+        "worstcase": "failed (RuntimeError: boom)",
         "report": f"done (saw {N_RUNS} ok runs in s)",
     }
+    assert summary.exit_code() == 1
     assert Store.open(tmp_path / "s").manifest["last_campaign"]["stages"] == summary.stages
+
+
+def test_a_stage_without_runner_is_refused_before_simulating(tmp_path):
+    path = write_scenario(tmp_path, stages=["simulate", "report"])
+    with pytest.raises(ValueError, match="no runner for stage"):
+        run_campaign(path, tmp_path / "s", jobs=1, quiet=True, simulate=FakePlant())
+    assert not (tmp_path / "s" / "runs").exists()

@@ -255,7 +255,7 @@ def test_html_report_is_self_contained_with_tables(tmp_path: Path) -> None:
     assert "All requirements met" in text
     for part in ("Versions", "Scenario hand", "jsbsim", "python", "transfer_function"):
         assert part in text
-    assert (root / "report" / "maps" / "detection_time_scenario.svg").exists()
+    assert (root / "report" / "maps" / "detection_time_nominal.svg").exists()
     assert (root / "report" / "maps" / "detection_time_min_cdt.png").exists()
 
 
@@ -290,8 +290,8 @@ def test_html_report_says_not_run(tmp_path: Path) -> None:
 def test_report_stage_and_campaign(tmp_path: Path) -> None:
     from _campaign_common import write_scenario
 
-    from fddflight.campaign.runner import run_campaign
     from fddflight.execution.fake import FakePlant
+    from fddflight.pipeline import run_pipeline
     from fddflight.report.stage import run_stage
     from fddflight.store import Store
 
@@ -300,7 +300,7 @@ def test_report_stage_and_campaign(tmp_path: Path) -> None:
     assert msg.startswith("report.html, ") and (root / "report.html").exists()
 
     path = write_scenario(tmp_path, stages=["simulate", "report"])
-    summary = run_campaign(path, tmp_path / "camp", jobs=1, quiet=True, simulate=FakePlant())
+    summary = run_pipeline(path, tmp_path / "camp", jobs=1, quiet=True, simulate=FakePlant())
     assert summary.stages["report"].startswith("done (report.html"), summary.stages
     _assert_self_contained((tmp_path / "camp" / "report.html").read_text())
 
@@ -308,7 +308,7 @@ def test_report_stage_and_campaign(tmp_path: Path) -> None:
 def test_choose_eta_prefers_tuned(tmp_path: Path) -> None:
     root = build_store(tmp_path / "r")
     res = load_results(root)
-    assert choose_eta(res).label == "scenario"
+    assert choose_eta(res).labels == ("nominal", "scenario")
     add_tuning(
         root,
         {
@@ -321,7 +321,7 @@ def test_choose_eta_prefers_tuned(tmp_path: Path) -> None:
     assert (c.label, c.eta.beta, c.source) == ("min_cdt", 2.0, "tuning/min_cdt.json")
     assert choose_eta(res, problem="min_crb").eta.alpha == 0.5
     # nominal.json equals the scenario's eta: one choice with both names
-    assert choose_eta(res, problem="nominal").labels == ("scenario", "nominal")
+    assert choose_eta(res, problem="nominal").labels == ("nominal", "scenario")
     assert choose_eta(res, eta="0.1;0.2;0.3").eta.gamma == 0.3
 
 

@@ -17,6 +17,7 @@ import pytest
 from test_tune_support import make_scenario, synthetic_store, synthetic_trace_set
 
 from fddflight.cli import main
+from fddflight.evidence import load_traces
 from fddflight.fdd.criteria import Eta, TraceSet, evaluate
 from fddflight.fdd.residual import LinearResidual
 from fddflight.tune import (
@@ -26,7 +27,6 @@ from fddflight.tune import (
     GridEvaluator,
     ParameterSpace,
     energy,
-    load_trace_set,
     non_dominated,
     run_tuning,
     solve,
@@ -270,7 +270,7 @@ def test_diverged_and_failed_runs_are_excluded_and_reported(tuned):
     assert {e["run_id"] for e in doc["traces"]["excluded"]} == set(status)
     assert "excluded 4" in (root / "tuning" / "table1.md").read_text()
     # the diverged run's residual (50x) would have set J_f: it did not
-    full = load_trace_set(root).trace_set
+    full = load_traces(root).trace_set
     assert report.nominal["criteria"]["J_f"] == evaluate(full, (1.0, 0.0, 0.1), T_D, EPS).J_f
 
 
@@ -306,7 +306,7 @@ def test_output_files_are_written_and_parse(tuned):
         for key in ("J_f", "J_d", "J_th", "C_RB", "C_DT", "missed", "C_LF"):
             assert key in doc["criteria"]
         eta = Eta.coerce(doc["eta"])
-        c = evaluate(load_trace_set(root).trace_set, eta, T_D, EPS)
+        c = evaluate(load_traces(root).trace_set, eta, T_D, EPS)
         assert doc["criteria"]["C_RB"] == pytest.approx(c.C_RB, rel=1e-12)
     nominal = json.loads((out / "nominal.json").read_text())
     assert nominal["eta"] == {"alpha": 1.0, "beta": 0.0, "gamma": 0.1, "a": None}

@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from test_tune_support import A_POLE, LinearPlantBatch, make_scenario, synthetic_store
 
+from fddflight.evidence import load_traces
 from fddflight.fdd.criteria import Eta, evaluate, least_detectable_fault, window_samples
 from fddflight.fdd.evaluation import Narendra
 from fddflight.plant.faults import onset_row
-from fddflight.tune import ClfSearch, Node, load_trace_set, run_tuning
+from fddflight.tune import ClfSearch, Node, run_tuning
 from fddflight.tune.clf import clf_runs
 
 ETAS = [Eta(1.0, 0.0, 0.1), Eta(0.05, 1.0, 0.05), Eta(0.2, 1.5, 0.5)]
@@ -39,7 +40,7 @@ def setup(tmp_path):
     sc = make_scenario()
     root = tmp_path / "syn"
     synthetic_store(root, sc)
-    ts = load_trace_set(root).trace_set
+    ts = load_traces(root).trace_set
     batch = LinearPlantBatch()
     search = ClfSearch(sc, root, batch, residual=ts.residual, k0=ts.k0)
     return sc, root, ts, batch, search

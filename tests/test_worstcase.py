@@ -21,15 +21,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fddflight.evidence import LabelledEta, nominal_eta
+from fddflight.fdd import Eta
 from fddflight.scenario import ENVELOPE_AXES, load_scenario
 from fddflight.worstcase import (
     CRITERIA,
     DECIMALS,
     POINT_COLUMNS,
-    EtaSpec,
     Measured,
     Space,
-    nominal_eta,
     run_worstcase,
     worst_case,
 )
@@ -100,7 +100,7 @@ def turn():
 
 def _run_synthetic(scenario):
     backend = PlantedBackend(scenario)
-    etas = [nominal_eta(scenario), EtaSpec("tuned", 0.01, 0.9, 0.2)]
+    etas = [nominal_eta(scenario), LabelledEta("tuned", Eta(0.01, 0.9, 0.2))]
     result = worst_case(scenario, etas, backend)
     return result, backend
 
@@ -340,22 +340,22 @@ def test_cli_worstcase(tiny, capsys, tmp_path):
     assert main(["worstcase", str(out), "--eta", str(bad), "--quiet"]) == 2
 
 
-def test_trace_metrics_nan_free_and_window(tiny):
-    """The per-run window max is the max over [t_f, t_f + t_d] of theta, recomputed by hand."""
+def test_point_metrics_window_pre_onset_and_detection(tiny):
+    """A point's window max, pre-onset max and detection time, recomputed by hand."""
+    from fddflight.evidence import load_traces, residual_for
     from fddflight.store import iter_records, read_trace
-    from fddflight.worstcase import default_residual, trace_metrics
+    from fddflight.worstcase import point_metrics
 
     scenario, out, result = tiny
     rec = next(r for r in iter_records(out) if r["fault_id"])
     t = read_trace(out, rec["run_id"])
     y, u = t.column("y_deg").to_numpy(), t.column("u_deg").to_numpy()
-    res, k0 = default_residual(scenario)
     dt = scenario.sim.dt_s
+    res, _ = residual_for(scenario.fdd, dt)
     on = int(round(10.0 / dt))
-    spec = EtaSpec("x", 0.5, 0.3, 0.2)
-    m = trace_metrics(
-        [(rec["run_id"], y, u, on)], [spec], {"x": 0.05}, dt=dt, t_d=5.0, residual=res, k0=k0
-    )[rec["run_id"]]["x"]
+    spec = LabelledEta("x", Eta(0.5, 0.3, 0.2))
+    loaded = load_traces(out, scenario, run_ids=[rec["run_id"]])
+    m = point_metrics(loaded, [spec], {"x": 0.05}, t_d=5.0)[rec["run_id"]]["x"]
     from fddflight.fdd.evaluation import Narendra
 
     theta = Narendra(0.5, 0.3, 0.2, dt).evaluate(np.abs(res.filter(y, u)))
@@ -372,17 +372,16 @@ def test_campaign_stage_with_fake_plant(tmp_path, monkeypatch):
     """``campaign run`` with the worstcase stage (fake plant, LHS grid off the rounding)."""
     from _campaign_common import write_scenario
 
-    from fddflight.campaign import runner
     from fddflight.execution.fake import FakePlant
+    from fddflight.pipeline import run_pipeline
 
-    monkeypatch.setitem(runner.STAGES, "worstcase", "fddflight.worstcase:run_stage")
     path = write_scenario(
         tmp_path,
         stages=["simulate", "worstcase"],
         worstcase={"maxiter": 2, "popsize": 2, "refine": False},
     )
     out = tmp_path / "results"
-    summary = runner.run_campaign(path, out_dir=out, jobs=2, quiet=True, simulate=FakePlant())
+    summary = run_pipeline(path, out_dir=out, jobs=2, quiet=True, simulate=FakePlant())
     assert summary.stages["worstcase"].startswith("done"), summary.stages
     pts = pd.read_parquet(out / "worstcase" / "points.parquet")
     pts = pts[pts["eta"] == "nominal"]

@@ -3,7 +3,7 @@
 :func:`run_campaign` loads and validates the scenario, opens (or creates) the store,
 expands the runs, skips those already finished, executes the rest (worker body:
 :func:`execute_run`), consolidates ``runs.parquet`` and then runs the scenario's later
-stages through :data:`STAGES`.
+stages it is given (:mod:`fddflight.pipeline` composes them).
 
 The worker body (:func:`fddflight.execution.worker.execute_run`) lives in
 :mod:`fddflight.execution`, so tune and worst case run new simulations without
@@ -13,10 +13,9 @@ importing this stage.
 from __future__ import annotations
 
 import datetime as _dt
-import importlib
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -34,15 +33,10 @@ from fddflight.store import Store
 
 Simulate = Callable[..., Any]
 
-#: later stages, by name: "module:function" called as ``function(ctx: StageContext)``
-#: after the simulation stage. A stage whose module does not exist yet is reported
-#: as skipped ("not built yet"), never silently dropped. Builders of tune, worstcase
-#: and report add their entry point here.
-STAGES: dict[str, str] = {
-    "tune": "fddflight.tune.stage:run_stage",
-    "worstcase": "fddflight.worstcase:run_stage",
-    "report": "fddflight.report.stage:run_stage",
-}
+#: a later stage: called with the campaign's :class:`StageContext` after the simulation,
+#: returns a one-line outcome (or None). The stages are composed by
+#: :mod:`fddflight.pipeline` (this stage imports no other stage).
+StageFn = Callable[["StageContext"], Any]
 
 # --------------------------------------------------------------------------- parent side
 
@@ -119,18 +113,9 @@ class CampaignSummary:
         return "\n".join(lines)
 
 
-def _resolve_stage(spec: str) -> Callable[[StageContext], Any] | None:
-    module_name, _, attr = spec.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name and module_name.startswith(exc.name):
-            return None
-        raise
-    return getattr(module, attr, None)
-
-
-def run_stages(ctx: StageContext, requested: tuple[str, ...]) -> dict[str, str]:
+def run_stages(
+    ctx: StageContext, requested: tuple[str, ...], stages: Mapping[str, StageFn]
+) -> dict[str, str]:
     """Run the requested later stages in order; ``{stage: outcome}``."""
     out: dict[str, str] = {}
     for name in requested:
@@ -139,13 +124,8 @@ def run_stages(ctx: StageContext, requested: tuple[str, ...]) -> dict[str, str]:
         if ctx.simulation.interrupted:
             out[name] = "skipped (interrupted)"
             continue
-        spec = STAGES.get(name)
         try:
-            fn = _resolve_stage(spec) if spec else None
-            if fn is None:
-                out[name] = "skipped (not built yet)"
-                continue
-            result = fn(ctx)
+            result = stages[name](ctx)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
             out[name] = f"failed ({one_line(exc)})"
             continue
@@ -164,6 +144,7 @@ def run_campaign(
     simulate: Simulate | None = None,
     max_in_flight: int | None = None,
     stream: TextIO | None = None,
+    stages: Mapping[str, StageFn] | None = None,
 ) -> CampaignSummary:
     """Run a scenario file's campaign into ``out_dir`` (default ``results/<name>``).
 
@@ -178,10 +159,22 @@ def run_campaign(
     forked from a forkserver that imports the calling script as ``__mp_main__``: as
     with any multiprocessing code, guard a script's entry point with
     ``if __name__ == "__main__":``.
+
+    ``stages`` maps the scenario's later stages (``tune``, ``worstcase``, ``report``)
+    to their functions (:data:`fddflight.pipeline.STAGES`, which ``fddflight campaign
+    run`` passes); a requested stage without one is a ``ValueError`` before anything is
+    simulated.
     """
     from fddflight.scenario.loader import load_scenario
 
     scenario = load_scenario(scenario_path)
+    stages = dict(stages or {})
+    lacking = [s for s in scenario.stages if s != "simulate" and s not in stages]
+    if lacking:
+        raise ValueError(
+            f"{scenario_path}: no runner for stage(s) {', '.join(lacking)}: run the "
+            "campaign through fddflight.pipeline.run_pipeline (or pass stages=)"
+        )
     root = Path(out_dir) if out_dir is not None else Path("results") / scenario.name
     name, data, digest = campaign_identity(scenario)
     store = Store.open_for(
@@ -232,7 +225,7 @@ def run_campaign(
         summary.missing = status.missing or 0
         summary.failures = status.failed_ids
         ctx = StageContext(scenario, store, summary, jobs, scheduler, quiet, simulate)
-        summary.stages.update(run_stages(ctx, tuple(scenario.stages)))
+        summary.stages.update(run_stages(ctx, tuple(scenario.stages), stages))
         store.update_manifest(
             last_campaign={
                 "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -252,29 +245,10 @@ def run_campaign(
     return summary
 
 
-def campaign_status(store_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """What a results folder holds (for ``fddflight campaign status``)."""
-    store = Store.open(store_dir)
-    st = store.status()
-    return {
-        "name": st.name,
-        "scenario_hash": st.scenario_hash,
-        "expected": st.expected,
-        "counts": st.counts,
-        "done": st.done,
-        "missing": st.missing,
-        "invalid": st.invalid,
-        "complete": st.complete,
-        "failed": st.failed_ids,
-        "manifest": store.manifest,
-    }
-
-
 __all__ = [
-    "STAGES",
+    "StageFn",
     "CampaignSummary",
     "StageContext",
-    "campaign_status",
     "run_campaign",
     "run_stages",
 ]

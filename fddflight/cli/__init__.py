@@ -37,13 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"fddflight {__version__}")
     subparsers = parser.add_subparsers(dest="group", required=True)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"fddflight.cli.{name}")
-        except ModuleNotFoundError as exc:  # a stage not built yet
-            if exc.name != f"fddflight.cli.{name}":
-                raise
-            continue
-        module.register(subparsers)
+        importlib.import_module(f"fddflight.cli.{name}").register(subparsers)
     return parser
 
 

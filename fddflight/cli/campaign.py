@@ -66,10 +66,10 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fddflight.campaign.runner import run_campaign
     from fddflight.execution.executor import ExecutorError
     from fddflight.execution.expand import ExpansionError
     from fddflight.execution.fake import from_env
+    from fddflight.pipeline import run_pipeline
     from fddflight.scenario.loader import ScenarioError
     from fddflight.store import StoreError
 
@@ -78,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
     try:
-        summary = run_campaign(
+        summary = run_pipeline(
             args.file,
             out_dir=args.out,
             jobs=args.jobs,
@@ -101,61 +101,12 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
-    from fddflight.store import Store, StoreError
+    from fddflight.campaign.status import campaign_status
+    from fddflight.store import StoreError
 
     try:
-        store = Store.open(args.dir)
+        status = campaign_status(args.dir)
     except StoreError as exc:
         raise UserError(str(exc)) from None
-    rebuilt = True
-    try:
-        with store.locked():
-            store.clean_temp()
-            from fddflight.evidence.summary import METRIC_TYPES
-
-            store.consolidate(types=METRIC_TYPES)
-    except StoreError:
-        rebuilt = False  # a campaign is writing it right now: count, do not rewrite
-    st = store.status()
-    last = store.manifest.get("last_campaign") or {}
-    if args.json:
-        out = {
-            "dir": str(store.root),
-            "name": st.name,
-            "scenario_hash": st.scenario_hash,
-            "expected": st.expected,
-            "done": st.done,
-            "counts": st.counts,
-            "missing": st.missing,
-            "invalid": st.invalid,
-            "complete": st.complete,
-            "failed": st.failed_ids,
-            "runs_parquet_rebuilt": rebuilt,
-            "created": store.manifest.get("created"),
-            "updated": store.manifest.get("updated"),
-            "stages": last.get("stages"),
-        }
-        print(json.dumps(out, indent=2))
-        return 0 if st.complete else 1
-    counts = ", ".join(f"{k} {v}" for k, v in st.counts.items())
-    expected = "?" if st.expected is None else str(st.expected)
-    missing = "?" if st.missing is None else str(st.missing)
-    lines = [
-        f"{store.root}: scenario {st.name} (hash {st.scenario_hash[:12]})",
-        f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
-    ]
-    if st.invalid:
-        lines.append(f"  {st.invalid} unreadable record(s) or trace(s): those runs will be redone")
-    if st.failed_ids:
-        lines.append(f"  not ok ({st.done - st.counts.get('ok', 0)}):")
-        lines += [f"    {f}" for f in st.failed_ids[:20]]
-    if last.get("stages"):
-        lines.append("  stages: " + "; ".join(f"{k} {v}" for k, v in last["stages"].items()))
-    if st.complete:
-        lines.append("  complete: yes")
-    elif not rebuilt:
-        lines.append("  complete: no (a campaign is writing this folder right now)")
-    else:
-        lines.append("  complete: no (rerun `fddflight campaign run` to finish it)")
-    print("\n".join(lines))
-    return 0 if st.complete else 1
+    print(json.dumps(status.as_dict(), indent=2) if args.json else status.format())
+    return 0 if status.complete else 1

@@ -61,14 +61,7 @@ def _check(args: argparse.Namespace) -> int:
             atomic_write_bytes(path, junit_xml(report, time.perf_counter() - t0).encode())
         except OSError as exc:
             raise UserError(f"--junit {args.junit}: {exc.strerror or exc}") from None
-    text = report.format()
-    if args.quiet:
-        lines = [
-            ln
-            for ln in text.splitlines()
-            if ln.startswith(("  FAIL", "          ", "requirements failed"))
-        ]
-        text = "\n".join(lines)
+    text = report.format(quiet=args.quiet)
     if text:
         print(text)
     return report.exit_code()

@@ -77,14 +77,10 @@ def _pick(items, wanted: str | None, option: str):
 
 
 def _run(args) -> int:
-    import pyarrow.parquet as pq
-
-    from fddflight.evidence.detector import build_detector
     from fddflight.execution.expand import make_run
-    from fddflight.plant.sim import RunStatus, simulate
+    from fddflight.execution.single import fly_and_write, run_line
+    from fddflight.plant.sim import RunStatus
     from fddflight.scenario import ScenarioError, load_scenario
-    from fddflight.store._atomic import atomic_write_with
-    from fddflight.store.traces import trace_table
 
     try:
         scenario = load_scenario(args.scenario)
@@ -98,23 +94,6 @@ def _run(args) -> int:
     run = make_run(scenario, point, maneuver, disturbance, fault)
     if args.seed is not None:
         run = run.model_copy(update={"seed": args.seed})
-
-    detector = build_detector(scenario.fdd, scenario.sim.dt_s)
-    result = simulate(run, monitor=detector)
-    if result.n_rows:
-        metadata = {k: v for k, v in result.metadata.items() if k != "traceback"}
-        table = trace_table(run.run_id, result.columns, metadata)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_with(args.out, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
-    c = result.columns
-    summary = f"{run.run_id}: {result.status.value}"
-    if result.reason:
-        summary += f" ({result.reason})"
-    if result.n_rows:
-        summary += (
-            f", {result.n_rows} rows, altitude change "
-            f"{c['altitude_ft'][-1] - c['altitude_ft'][0]:+.1f} ft, max theta "
-            f"{c['theta'].max():.4g}, {result.wall_time_s:.2f} s wall -> {args.out}"
-        )
-    print(summary)
+    result = fly_and_write(run, scenario.fdd, args.out)
+    print(run_line(run, result, args.out))
     return 0 if result.status is RunStatus.OK else 1

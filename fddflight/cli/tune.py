@@ -90,16 +90,16 @@ def register(subparsers: Any) -> None:
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from fddflight.evidence.traces import EvidenceError, scenario_of_results
     from fddflight.execution.fake import from_env
     from fddflight.store import Store, StoreError
     from fddflight.tune.batch import CampaignRunBatch
     from fddflight.tune.run import default_log, run_tuning
-    from fddflight.tune.traces import TuneError, scenario_from_store
 
     try:
         store = Store.open(args.dir)
-        scenario = scenario_from_store(store)
-    except (StoreError, TuneError) as exc:
+        scenario = scenario_of_results(args.dir)
+    except (StoreError, EvidenceError) as exc:
         raise UserError(str(exc)) from None
     if scenario.tuning is None:
         raise UserError(f"{args.dir}: scenario {scenario.name!r} has no tuning section")
@@ -129,7 +129,7 @@ def _tune(args: argparse.Namespace) -> int:
                 pareto_levels=args.pareto_levels,
                 log=default_log(args.quiet),
             )
-    except (TuneError, StoreError) as exc:
+    except (EvidenceError, StoreError) as exc:
         raise UserError(str(exc)) from None
     if not args.quiet:
         print(report.format())

@@ -53,10 +53,11 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from fddflight.evidence import EvidenceError
     from fddflight.execution.fake import from_env
     from fddflight.scenario import ScenarioError
     from fddflight.store import StoreError
-    from fddflight.worstcase import WorstCaseError, run_worstcase, scenario_of_store
+    from fddflight.worstcase import run_worstcase, scenario_of_store
 
     try:
         fake = from_env()
@@ -84,7 +85,7 @@ def _run(args: argparse.Namespace) -> int:
             simulate=fake,
             options=options,
         )
-    except (WorstCaseError, ScenarioError, StoreError) as exc:
+    except (EvidenceError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
     if not args.quiet:
         print(Path(result.paths["table2_md"]).read_text(), end="")

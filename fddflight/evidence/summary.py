@@ -4,6 +4,12 @@
 ``r_deg``, ``theta``, ``alarm``) to the scalars of :data:`METRICS`. A metric whose
 input column is missing, or that does not apply (a detection time of a fault-free run),
 is None. Times are seconds from the start of the run unless named ``*_after_*``.
+
+The fault's rows are those from :func:`fddflight.scenario.timing.onset_row` on (the
+plant's first faulty row), the window ``[t_f, t_f + t_d]`` has
+:func:`fddflight.fdd.criteria.window_samples` rows and a detection time is
+``(row - onset row) dt``: the evidence layer's rules, so a run's summary agrees with
+its share of the criteria.
 """
 
 from __future__ import annotations
@@ -14,6 +20,9 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+
+from fddflight.fdd.criteria import window_samples
+from fddflight.scenario.timing import onset_row
 
 #: name -> (Arrow type, unit, meaning); the order is the column order in runs.parquet
 METRICS: dict[str, tuple[pa.DataType, str, str]] = {
@@ -117,7 +126,10 @@ def summarize(
         return out
     out["end_time_s"] = _f(t[-1])
     faulty = fault_onset_s is not None
-    before = t < fault_onset_s if faulty else np.ones(n, dtype=bool)
+    # rows, not float times: the first faulty row is the plant's (scenario.timing)
+    on = onset_row(fault_onset_s, dt_s) if faulty else n
+    rows = np.arange(n)
+    before = rows < on
     after = ~before
 
     theta = col("theta")
@@ -125,7 +137,7 @@ def summarize(
         out["max_theta"] = _max(theta)
         out["max_theta_before_fault"] = _max(theta[before])
         if faulty and t_d_s is not None:
-            window = after & (t <= fault_onset_s + t_d_s + 1e-9)
+            window = after & (rows < on + window_samples(t_d_s, dt_s))
             out["max_theta_fault_window"] = _max(theta[window])
     r = col("r_deg")
     out["max_abs_r_deg"] = _abs_max(r)
@@ -138,11 +150,11 @@ def summarize(
         if faulty:
             later = np.flatnonzero(alarm & after)
             out["detected"] = bool(later.size)
-            out["detection_time_s"] = _f(t[later[0]] - fault_onset_s) if later.size else None
+            out["detection_time_s"] = _f((later[0] - on) * dt_s) if later.size else None
 
     alt = col("altitude_ft")
     if alt is not None:
-        ref = int(np.argmax(after)) if faulty and after.any() else 0
+        ref = on if faulty and on < n else 0
         low = _min(alt[ref:])
         if low is not None and math.isfinite(alt[ref]):
             out["altitude_loss_ft"] = max(0.0, float(alt[ref]) - low)

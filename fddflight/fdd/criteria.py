@@ -36,7 +36,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from fddflight.fdd.decision import _as_rows, _first_crossing, _window_mask, detection_times
+from fddflight.fdd.decision import _as_rows, detection_times, first_crossing, window_mask
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
 
@@ -547,7 +547,7 @@ class TraceSet:
         key = "post_onset"
         if key not in self._masks:
             sl = self.fault
-            self._masks[key] = _window_mask(
+            self._masks[key] = window_mask(
                 (self.n_fault, self.n_samples), self._onset[sl], self._lengths[sl]
             )
         return self._masks[key]
@@ -610,7 +610,9 @@ def false_alarm_bound(theta_free: npt.ArrayLike, lengths: npt.ArrayLike | None =
     return float(np.max(_rows_max(theta, None if lengths is None else length)))
 
 
-def _window_max(theta: np.ndarray, onset: np.ndarray, length: np.ndarray, nw: int) -> np.ndarray:
+def window_max_of_rows(
+    theta: np.ndarray, onset: np.ndarray, length: np.ndarray, nw: int
+) -> np.ndarray:
     """Per row ``max theta[onset : min(onset + nw, length)]`` (non-empty: length > onset)."""
     m, n = theta.shape
     nw = min(nw, n)
@@ -666,7 +668,7 @@ def detectability_bound(
         raise ValueError("J_d needs at least one fault run")
     if np.any(onset >= length):
         raise ValueError("every fault run must extend past its onset row")
-    return float(np.min(_window_max(theta, onset, length, window_samples(t_d, dt))))
+    return float(np.min(window_max_of_rows(theta, onset, length, window_samples(t_d, dt))))
 
 
 def robustness(j_f: float, j_d: float) -> float:
@@ -886,8 +888,8 @@ def evaluate(
         lo, hi = rows
         theta = signal.lfilter(b, a, abs_r[n_free + lo : n_free + hi], axis=-1)
         sl = slice(n_free + lo, n_free + hi)
-        wmax = _window_max(theta, trace_set.onset[sl], trace_set.lengths[sl], nw)
-        return wmax, _first_crossing(theta, j_th, post_onset[lo:hi])
+        wmax = window_max_of_rows(theta, trace_set.onset[sl], trace_set.lengths[sl], nw)
+        return wmax, first_crossing(theta, j_th, post_onset[lo:hi])
 
     parts = _map(fault_part, _row_chunks(0, trace_set.n_fault, workers), workers)
     window_max = np.concatenate([p[0] for p in parts])

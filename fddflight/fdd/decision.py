@@ -111,7 +111,7 @@ def first_alarm_index(
     """
     thr = _threshold(threshold)
     theta2, onset, length, scalar = _as_rows(theta, onset_index, lengths)
-    idx = _first_crossing(theta2, thr, _window_mask(theta2.shape, onset, length))
+    idx = first_crossing(theta2, thr, window_mask(theta2.shape, onset, length))
     return int(idx[0]) if scalar else idx
 
 
@@ -158,18 +158,18 @@ def detection_times(
         raise ValueError(f"dt must be a finite positive number, got {dt!r}")
     thr = _threshold(threshold)
     theta2, onset, length, scalar = _as_rows(theta, onset_index, lengths)
-    idx = _first_crossing(theta2, thr, _window_mask(theta2.shape, onset, length))
+    idx = first_crossing(theta2, thr, window_mask(theta2.shape, onset, length))
     times = np.where(idx >= 0, (idx - onset) * dt, np.inf)
     return float(times[0]) if scalar else times
 
 
-def _window_mask(shape: tuple[int, int], start: np.ndarray, stop: np.ndarray) -> np.ndarray:
+def window_mask(shape: tuple[int, int], start: np.ndarray, stop: np.ndarray) -> np.ndarray:
     """Boolean mask of ``start[i] <= col < stop[i]`` per row."""
     col = np.arange(shape[1])
     return (col >= start[:, None]) & (col < stop[:, None])
 
 
-def _first_crossing(theta: np.ndarray, threshold: float, valid: np.ndarray) -> np.ndarray:
+def first_crossing(theta: np.ndarray, threshold: float, valid: np.ndarray) -> np.ndarray:
     """First column with ``theta >= threshold`` inside ``valid`` per row, -1 if none."""
     hit = np.greater_equal(theta, threshold)
     hit &= valid

@@ -43,40 +43,12 @@ from __future__ import annotations
 
 import math
 
+# the onset rule is the scenario's timing convention, shared with the FDD side
+from fddflight.scenario.timing import NEVER_ROW as NEVER_ROW
+from fddflight.scenario.timing import ONSET_TOL_S as ONSET_TOL_S
+from fddflight.scenario.timing import onset_row as onset_row
+
 _sin = math.sin
-ONSET_TOL_S = 1e-9
-#: the row index :func:`onset_row` gives an infinite onset (no fault): no run reaches it
-NEVER_ROW = 1 << 62
-
-
-def onset_row(onset_s: float, dt: float) -> int:
-    """The first row ``n`` at which a fault with onset ``onset_s`` acts: the first with
-    ``n * dt >= onset_s - 1e-9``, the float product rounded as the plant's loop rounds
-    it; 0 for an onset of ``-inf``, :data:`NEVER_ROW` for ``inf`` or NaN (no row's time
-    compares as reaching it). ``dt`` must be > 0.
-
-    The actuator, the tuning and the worst-case search all take the onset row from
-    here, so a trace's faulty rows are the same to each of them.
-
-    Examples
-    --------
-    >>> onset_row(10.0, 1 / 120), onset_row(0.0, 0.1), onset_row(0.25, 0.1)
-    (1200, 0, 3)
-    """
-    onset, dt = float(onset_s) - ONSET_TOL_S, float(dt)
-    if not dt > 0.0:
-        raise ValueError(f"onset_row: dt must be > 0, got {dt!r}")
-    if onset == -math.inf:
-        return 0
-    if not math.isfinite(onset):
-        return NEVER_ROW
-    n = max(0, math.ceil(onset / dt))
-    while n > 0 and (n - 1) * dt >= onset:
-        n -= 1
-    while n * dt < onset:
-        n += 1
-    return n
-
 
 #: fault kinds accepted by :func:`make_fault`
 FAULT_KINDS = ("none", "jam", "bias", "runaway", "oscillation", "loss_of_effectiveness")

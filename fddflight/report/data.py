@@ -6,12 +6,11 @@ the tuning results (``tuning/<problem>.json``, Table 1, the Pareto front) and th
 worst-case results (Table 2, ``worstcase/points.parquet``). Every optional part is
 None when its stage has not run, so a report says "not run" instead of failing.
 
-:func:`load_trace_set` stacks the stored ``(y, u)`` traces of the grid runs into a
-:class:`fddflight.fdd.TraceSet`; the FDD system does not feed back into the
-aircraft, so theta for any ``eta`` is recomputed from it offline
-(:func:`evaluate_eta`).
+Traces, etas and criteria come from the evidence layer (:mod:`fddflight.evidence`):
+the same loader, eta discovery and per-run metrics as the tuning and the worst case,
+so the report and ``fddflight check`` show the numbers of Table 1 and Table 2.
 
-Imports: fdd, store, scenario (never plant or campaign).
+Imports: evidence, fdd, store (never plant, execution or another stage).
 """
 
 from __future__ import annotations
@@ -26,37 +25,37 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
-from fddflight.fdd import Criteria, Eta, LinearResidual, TraceSet, evaluate
+from fddflight.evidence import (
+    LabelledEta,
+    RunMetrics,
+    Traces,
+    discover_etas,
+    load_traces,
+    nominal_eta,
+)
+from fddflight.evidence import evaluate_eta as evidence_evaluate
+from fddflight.fdd import Criteria, Eta
 from fddflight.store import Store, StoreError, iter_records
 
 __all__ = [
-    "EtaChoice",
-    "LoadedTraces",
+    "TUNING_PREFERENCE",
+    "EtaEvaluation",
     "ReportInputError",
     "Results",
-    "TUNING_PREFERENCE",
     "all_etas",
     "choose_eta",
     "evaluate_eta",
     "load_results",
     "load_trace_set",
-    "nominal_eta",
     "parse_eta",
-    "tuned_etas",
-    "residual_for",
     "scenario_eta",
+    "tuned_etas",
 ]
 
 #: tuning problems in the order the "eta in use" is taken from when several ran:
 #: the detection-time problem first (it is the one meant for service)
 TUNING_PREFERENCE = ("min_cdt", "weighted", "min_clf", "min_crb")
-#: trace columns the report reads (others are left on disk)
-TRACE_COLUMNS = ("t_s", "y_deg", "u_deg", "mach")
-#: statuses whose traces enter the criteria (as in the tuning and the worst case: a run
-#: that did not finish ok is left out, and ``fddflight check`` fails its "runs" test)
-TRACE_STATUSES = ("ok",)
 
 
 class ReportInputError(ValueError):
@@ -136,7 +135,7 @@ class Results:
     table2_md: str | None = None
     pareto: pd.DataFrame | None = None
     worstcase_points: pd.DataFrame | None = None
-    _traces: LoadedTraces | None = field(default=None, repr=False)
+    _traces: Traces | None = field(default=None, repr=False)
 
     @property
     def name(self) -> str:
@@ -150,10 +149,10 @@ class Results:
     def worstcase_ran(self) -> bool:
         return self.table2 is not None or self.worstcase_points is not None
 
-    def traces(self) -> LoadedTraces:
-        """The grid runs' trace set (loaded once)."""
+    def traces(self) -> Traces:
+        """The grid runs' trace set (loaded once, through the evidence layer)."""
         if self._traces is None:
-            self._traces = load_trace_set(self.root, self.runs, self.scenario)
+            self._traces = load_trace_set(self.root, self.scenario)
         return self._traces
 
 
@@ -209,112 +208,36 @@ def load_results(root: str | Path) -> Results:
 # --------------------------------------------------------------------------- eta
 
 
-@dataclass(frozen=True)
-class EtaChoice:
-    """An ``eta`` with where it came from.
-
-    Attributes
-    ----------
-    label : str
-        ``"nominal"``, ``"scenario"``, a tuning problem name, or ``"given"``.
-    eta : Eta
-        The parameters.
-    source : str
-        Human-readable origin (``tuning/min_cdt.json``, ``fdd.evaluation``, ...).
-    threshold : float or None
-        A fixed ``J_th`` (the scenario's ``fdd.threshold``, only with its own eta);
-        None: ``(1 + eps) J_f`` of the grid.
-    aliases : tuple of str
-        Other labels of the same eta (``nominal`` when the scenario's eta is the
-        nominal one): worst-case results under any of them belong to it.
-    """
-
-    label: str
-    eta: Eta
-    source: str
-    threshold: float | None = None
-    aliases: tuple[str, ...] = ()
-
-    @property
-    def labels(self) -> tuple[str, ...]:
-        return (self.label, *self.aliases)
-
-    def describe(self) -> str:
-        e = self.eta
-        a = "" if e.a is None else f"; a={e.a:.4g}"
-        name = " = ".join(self.labels)
-        return f"{name} (alpha={e.alpha:.4g}; beta={e.beta:.4g}; gamma={e.gamma:.4g}{a})"
+def scenario_eta(scenario: Any) -> LabelledEta:
+    """The scenario's own ``fdd.evaluation`` (with its fixed threshold, if any), labelled
+    ``nominal`` with the alias ``scenario``."""
+    return dataclasses.replace(nominal_eta(scenario), aliases=("scenario",))
 
 
-def _eta_from_json(obj: Mapping[str, Any]) -> Eta:
-    raw = dict(obj)
-    if "gamma_1ps" in raw and "gamma" not in raw:
-        raw["gamma"] = raw.pop("gamma_1ps")
-    if "a_1ps" in raw and "a" not in raw:
-        raw["a"] = raw.pop("a_1ps")
-    keep = {k: raw[k] for k in ("alpha", "beta", "gamma", "a") if k in raw}
-    return Eta.coerce(keep)
-
-
-def scenario_eta(scenario: Any) -> EtaChoice:
-    """The scenario's own ``fdd.evaluation`` (with its fixed threshold, if any)."""
-    ev = scenario.fdd.evaluation
-    return EtaChoice(
-        "scenario",
-        Eta(float(ev.alpha), float(ev.beta), float(ev.gamma_1ps)),
-        "fdd.evaluation",
-        None if scenario.fdd.threshold is None else float(scenario.fdd.threshold),
-    )
-
-
-def tuned_etas(results: Results) -> list[EtaChoice]:
-    """Every tuned eta, in :data:`TUNING_PREFERENCE` order (others after, by name)."""
-    order = {p: i for i, p in enumerate(TUNING_PREFERENCE)}
-    names = sorted(results.tuning, key=lambda p: (order.get(p, len(order)), p))
-    out = []
-    for name in names:
-        try:
-            eta = _eta_from_json(results.tuning[name]["eta"])
-        except (TypeError, ValueError, KeyError):
-            continue
-        out.append(EtaChoice(name, eta, f"tuning/{name}.json"))
-    return out
-
-
-def nominal_eta(results: Results) -> EtaChoice | None:
-    """``tuning/nominal.json``'s eta (None when tuning did not write it)."""
-    if results.nominal is not None and isinstance(results.nominal.get("eta"), Mapping):
-        try:
-            return EtaChoice(
-                "nominal", _eta_from_json(results.nominal["eta"]), "tuning/nominal.json"
-            )
-        except (TypeError, ValueError):
-            pass
-    return None
-
-
-def all_etas(results: Results) -> list[EtaChoice]:
-    """The scenario's eta, the nominal one and every tuned one, in that order; an eta
-    equal to an earlier one (same values, same threshold) becomes an alias of it.
-
-    As in the worst-case stage, "nominal" is ``tuning/nominal.json``'s eta, or the
-    scenario's own when that file does not exist."""
-    out: list[EtaChoice] = []
-    nominal = nominal_eta(results)
-    own = scenario_eta(results.scenario)
-    if nominal is None:  # without tuning/nominal.json the scenario's eta is the nominal one
-        own = dataclasses.replace(own, aliases=("nominal",))
-    cands = [own, nominal, *tuned_etas(results)]
-    for c in cands:
-        if c is None:
-            continue
+def all_etas(results: Results) -> list[LabelledEta]:
+    """Every eta of the folder in the evidence layer's order
+    (:func:`fddflight.evidence.discover_etas`: nominal, then the tuned ones); the
+    nominal takes the alias ``scenario`` when it is the scenario's own eta, and an eta
+    equal to an earlier one becomes an alias of it."""
+    own = nominal_eta(results.scenario)
+    out: list[LabelledEta] = []
+    for c in discover_etas(results.root, results.scenario):
+        if c.label == "nominal" and c.eta == own.eta:
+            c = dataclasses.replace(c, aliases=(*c.aliases, "scenario"))
         for i, o in enumerate(out):
             if o.eta == c.eta and (o.threshold is None or c.threshold is None):
                 out[i] = dataclasses.replace(o, aliases=(*o.aliases, c.label))
                 break
         else:
             out.append(c)
+    if not any("scenario" in c.labels for c in out):
+        out.insert(1, dataclasses.replace(own, label="scenario", source="fdd.evaluation"))
     return out
+
+
+def tuned_etas(results: Results) -> list[LabelledEta]:
+    """The tuned etas (every eta but the nominal), in the evidence layer's order."""
+    return [c for c in discover_etas(results.root, results.scenario) if c.label != "nominal"]
 
 
 def parse_eta(text: str) -> Eta:
@@ -326,9 +249,9 @@ def parse_eta(text: str) -> Eta:
         raise ValueError(f"--eta {text!r}: {exc}") from None
 
 
-def choose_eta(results: Results, problem: str | None = None, eta: str | None = None) -> EtaChoice:
+def choose_eta(results: Results, problem: str | None = None, eta: str | None = None) -> LabelledEta:
     """The eta in use: ``eta`` given, else the tuning ``problem``, else the preferred
-    tuned one (:data:`TUNING_PREFERENCE`) when tuning ran, else the scenario's.
+    tuned one (:data:`TUNING_PREFERENCE`) when tuning ran, else the nominal one.
 
     Raises
     ------
@@ -337,7 +260,7 @@ def choose_eta(results: Results, problem: str | None = None, eta: str | None = N
     """
     if eta is not None:
         try:
-            return EtaChoice("given", parse_eta(eta), "--eta")
+            return LabelledEta("given", parse_eta(eta), "--eta")
         except ValueError as exc:
             raise ReportInputError(str(exc)) from None
     etas = all_etas(results)
@@ -347,9 +270,10 @@ def choose_eta(results: Results, problem: str | None = None, eta: str | None = N
                 return choice
         have = ", ".join(c.label for c in tuned_etas(results)) or "none (tuning not run)"
         raise ReportInputError(
-            f"{results.root}: no tuning result {problem!r}; have: {have} (and 'scenario')"
+            f"{results.root}: no tuning result {problem!r}; have: {have} (and 'nominal')"
         )
-    tuned = tuned_etas(results)
+    order = {p: i for i, p in enumerate(TUNING_PREFERENCE)}
+    tuned = sorted(tuned_etas(results), key=lambda c: order.get(c.label, len(order)))
     if tuned:
         return next(c for c in etas if tuned[0].label in c.labels)
     return etas[0]
@@ -358,141 +282,10 @@ def choose_eta(results: Results, problem: str | None = None, eta: str | None = N
 # --------------------------------------------------------------------------- traces
 
 
-def residual_for(scenario: Any, dt: float) -> LinearResidual:
-    """The scenario's residual generator (``fdd.residual``) at step ``dt``."""
-    res = scenario.fdd.residual
-    if res.kind == "actuator_first_order":
-        return LinearResidual.actuator_first_order(a=res.a_1ps, k0=res.k0_1ps, dt=dt)
-    return LinearResidual.from_continuous(
-        res.y_num, res.y_den, res.u_num, res.u_den, dt, method=res.method
-    )
-
-
-def _k0(scenario: Any) -> float | None:
-    return float(getattr(scenario.fdd.residual, "k0_1ps", 0.0) or 0.0) or None
-
-
-@dataclass
-class LoadedTraces:
-    """The grid runs stacked for the fdd criteria.
-
-    Attributes
-    ----------
-    trace_set : TraceSet or None
-        Fault-free runs first, then fault runs (None when either group is empty).
-    info : pandas.DataFrame
-        One row per trace-set row, in the trace set's order: the run's inputs from
-        ``runs.parquet`` plus ``mach`` (at row 0), ``onset_s``, ``onset_row``,
-        ``length``, ``is_fault``.
-    skipped : list of str
-        ``"run_id: why"`` for runs left out (no trace, failed, ended before onset).
-    dt : float or None
-        The common step.
-    """
-
-    trace_set: TraceSet | None
-    info: pd.DataFrame
-    skipped: list[str]
-    dt: float | None
-
-    @property
-    def free_info(self) -> pd.DataFrame:
-        return self.info[~self.info["is_fault"]]
-
-    @property
-    def fault_info(self) -> pd.DataFrame:
-        return self.info[self.info["is_fault"]]
-
-
-def _is_fault(row: Mapping[str, Any]) -> bool:
-    fid = row.get("fault_id")
-    return fid is not None and not (isinstance(fid, float) and math.isnan(fid))
-
-
-def load_trace_set(root: str | Path, runs: pd.DataFrame, scenario: Any) -> LoadedTraces:
-    """Stack the traces of ``runs`` (status ok) into a :class:`TraceSet`.
-
-    A run is left out (and named in ``skipped``) when it has no trace, a status
-    other than ok, another step than the others, or (a fault run) no row
-    at or after its onset. The onset row is the first with ``t_s >= onset_s - 1e-9``
-    (the plant's fault convention).
-    """
-    root = Path(root)
-    ys, us, onsets, rows, skipped = [], [], [], [], []
-    dt_ref: float | None = None
-    for rec in runs.to_dict("records"):
-        rid = str(rec["run_id"])
-        status = rec.get("status")
-        if status not in TRACE_STATUSES:
-            skipped.append(f"{rid}: {status}")
-            continue
-        name = rec.get("trace_file")
-        path = root / name if isinstance(name, str) and name else root / "traces" / f"{rid}.parquet"
-        try:
-            cols = [c for c in TRACE_COLUMNS if c in pq.read_schema(path).names]
-            tab = pq.read_table(path, columns=cols)
-        except (OSError, ValueError) as exc:
-            skipped.append(f"{rid}: trace unreadable ({type(exc).__name__})")
-            continue
-        if not {"t_s", "y_deg", "u_deg"} <= set(tab.column_names) or tab.num_rows < 2:
-            skipped.append(f"{rid}: trace lacks t_s/y_deg/u_deg rows")
-            continue
-        t = tab.column("t_s").to_numpy()
-        y = tab.column("y_deg").to_numpy()
-        u = tab.column("u_deg").to_numpy()
-        n = len(t)
-        finite = np.isfinite(y) & np.isfinite(u)
-        if not finite.all():  # keep the rows before the first NaN
-            n = int(np.argmin(finite))
-            if n < 2:
-                skipped.append(f"{rid}: no finite rows")
-                continue
-        dt = float(rec.get("sim_dt_s") or (t[1] - t[0]))
-        if dt_ref is None:
-            dt_ref = dt
-        elif not math.isclose(dt, dt_ref, rel_tol=1e-9):
-            skipped.append(f"{rid}: step {dt} differs from {dt_ref}")
-            continue
-        onset_row = -1
-        onset_s = math.nan
-        if _is_fault(rec):
-            onset_s = float(rec.get("fault_onset_s"))
-            onset_row = int(np.searchsorted(t[:n], onset_s - 1e-9))
-            if onset_row >= n:
-                skipped.append(f"{rid}: ended at {t[n - 1]:.2f} s, before its fault onset")
-                continue
-        mach = float(tab.column("mach")[0].as_py()) if "mach" in tab.column_names else math.nan
-        ys.append(y[:n])
-        us.append(u[:n])
-        onsets.append(onset_row)
-        info = {
-            k: v for k, v in rec.items() if not k.startswith(("sim_", "disturbance_turbulence"))
-        }
-        info.update(
-            mach=mach, onset_s=onset_s, onset_row=onset_row, length=n, is_fault=onset_row >= 0
-        )
-        rows.append(info)
-    info_df = pd.DataFrame.from_records(rows)
-    if not rows:
-        return LoadedTraces(None, info_df, skipped, dt_ref)
-    onset_arr = np.array(onsets, dtype=np.int64)
-    n_fault = int(np.count_nonzero(onset_arr >= 0))
-    # the TraceSet's stored order: fault-free runs first, then fault runs
-    order = np.concatenate([np.flatnonzero(onset_arr < 0), np.flatnonzero(onset_arr >= 0)])
-    info_df = info_df.iloc[order].reset_index(drop=True)
-    if n_fault == 0 or n_fault == len(onsets):
-        return LoadedTraces(None, info_df, skipped, dt_ref)
-    assert dt_ref is not None
-    ts = TraceSet.from_runs(
-        [ys[i] for i in order],
-        [us[i] for i in order],
-        dt_ref,
-        [int(onset_arr[i]) if onset_arr[i] >= 0 else None for i in order],
-        run_ids=[str(info_df.at[i, "run_id"]) for i in range(len(order))],
-        k0=_k0(scenario),
-        residual=residual_for(scenario, dt_ref),
-    )
-    return LoadedTraces(ts, info_df, skipped, dt_ref)
+def load_trace_set(root: str | Path, scenario: Any) -> Traces:
+    """The grid runs through the evidence layer (:func:`fddflight.evidence.load_traces`,
+    with the Mach number at row 0 for the maps)."""
+    return load_traces(root, scenario, columns=("mach",))
 
 
 @dataclass
@@ -500,16 +293,14 @@ class EtaEvaluation:
     """Criteria of one eta on the grid runs, with the threshold actually used.
 
     ``detection_times`` and ``free_max`` follow ``traces.info`` order (fault rows
-    and fault-free rows respectively); with a fixed threshold they are recomputed
-    for it (``J_th`` then is that threshold, ``C_DT`` the worst time for it).
+    and fault-free rows respectively); with a fixed threshold they are for it
+    (``J_th`` then is that threshold, ``C_DT`` the worst time for it). ``runs`` holds
+    every run's share (:class:`fddflight.evidence.RunMetrics`).
     """
 
-    choice: EtaChoice
+    choice: LabelledEta
     criteria: Criteria
-    J_th: float
-    C_DT: float
-    detection_times: np.ndarray
-    free_max: np.ndarray
+    runs: RunMetrics
 
     @property
     def J_f(self) -> float:
@@ -523,28 +314,33 @@ class EtaEvaluation:
     def C_RB(self) -> float:
         return self.criteria.C_RB
 
+    @property
+    def J_th(self) -> float:
+        return self.criteria.J_th
 
-def evaluate_eta(traces: LoadedTraces, choice: EtaChoice, scenario: Any) -> EtaEvaluation:
+    @property
+    def C_DT(self) -> float:
+        return self.criteria.C_DT
+
+    @property
+    def detection_times(self) -> np.ndarray:
+        return np.asarray(self.criteria.detection_times)
+
+    @property
+    def free_max(self) -> np.ndarray:
+        return np.asarray(self.criteria.free_max)
+
+
+def evaluate_eta(traces: Traces, choice: LabelledEta, scenario: Any) -> EtaEvaluation:
     """The criteria of ``choice`` on the grid runs (``t_d``, ``eps`` from the scenario)."""
-    from fddflight.fdd import detection_times
-
     ts = traces.trace_set
-    if ts is None:
+    if ts is None or not traces.has_both:
         raise ReportInputError("the grid holds no fault-free and fault runs to evaluate")
     req = scenario.requirements
-    crit = evaluate(ts, choice.eta, t_d=float(req.t_d_s), eps=float(req.eps))
-    if choice.threshold is None:
-        return EtaEvaluation(
-            choice, crit, crit.J_th, crit.C_DT, np.asarray(crit.detection_times), crit.free_max
-        )
-    theta = ts.theta(choice.eta)
-    thr = float(choice.threshold)
-    times = np.asarray(
-        detection_times(theta[ts.fault], ts.onset[ts.fault], thr, ts.dt, ts.lengths[ts.fault]),
-        dtype=float,
+    crit, runs = evidence_evaluate(
+        ts, choice.eta, float(req.t_d_s), float(req.eps), threshold=choice.threshold
     )
-    c_dt = float(times.max()) if times.size else math.nan
-    return EtaEvaluation(choice, crit, thr, c_dt, times, crit.free_max)
+    return EtaEvaluation(choice, crit, runs)
 
 
 def finite_or_nan(values: Sequence[Any]) -> np.ndarray:

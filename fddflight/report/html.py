@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fddflight.evidence import LabelledEta
 from fddflight.report.data import (
-    EtaChoice,
     EtaEvaluation,
     ReportInputError,
     Results,
@@ -198,7 +198,7 @@ def _stage_table(md: str | None, csv: pd.DataFrame | None, csv_name: str) -> str
 # --------------------------------------------------------------------------- etas
 
 
-def report_etas(results: Results) -> list[EtaChoice]:
+def report_etas(results: Results) -> list[LabelledEta]:
     """The etas the report draws: the scenario's, the nominal one, then every tuned
     one (:func:`fddflight.report.data.all_etas`: equal ones merged)."""
     return all_etas(results)
@@ -395,14 +395,14 @@ def build_report(
     except ReportInputError as exc:
         verdict_html = f"<p class='fail'>Not checked: {_esc(exc)}</p>"
     sections.append(("verdict", "Requirements", verdict_html))
-    sections.append(("runs", "Runs", _runs_section(results, traces.skipped)))
+    sections.append(("runs", "Runs", _runs_section(results, [e.text() for e in traces.excluded])))
 
     # criteria of every eta on the grid
     evals: list[EtaEvaluation] = []
     etas = report_etas(results)
     if all(in_use.eta != c.eta for c in etas):
         etas.append(in_use)
-    if traces.trace_set is not None:
+    if traces.has_both:
         for c in etas:
             try:
                 evals.append(evaluate_eta(traces, c, sc))

@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fddflight.evidence import LabelledEta
 from fddflight.report.data import (
-    EtaChoice,
     EtaEvaluation,
     ReportInputError,
     Results,
@@ -81,7 +81,7 @@ class CheckReport:
 
     name: str
     root: str
-    choice: EtaChoice
+    choice: LabelledEta
     results: list[RequirementResult]
     evaluation: EtaEvaluation | None = None
 
@@ -96,7 +96,16 @@ class CheckReport:
     def exit_code(self) -> int:
         return 0 if self.passed else 1
 
-    def format(self) -> str:
+    def format(self, quiet: bool = False) -> str:
+        """The verdict as printed by ``fddflight check``; ``quiet``: only the failures
+        (each failed requirement, its offending runs and the final line), or nothing."""
+        if quiet:
+            lines = [
+                ln
+                for ln in self.format().splitlines()
+                if ln.startswith(("  FAIL", "          ", "requirements failed"))
+            ]
+            return "\n".join(lines)
         lines = [
             f"{self.root}: scenario {self.name}, eta {self.choice.describe()} "
             f"from {self.choice.source}"
@@ -209,7 +218,7 @@ def search_points(results: Results, labels: Sequence[str]) -> pd.DataFrame | Non
 
 def check_requirements(
     results: Results,
-    choice: EtaChoice | None = None,
+    choice: LabelledEta | None = None,
     *,
     problem: str | None = None,
     eta: str | None = None,
@@ -226,7 +235,7 @@ def check_requirements(
     req = sc.requirements
     out = [_runs_requirement(results)]
     traces = results.traces()
-    if traces.trace_set is None:
+    if not traces.has_both:
         raise ReportInputError(
             f"{results.root}: no stored fault-free and fault traces to check "
             f"({len(traces.free_info) if len(traces.info) else 0} fault-free, "

@@ -1,6 +1,6 @@
 """The ``report`` stage of ``fddflight campaign run``: writes ``results/<name>/report.html``.
 
-Registered in :data:`fddflight.campaign.runner.STAGES` as
+Composed in :data:`fddflight.pipeline.STAGES` as
 ``fddflight.report.stage:run_stage``; it runs after the simulation (and the tuning
 and worst-case stages when the scenario lists them) and reads only the store.
 """

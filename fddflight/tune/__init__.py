@@ -4,8 +4,6 @@ Entry points
 ------------
 :func:`run_tuning`
     Everything on a finished store: load, solve, ``C_LF``, Pareto, write ``tuning/``.
-:func:`load_trace_set`
-    A store's ok runs as a :class:`~fddflight.fdd.criteria.TraceSet` (others reported).
 :class:`ParameterSpace`, :data:`PROBLEMS`, :func:`energy`, :func:`non_dominated`
     The free parameters, the problems and their penalised energies (plain functions).
 :class:`GridEvaluator`
@@ -15,15 +13,16 @@ Entry points
 :class:`ClfSearch`
     ``C_LF`` by bisection on a fixed dyadic amplitude tree, cached in ``clf/``.
 
-File formats: ``docs/tuning.md``.
+Traces are loaded and criteria computed by :mod:`fddflight.evidence`. File formats:
+``docs/tuning.md``.
 """
 
 from fddflight.tune.clf import ClfResult, ClfSearch, Node, clf_runs
+from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator, GridMetrics
 from fddflight.tune.optimize import Archive, EvalPool, Solution, solve
 from fddflight.tune.problems import PROBLEMS, ParameterSpace, Problem, energy, non_dominated
 from fddflight.tune.run import TuningReport, run_tuning
-from fddflight.tune.traces import ExcludedRun, LoadedTraces, TuneError, load_trace_set
 
 __all__ = [
     "PROBLEMS",
@@ -31,10 +30,8 @@ __all__ = [
     "ClfResult",
     "ClfSearch",
     "EvalPool",
-    "ExcludedRun",
     "GridEvaluator",
     "GridMetrics",
-    "LoadedTraces",
     "Node",
     "ParameterSpace",
     "Problem",
@@ -43,7 +40,6 @@ __all__ = [
     "TuningReport",
     "clf_runs",
     "energy",
-    "load_trace_set",
     "non_dominated",
     "run_tuning",
     "solve",

@@ -52,13 +52,12 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
+from fddflight.evidence.traces import ExcludedRun, load_traces
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
-from fddflight.plant.faults import onset_row
 from fddflight.scenario import RunSpec
-from fddflight.store import read_columns
-from fddflight.tune.traces import TRACE_COLUMNS, ExcludedRun, TuneError
+from fddflight.tune.errors import TuneError
 
 __all__ = [
     "CLF_DIR",
@@ -319,37 +318,24 @@ class ClfSearch:
 
     def _load(self, node: Node, runs: list[RunSpec], records: dict[Any, dict[str, Any]]) -> None:
         amp = self.amplitude(node)
-        ok: list[RunSpec] = []
-        for run in runs:
-            rec = records.get(run.run_id)
-            if rec is None:
-                self.excluded.append((amp, ExcludedRun(run.run_id, "missing", "no record")))
-            elif rec.get("status") != "ok":
-                self.excluded.append(
-                    (amp, ExcludedRun(run.run_id, str(rec.get("status")), str(rec.get("reason"))))
-                )
-            else:
-                ok.append(run)
-        data = read_columns(self.cache_dir, [r.run_id for r in ok], TRACE_COLUMNS)
+        loaded = load_traces(
+            self.cache_dir,
+            self.scenario,
+            run_ids=[r.run_id for r in runs],
+            records={k: v for k, v in records.items() if k is not None},
+        )
+        self.excluded += [(amp, e) for e in loaded.excluded]
         nw = window_samples(self.t_d, self.dt)
         ys, us, onsets, lengths, ids = [], [], [], [], []
-        for run, cols in zip(ok, data, strict=True):
-            if isinstance(cols, str):
-                self.excluded.append((amp, ExcludedRun(run.run_id, "unreadable", cols)))
-                continue
-            onset = onset_row(run.fault.onset_s, self.dt)
-            n = cols["y_deg"].size
-            if onset >= n:
-                self.excluded.append(
-                    (amp, ExcludedRun(run.run_id, "no_post_fault_rows", f"{n} rows"))
-                )
-                continue
+        ts = loaded.trace_set
+        for i in range(ts.n_free if ts is not None else 0, ts.n_runs if ts is not None else 0):
+            onset, n = int(ts.onset[i]), int(ts.lengths[i])
             cut = min(n, onset + nw)
-            ys.append(cols["y_deg"][:cut])
-            us.append(cols["u_deg"][:cut])
+            ys.append(ts.y[i, :cut])
+            us.append(ts.u[i, :cut])
             onsets.append(onset)
             lengths.append(cut)
-            ids.append(run.run_id)
+            ids.append(ts.run_ids[i])
         if not ids:
             raise TuneError(
                 f"C_LF: no usable run of fault {self.fault_id!r} at amplitude {amp:g} "

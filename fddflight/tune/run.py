@@ -18,9 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from fddflight.fdd.criteria import Criteria, Eta, evaluate
+from fddflight.evidence.metrics import RunMetrics, evaluate_eta
+from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
+from fddflight.fdd.criteria import Criteria, Eta
 from fddflight.store import Store
 from fddflight.tune.clf import ClfResult, ClfSearch, RunBatch
+from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator
 from fddflight.tune.optimize import Archive, EvalPool, Solution, solve
 from fddflight.tune.output import (
@@ -33,7 +36,6 @@ from fddflight.tune.output import (
     write_table1,
 )
 from fddflight.tune.problems import PROBLEMS, ParameterSpace, non_dominated
-from fddflight.tune.traces import LoadedTraces, TuneError, load_trace_set, scenario_from_store
 
 __all__ = ["TuningReport", "run_tuning", "pareto_rows"]
 
@@ -45,7 +47,7 @@ class TuningReport:
     store_dir: Path
     out_dir: Path
     scenario: str
-    loaded: LoadedTraces
+    loaded: Traces
     nominal: dict[str, Any]
     solutions: dict[str, Solution]
     documents: dict[str, dict[str, Any]]
@@ -201,7 +203,7 @@ def run_tuning(
     log = log or (lambda _m: None)
     root = store.root if isinstance(store, Store) else Path(store)
     if scenario is None:
-        scenario = scenario_from_store(root)
+        scenario = scenario_of_results(root)
     tuning = scenario.tuning
     if tuning is None:
         raise TuneError(f"scenario {scenario.name!r} has no tuning section")
@@ -223,8 +225,14 @@ def run_tuning(
     t_d, eps = float(req.t_d_s), float(req.eps)
     out = Path(out_dir) if out_dir is not None else root / TUNING_DIR
 
-    loaded = load_trace_set(root, fdd=scenario.fdd)
+    loaded = load_traces(root, scenario)
+    if not loaded.has_both:
+        raise TuneError(
+            f"{root}: need usable fault-free and fault runs, got {loaded.n_free} and "
+            f"{loaded.n_fault} ({len(loaded.excluded)} excluded)"
+        )
     ts = loaded.trace_set
+    assert ts is not None
     log(f"tune {scenario.name}: {loaded.describe()}")
     try:
         space = ParameterSpace.from_scenario(scenario, log_scale)
@@ -298,8 +306,9 @@ def run_tuning(
     entries: list[tuple[str, str, Eta, Solution | None]] = [("-", "nominal", nominal_eta, None)]
     entries += [(str(i + 1), p, s.eta, s) for i, (p, s) in enumerate(solutions.items())]
     full: dict[str, Criteria] = {}
+    per_run: dict[str, RunMetrics] = {}
     for _, name, eta, sol in entries:
-        crit = evaluate(ts, eta, t_d, eps)
+        crit, per_run[name] = evaluate_eta(ts, eta, t_d, eps)
         full[name] = crit
         if sol is not None and not _criteria_rows_equal(crit.C_RB, sol.metrics.C_RB):
             raise TuneError(  # pragma: no cover - the fast path is exact by construction
@@ -391,7 +400,7 @@ def run_tuning(
 
 
 def _notes(
-    loaded: LoadedTraces,
+    loaded: Traces,
     solutions: dict[str, Solution],
     full: dict[str, Criteria],
     crb_max: float,

@@ -53,10 +53,9 @@ from fddflight.worstcase.backend import (
     Backend,
     Measured,
     StoreBackend,
-    default_residual,
-    trace_metrics,
+    point_metrics,
 )
-from fddflight.worstcase.etas import EtaSpec, WorstCaseError, find_etas, load_eta_file, nominal_eta
+from fddflight.worstcase.errors import WorstCaseError
 from fddflight.worstcase.output import (
     POINT_COLUMNS,
     points_table,
@@ -74,7 +73,6 @@ __all__ = [
     "WORSTCASE_DIR",
     "Archive",
     "Backend",
-    "EtaSpec",
     "Measured",
     "Point",
     "SearchLog",
@@ -82,18 +80,14 @@ __all__ = [
     "StoreBackend",
     "WorstCaseError",
     "WorstCaseResult",
-    "default_residual",
     "energy",
-    "find_etas",
-    "load_eta_file",
-    "nominal_eta",
+    "point_metrics",
     "points_table",
     "run_stage",
     "run_worstcase",
     "scenario_of_store",
     "table2_csv",
     "table2_markdown",
-    "trace_metrics",
     "worst_case",
     "write_outputs",
 ]

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from fddflight.evidence import LabelledEta
+from fddflight.evidence.encoding import fmt_num
 from fddflight.execution.batch import (
     BatchStats,
 )
@@ -19,7 +21,6 @@ from fddflight.execution.expand import iter_runs
 from fddflight.scenario import RunSpec, Scenario, WorstCaseOptions
 from fddflight.worstcase.archive import Archive, Point, energy
 from fddflight.worstcase.backend import Backend
-from fddflight.worstcase.etas import EtaSpec
 from fddflight.worstcase.space import CRITERIA, PENALTY, Space
 
 #: compass-search steps of the local refinement, and its first step (fraction of range)
@@ -64,7 +65,7 @@ def _space_seed(scenario_seed: int, kind: str) -> int:
 def _search(
     space: Space,
     criterion: str,
-    spec: EtaSpec,
+    spec: LabelledEta,
     archive: Archive,
     options: WorstCaseOptions,
     seed: int,
@@ -143,7 +144,7 @@ def _search(
     log(
         f"  {label} {criterion}: {out.generations} generations x {npop}, "
         f"{out.evaluations} evaluations, {out.new_points} new points, best "
-        f"{_fmt(out.refine_best if out.refine_best is not None else out.de_best)} "
+        f"{fmt_num(out.refine_best if out.refine_best is not None else out.de_best)} "
         f"({out.seconds:.1f} s)"
     )
     return out
@@ -187,14 +188,6 @@ def _refine(
     return cur, n
 
 
-def _fmt(v: float | None) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "n/a"
-    if v == math.inf:
-        return "inf"
-    return f"{v:.4g}"
-
-
 # --------------------------------------------------------------------------- orchestration
 
 
@@ -234,7 +227,7 @@ def _extreme(
 
 def worst_case(
     scenario: Scenario,
-    etas: Sequence[EtaSpec],
+    etas: Sequence[LabelledEta],
     backend: Backend,
     *,
     search: Sequence[str] | None = None,
@@ -248,7 +241,7 @@ def worst_case(
     Parameters
     ----------
     scenario : Scenario
-    etas : sequence of EtaSpec
+    etas : sequence of LabelledEta
         Every eta evaluated on every point (Table 2 has a row per eta).
     backend : Backend
         Measures runs (:class:`StoreBackend`, or a fake in tests).

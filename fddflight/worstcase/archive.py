@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from fddflight.evidence import LabelledEta
 from fddflight.scenario import RunSpec
 from fddflight.worstcase.backend import Backend
-from fddflight.worstcase.etas import EtaSpec
 from fddflight.worstcase.space import CRITERIA, PENALTY, Space, _run_labels
 
 # --------------------------------------------------------------------------- archive
@@ -50,7 +50,7 @@ def energy(point: Point, label: str, criterion: str, miss_value: float) -> float
 class Archive:
     """Every point known, by run id, and the order they were asked for (per run set)."""
 
-    def __init__(self, backend: Backend, etas: Sequence[EtaSpec], grid_ids: set[str]) -> None:
+    def __init__(self, backend: Backend, etas: Sequence[LabelledEta], grid_ids: set[str]) -> None:
         self.backend = backend
         self.etas = list(etas)
         self.grid_ids = grid_ids

@@ -4,56 +4,17 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from fddflight.evidence.encoding import csv_cell, dumps, fmt_num, fmt_seconds
 from fddflight.scenario import ENVELOPE_AXES, Scenario
 from fddflight.worstcase.algorithm import SearchLog, WorstCaseResult
-from fddflight.worstcase.etas import _g
 from fddflight.worstcase.space import CRITERIA
 
 # --------------------------------------------------------------------------- outputs
-
-
-def _num(v: Any, digits: int = 4) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "n/a"
-        if v == math.inf:
-            return "inf"
-        return f"{v:.{digits}g}"
-    return str(v)
-
-
-def _secs(v: Any) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "n/a"
-    if v == math.inf:
-        return "inf (missed)"
-    return f"{v:.2f} s"
-
-
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, float):
-        if math.isnan(obj):
-            return None
-        if math.isinf(obj):
-            return "inf" if obj > 0 else "-inf"
-        return obj
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
-    return obj
 
 
 def _choice_text(w: Mapping[str, Any]) -> str:
@@ -64,6 +25,7 @@ def _choice_text(w: Mapping[str, Any]) -> str:
 
 def table2_markdown(result: WorstCaseResult, scenario: Scenario) -> str:
     """Table 2 as Markdown: criteria on Pi_N and Pi, then the worst points."""
+    num, secs = fmt_num, fmt_seconds
     eps = scenario.requirements.eps
     lines = [
         f"# Table 2: worst case over the continuous envelope (scenario {scenario.name})",
@@ -78,14 +40,14 @@ def table2_markdown(result: WorstCaseResult, scenario: Scenario) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result.rows:
-        spec_txt = f"{_g(r['alpha'])};{_g(r['beta'])};{_g(r['gamma'])}"
+        spec_txt = f"{fmt_num(r['alpha'])};{fmt_num(r['beta'])};{fmt_num(r['gamma'])}"
         if r["a"] is not None:
-            spec_txt += f"; a={_g(r['a'])}"
+            spec_txt += f"; a={fmt_num(r['a'])}"
         lines.append(
-            f"| {r['eta']} | {spec_txt} | {_num(r['C_RB_grid'], 3)} | {_num(r['C_RB_cont'], 3)} | "
-            f"{_secs(r['C_DT_grid'])} | {_secs(r['C_DT_cont'])} | {_num(r['J_f_grid'])} | "
-            f"{_num(r['J_f_cont'])} | {_num(r['J_d_grid'])} | {_num(r['J_d_cont'])} | "
-            f"{_num(r['J_th'])} |"
+            f"| {r['eta']} | {spec_txt} | {num(r['C_RB_grid'], 3)} | {num(r['C_RB_cont'], 3)} | "
+            f"{secs(r['C_DT_grid'])} | {secs(r['C_DT_cont'])} | {num(r['J_f_grid'])} | "
+            f"{fmt_num(r['J_f_cont'])} | {fmt_num(r['J_d_grid'])} | {fmt_num(r['J_d_cont'])} | "
+            f"{fmt_num(r['J_th'])} |"
         )
     lines += [
         "",
@@ -101,10 +63,10 @@ def table2_markdown(result: WorstCaseResult, scenario: Scenario) -> str:
             w = r["worst"].get(crit)
             if w is None:
                 continue
-            val = _secs(w["value"]) if crit == "C_DT" else _num(w["value"])
+            val = fmt_seconds(w["value"]) if crit == "C_DT" else fmt_num(w["value"])
             lines.append(
                 f"| {r['eta']} | {crit} | {val} | {w['altitude_ft']:.0f} | {w['cas_kt']:.2f} | "
-                f"{_num(w['mach'], 3)} | {w['mass_t']:.3f} | {w['cg_mac']:.2f} | "
+                f"{fmt_num(w['mach'], 3)} | {w['mass_t']:.3f} | {w['cg_mac']:.2f} | "
                 f"{_choice_text(w)} | {w['disturbance_id']} | {w['found_by'] or w['source']} | "
                 f"`{w['run_id']}` |"
             )
@@ -112,7 +74,7 @@ def table2_markdown(result: WorstCaseResult, scenario: Scenario) -> str:
     for r in result.rows:
         if r["false_alarm_cont"]:
             flags.append(
-                f"- {r['eta']}: J_f(Pi) = {_num(r['J_f_cont'])} exceeds J_th = {_num(r['J_th'])}: "
+                f"- {r['eta']}: J_f(Pi) = {num(r['J_f_cont'])} exceeds J_th = {num(r['J_th'])}: "
                 "the grid threshold gives a false alarm somewhere in the continuous envelope."
             )
         if r["missed_cont"]:
@@ -175,24 +137,12 @@ def table2_csv(result: WorstCaseResult) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for r in result.rows:
-        row = [_csv_val(r.get(c)) for c in TABLE2_COLUMNS]
+        row = [csv_cell(r.get(c)) for c in TABLE2_COLUMNS]
         for crit in CRITERIA:
             pt = r["worst"].get(crit) or {}
-            row += [_csv_val(pt.get(f)) for f in WORST_FIELDS]
+            row += [csv_cell(pt.get(f)) for f in WORST_FIELDS]
         w.writerow(row)
     return buf.getvalue()
-
-
-def _csv_val(v: Any) -> Any:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        if math.isnan(v):
-            return ""
-        if math.isinf(v):
-            return "inf"
-        return repr(v)
-    return v
 
 
 POINT_COLUMNS = (
@@ -316,9 +266,7 @@ def write_outputs(
     for row in result.rows:
         data = {**row, "searches": [s.as_dict() for s in by_label.get(row["eta"], [])]}
         path = etas_dir / f"{row['eta']}.json"
-        atomic_write_bytes(path, (json.dumps(_json_safe(data), indent=2) + "\n").encode())
+        atomic_write_bytes(path, dumps(data).encode())
         paths[f"eta_{row['eta']}"] = path
-    atomic_write_bytes(
-        paths["summary"], (json.dumps(_json_safe(dict(summary)), indent=2) + "\n").encode()
-    )
+    atomic_write_bytes(paths["summary"], dumps(dict(summary)).encode())
     return {k: str(v) for k, v in paths.items()}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import sys
 import time
@@ -12,6 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from fddflight.evidence import EvidenceError, discover_etas, load_eta_file
 from fddflight.execution.batch import (
     BatchStats,
     campaign_pool,
@@ -31,8 +31,8 @@ from fddflight.worstcase.algorithm import (
 )
 from fddflight.worstcase.archive import Archive
 from fddflight.worstcase.backend import StoreBackend
-from fddflight.worstcase.etas import WorstCaseError, find_etas, load_eta_file
-from fddflight.worstcase.output import _num, write_outputs
+from fddflight.worstcase.errors import WorstCaseError
+from fddflight.worstcase.output import write_outputs
 from fddflight.worstcase.space import DECIMALS, WORSTCASE_DIR, Space
 
 # --------------------------------------------------------------------------- entry points
@@ -168,7 +168,7 @@ def run_worstcase(
         if not quiet:
             print(msg, file=out, flush=True)
 
-    all_etas = find_etas(scenario, root)
+    all_etas = discover_etas(root, scenario)
     if etas is None:
         selected = [e.label for e in all_etas]
     else:
@@ -177,10 +177,13 @@ def run_worstcase(
             if str(item) == "nominal":
                 selected.append("nominal")
                 continue
-            spec = load_eta_file(item, scenario)
-            match = [e for e in all_etas if e.label == spec.label]
-            if match and match[0].key() != spec.key():
-                spec = load_eta_file(item, scenario, label=f"{spec.label}_file")
+            try:
+                spec = load_eta_file(item, scenario)
+                match = [e for e in all_etas if e.label == spec.label]
+                if match and match[0].key() != spec.key():
+                    spec = load_eta_file(item, scenario, label=f"{spec.label}_file")
+            except EvidenceError as exc:
+                raise WorstCaseError(str(exc)) from None
             if not any(e.label == spec.label for e in all_etas):
                 all_etas.append(spec)
             selected.append(spec.label)
@@ -238,12 +241,11 @@ def run_worstcase(
         result.stats = stats
         result.seconds = time.perf_counter() - t0
         _merge_earlier_searches(result, wc_root)
-        _cross_check(result)
         wall = result.seconds
         summary = {
             "scenario": name,
             "scenario_hash": digest,
-            "etas": [e.eta | {"label": e.label, "source": e.source} for e in all_etas],
+            "etas": [e.as_dict() | {"label": e.label, "source": e.source} for e in all_etas],
             "searched": selected,
             "options": options.model_dump(),
             "design": {
@@ -328,23 +330,6 @@ def _merge_earlier_searches(result: WorstCaseResult, wc_root: Path) -> None:
             except TypeError:
                 continue
         row["searched"] = bool(old.get("searches"))
-
-
-def _cross_check(result: WorstCaseResult) -> None:
-    """Note where a tuning file's grid criteria differ from the ones recomputed here."""
-    for row in result.rows:
-        tun = row.get("tuning") or {}
-        for ours, theirs in (("J_f_grid", "J_f"), ("J_d_grid", "J_d"), ("C_DT_grid", "C_DT")):
-            v = tun.get(theirs)
-            if isinstance(v, int | float) and math.isfinite(float(v)):
-                mine = row[ours]
-                if not (
-                    math.isfinite(mine) and math.isclose(mine, float(v), rel_tol=1e-6, abs_tol=1e-9)
-                ):
-                    result.notes.append(
-                        f"{row['eta']}: {theirs} on the grid is {_num(float(v), 6)} in "
-                        f"{row['source']} but {_num(mine, 6)} recomputed here"
-                    )
 
 
 def run_stage(ctx: Any) -> str:

@@ -1,0 +1,88 @@
+"""What a results folder holds: ``fddflight campaign status``.
+
+:func:`campaign_status` refreshes ``runs.parquet`` from the records (unless a campaign
+holds the folder's lock right now) and counts the runs.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from fddflight.evidence.summary import METRIC_TYPES
+from fddflight.store import Store, StoreError
+
+__all__ = ["CampaignStatus", "campaign_status"]
+
+
+@dataclass(frozen=True)
+class CampaignStatus:
+    """The counts of a results folder and the last campaign's stages."""
+
+    dir: str
+    status: Any  # fddflight.store.StoreStatus
+    manifest: dict[str, Any]
+    rebuilt: bool  # runs.parquet rebuilt now (False: a campaign is writing the folder)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.status.complete)
+
+    def as_dict(self) -> dict[str, Any]:
+        st, last = self.status, self.manifest.get("last_campaign") or {}
+        return {
+            "dir": self.dir,
+            "name": st.name,
+            "scenario_hash": st.scenario_hash,
+            "expected": st.expected,
+            "done": st.done,
+            "counts": st.counts,
+            "missing": st.missing,
+            "invalid": st.invalid,
+            "complete": st.complete,
+            "failed": st.failed_ids,
+            "runs_parquet_rebuilt": self.rebuilt,
+            "created": self.manifest.get("created"),
+            "updated": self.manifest.get("updated"),
+            "stages": last.get("stages"),
+        }
+
+    def format(self) -> str:
+        st, last = self.status, self.manifest.get("last_campaign") or {}
+        counts = ", ".join(f"{k} {v}" for k, v in st.counts.items())
+        expected = "?" if st.expected is None else str(st.expected)
+        missing = "?" if st.missing is None else str(st.missing)
+        lines = [
+            f"{self.dir}: scenario {st.name} (hash {st.scenario_hash[:12]})",
+            f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
+        ]
+        if st.invalid:
+            lines.append(
+                f"  {st.invalid} unreadable record(s) or trace(s): those runs will be redone"
+            )
+        if st.failed_ids:
+            lines.append(f"  not ok ({st.done - st.counts.get('ok', 0)}):")
+            lines += [f"    {f}" for f in st.failed_ids[:20]]
+        if last.get("stages"):
+            lines.append("  stages: " + "; ".join(f"{k} {v}" for k, v in last["stages"].items()))
+        if st.complete:
+            lines.append("  complete: yes")
+        elif not self.rebuilt:
+            lines.append("  complete: no (a campaign is writing this folder right now)")
+        else:
+            lines.append("  complete: no (rerun `fddflight campaign run` to finish it)")
+        return "\n".join(lines)
+
+
+def campaign_status(root: str | os.PathLike[str]) -> CampaignStatus:
+    """Open, refresh and count a results folder (``StoreError`` when it is not one)."""
+    store = Store.open(root)
+    rebuilt = True
+    try:
+        with store.locked():
+            store.clean_temp()
+            store.consolidate(types=METRIC_TYPES)
+    except StoreError:
+        rebuilt = False  # a campaign is writing it right now: count, do not rewrite
+    return CampaignStatus(str(store.root), store.status(), dict(store.manifest), rebuilt)

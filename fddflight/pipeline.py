@@ -1,0 +1,32 @@
+"""The whole pipeline: the campaign stage, then tune, worst case and report.
+
+The one place that composes the stages (each stage package imports none of the others;
+``tests/test_layering.py``). ``fddflight campaign run`` calls :func:`run_pipeline`.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from fddflight.campaign.runner import CampaignSummary, StageFn, run_campaign
+from fddflight.report.stage import run_stage as report_stage
+from fddflight.tune.stage import run_stage as tune_stage
+from fddflight.worstcase.stage import run_stage as worstcase_stage
+
+__all__ = ["STAGES", "run_pipeline"]
+
+#: the later stages by the name a scenario's ``stages`` list uses, in pipeline order
+STAGES: dict[str, StageFn] = {
+    "tune": tune_stage,
+    "worstcase": worstcase_stage,
+    "report": report_stage,
+}
+
+
+def run_pipeline(
+    scenario_path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, **kw: Any
+) -> CampaignSummary:
+    """:func:`fddflight.campaign.runner.run_campaign` with every stage of :data:`STAGES`
+    (keyword arguments as its)."""
+    return run_campaign(scenario_path, out_dir, stages=STAGES, **kw)
