@@ -344,22 +344,6 @@ def test_dodge_spreads_shared_places_only() -> None:
     assert (xs[9], ys[9]) == (5.0, 7.0)  # a lone point stays
 
 
-def test_markdown_tables_render_without_links() -> None:
-    from fddflight.report.html import markdown_to_html
-
-    md = (
-        "# Table 1\n\n| Opt. | C_RB <= 1 | note |\n|---|---:|---|\n| - | yes | `a<b` |\n"
-        "| 1 | no | **x** |\n\n- one\n  continued\n- [two](http://x)\n\nplain <text>\n"
-    )
-    html = markdown_to_html(md)
-    assert html.startswith("<h3>Table 1</h3><table><thead><tr><th>Opt.</th><th>C_RB &lt;= 1")
-    assert html.count("<tr>") == 3  # header + 2 rows, the --- line dropped
-    assert "<td><code>a&lt;b</code></td>" in html and "<td><b>x</b></td>" in html
-    assert "<li>one continued</li>" in html
-    assert "<a " not in html and "href" not in html  # a link stays text
-    assert html.endswith("<p>plain &lt;text&gt;</p>")
-
-
 def test_png_palette_keeps_bin_colours_exact(tmp_path: Path) -> None:
     from matplotlib.colors import to_rgb
     from PIL import Image

@@ -35,6 +35,7 @@ from fddflight.evidence import (
     nominal_eta,
 )
 from fddflight.evidence import evaluate_eta as evidence_evaluate
+from fddflight.evidence.table import read_results_table
 from fddflight.fdd import Criteria, Eta
 from fddflight.store import Store, StoreError, iter_records
 
@@ -79,13 +80,6 @@ def _read_csv(path: Path) -> pd.DataFrame | None:
         return None
 
 
-def _read_text(path: Path) -> str | None:
-    try:
-        return path.read_text()
-    except OSError:
-        return None
-
-
 def _read_parquet(path: Path) -> pd.DataFrame | None:
     if not path.exists():
         return None
@@ -115,12 +109,13 @@ class Results:
         ``tuning/nominal.json``.
     table1, table2 : pandas.DataFrame or None
         ``tuning/table1.csv`` and ``worstcase/table2.csv``.
-    table1_md, table2_md : str or None
-        Their Markdown versions.
     pareto : pandas.DataFrame or None
         ``tuning/pareto.csv``.
     worstcase_points : pandas.DataFrame or None
         ``worstcase/points.parquet``.
+    tuning_runs, worstcase_runs : pandas.DataFrame or None
+        The per-run results tables (``tuning/per_run.parquet``,
+        ``worstcase/per_run.parquet``; :mod:`fddflight.evidence.table`).
     """
 
     root: Path
@@ -130,11 +125,11 @@ class Results:
     tuning: dict[str, dict[str, Any]] = field(default_factory=dict)
     nominal: dict[str, Any] | None = None
     table1: pd.DataFrame | None = None
-    table1_md: str | None = None
     table2: pd.DataFrame | None = None
-    table2_md: str | None = None
     pareto: pd.DataFrame | None = None
     worstcase_points: pd.DataFrame | None = None
+    tuning_runs: pd.DataFrame | None = None
+    worstcase_runs: pd.DataFrame | None = None
     _traces: Traces | None = field(default=None, repr=False)
 
     @property
@@ -195,13 +190,13 @@ def load_results(root: str | Path) -> Results:
             elif isinstance(obj.get("eta"), Mapping):
                 res.tuning[path.stem] = obj
         res.table1 = _read_csv(tdir / "table1.csv")
-        res.table1_md = _read_text(tdir / "table1.md")
         res.pareto = _read_csv(tdir / "pareto.csv")
+        res.tuning_runs = read_results_table(tdir / "per_run.parquet")
     wdir = root / "worstcase"
     if wdir.is_dir():
         res.table2 = _read_csv(wdir / "table2.csv")
-        res.table2_md = _read_text(wdir / "table2.md")
         res.worstcase_points = _read_parquet(wdir / "points.parquet")
+        res.worstcase_runs = read_results_table(wdir / "per_run.parquet")
     return res
 
 

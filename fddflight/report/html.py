@@ -41,7 +41,7 @@ from fddflight.report.data import (
     load_results,
 )
 
-__all__ = ["ReportOutput", "build_report", "markdown_to_html", "render_html", "report_etas"]
+__all__ = ["ReportOutput", "build_report", "render_html", "report_etas"]
 
 REPORT_FILE = "report.html"
 FIG_DIR = "report"
@@ -132,67 +132,36 @@ def _inline(text: str) -> str:
     return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
 
 
-def markdown_to_html(md: str) -> str:
-    """The Markdown the stages write (headings, pipe tables, bullet lists, paragraphs)
-    as HTML; anything else is kept as escaped text. No links or images are produced."""
-    parts: list[str] = []
-    lines = md.splitlines()
-    i = 0
-    while i < len(lines):
-        line = lines[i].rstrip()
-        if not line.strip():
-            i += 1
-            continue
-        if line.lstrip().startswith("|"):
-            rows = []
-            while i < len(lines) and lines[i].lstrip().startswith("|"):
-                rows.append(lines[i].strip().strip("|").split("|"))
-                i += 1
-            cells = [[c.strip() for c in r] for r in rows]
-            body = [r for r in cells if not all(re.fullmatch(r":?-{2,}:?", c) for c in r)]
-            if body:
-                head = "".join(f"<th>{_inline(c)}</th>" for c in body[0])
-                trs = "".join(
-                    "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>"
-                    for r in body[1:]
-                )
-                parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
-            continue
-        m = re.match(r"(#{1,6})\s+(.*)", line)
-        if m:
-            level = min(len(m.group(1)) + 2, 6)  # below the report's own h2
-            parts.append(f"<h{level}>{_inline(m.group(2))}</h{level}>")
-            i += 1
-            continue
-        if re.match(r"\s*[-*]\s+", line):
-            items = []
-            while i < len(lines) and re.match(r"\s*[-*]\s+", lines[i]):
-                text = re.sub(r"^\s*[-*]\s+", "", lines[i].rstrip())
-                i += 1
-                while i < len(lines) and lines[i].startswith("  ") and lines[i].strip():
-                    text += " " + lines[i].strip()
-                    i += 1
-                items.append(f"<li>{_inline(text)}</li>")
-            parts.append(f"<ul>{''.join(items)}</ul>")
-            continue
-        para = [line.strip()]
-        i += 1
-        while i < len(lines) and lines[i].strip() and not re.match(r"\s*(\||#|[-*]\s)", lines[i]):
-            para.append(lines[i].strip())
-            i += 1
-        parts.append(f"<p>{_inline(' '.join(para))}</p>")
-    return "".join(parts)
+#: the columns of a stage's CSV table the report shows first (all columns follow,
+#: collapsed); the stage writes data, the report renders it
+TABLE1_SHOWN = ("opt", "problem", "criteria", "alpha_beta_gamma", "C_RB", "C_DT_s", "C_LF")
+TABLE2_SHOWN = (
+    "eta",
+    "alpha",
+    "beta",
+    "gamma",
+    "C_RB_grid",
+    "C_RB_cont",
+    "C_DT_grid",
+    "C_DT_cont",
+    "J_f_grid",
+    "J_f_cont",
+    "J_th",
+)
 
 
-def _stage_table(md: str | None, csv: pd.DataFrame | None, csv_name: str) -> str | None:
-    """A stage's table: its Markdown (as the stage formats it), the CSV's columns in a
-    collapsed block; None when the stage wrote neither."""
-    if md is None and csv is None:
+def _stage_table(csv: pd.DataFrame | None, shown: Sequence[str], csv_name: str) -> str | None:
+    """A stage's table rendered from its CSV: the ``shown`` columns, then every column in
+    a collapsed block; None when the stage did not write it."""
+    if csv is None:
         return None
-    out = markdown_to_html(md) if md else _table(csv)
-    if md and csv is not None:
-        out += f"<details><summary>all columns ({_esc(csv_name)})</summary>{_table(csv)}</details>"
-    return out
+    cols = [c for c in shown if c in csv.columns]
+    if "C_LF" in cols and csv["C_LF"].isna().all():
+        cols.remove("C_LF")
+    out = _table(csv[cols]) if cols else ""
+    return (
+        out + f"<details><summary>all columns ({_esc(csv_name)})</summary>{_table(csv)}</details>"
+    )
 
 
 # --------------------------------------------------------------------------- etas
@@ -420,11 +389,11 @@ def build_report(
     sections.append(("criteria", "Criteria on the grid", crit_html))
 
     # tables 1 and 2
-    t1 = _stage_table(results.table1_md, results.table1, "tuning/table1.csv")
+    t1 = _stage_table(results.table1, TABLE1_SHOWN, "tuning/table1.csv")
     if t1 is None:
         t1 = _not_run("Tuning", "stage 'tune'; or fddflight tune DIR")
     sections.append(("table1", "Table 1: tuning on the grid", t1))
-    t2 = _stage_table(results.table2_md, results.table2, "worstcase/table2.csv")
+    t2 = _stage_table(results.table2, TABLE2_SHOWN, "worstcase/table2.csv")
     if t2 is None:
         t2 = _not_run("Worst-case search", "stage 'worstcase'; or fddflight worstcase DIR")
     sections.append(("table2", "Table 2: worst case over the continuous envelope", t2))

@@ -6,10 +6,14 @@
     tuning/table1.csv          Table 1 as CSV
     tuning/pareto.csv          non-dominated (C_RB, C_DT[, C_LF]) points of the search
 
-Every file is written atomically (temporary name, fsync, rename). JSON is strict:
-``inf`` and ``nan`` are written as ``null`` (``C_DT: null`` with ``missed > 0`` means
-a fault run was missed; ``C_LF: null`` means not computed or, with ``C_LF_detail``
-status ``above_bracket``, not detected at the bracket's top).
+    tuning/per_run.parquet     every grid run under every eta of Table 1 (and .csv):
+                               :mod:`fddflight.evidence.table`
+
+Every file is written atomically (temporary name, fsync, rename), in the one encoding
+of :mod:`fddflight.evidence.encoding`: strict JSON with infinity as ``"inf"`` (``C_DT:
+"inf"`` means a fault run was missed) and NaN as ``null`` (``C_LF: null``: not
+computed or, with ``C_LF_detail`` status ``above_bracket``, not detected at the
+bracket's top); CSV cells empty for none, ``inf``, every digit of a float.
 """
 
 from __future__ import annotations
@@ -17,7 +21,6 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import io
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -25,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from fddflight.evidence.encoding import csv_cell, dumps, fmt_num
 from fddflight.fdd.criteria import Criteria, Eta, TraceSet
 from fddflight.store import atomic_write_bytes, software_versions
-from fddflight.store.traces import finite_or_none, json_default
 from fddflight.tune.clf import ClfResult
 
 __all__ = [
@@ -234,11 +237,10 @@ def criteria_document(
 
 
 def write_json(path: Path, doc: Mapping[str, Any]) -> Path:
-    """Strict JSON (non-finite -> null), indented, written atomically."""
-    text = json.dumps(finite_or_none(dict(doc)), indent=2, default=json_default, allow_nan=False)
+    """Strict JSON in the one encoding (``inf`` as ``"inf"``), written atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, text.encode() + b"\n")
+    atomic_write_bytes(path, dumps(dict(doc)).encode())
     return path
 
 
@@ -246,14 +248,8 @@ def write_json(path: Path, doc: Mapping[str, Any]) -> Path:
 
 
 def _num(x: Any, digits: int = 3) -> str:
-    if x is None:
-        return ""
-    x = float(x)
-    if math.isnan(x):
-        return ""
-    if math.isinf(x):
-        return "inf"
-    return f"{x:.{digits}g}"
+    """A Table 1 cell: :func:`~fddflight.evidence.encoding.fmt_num`, empty when none."""
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt_num(x, digits)
 
 
 def abg(eta: Eta) -> str:
@@ -343,24 +339,10 @@ def write_table1(
     w = csv.DictWriter(buf, fieldnames=list(TABLE_COLUMNS), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: _csv(r.get(k)) for k in TABLE_COLUMNS})
+        w.writerow({k: csv_cell(r.get(k)) for k in TABLE_COLUMNS})
     csv_path = out_dir / "table1.csv"
     atomic_write_bytes(csv_path, buf.getvalue().encode())
     return md_path, csv_path
-
-
-def _csv(x: Any) -> Any:
-    if x is None:
-        return ""
-    if isinstance(x, bool):
-        return "true" if x else "false"
-    if isinstance(x, float):
-        if math.isnan(x):
-            return ""
-        if math.isinf(x):
-            return "inf"
-        return repr(x)
-    return x
 
 
 def write_pareto(out_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
@@ -369,7 +351,7 @@ def write_pareto(out_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     w = csv.DictWriter(buf, fieldnames=list(PARETO_COLUMNS), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: _csv(r.get(k)) for k in PARETO_COLUMNS})
+        w.writerow({k: csv_cell(r.get(k)) for k in PARETO_COLUMNS})
     path = Path(out_dir) / "pareto.csv"
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue().encode())

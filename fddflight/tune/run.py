@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from fddflight.evidence.etas import LabelledEta
 from fddflight.evidence.metrics import RunMetrics, evaluate_eta
+from fddflight.evidence.table import results_rows, write_results_table
 from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
 from fddflight.fdd.criteria import Criteria, Eta
 from fddflight.store import Store
@@ -373,6 +375,8 @@ def run_tuning(
         else:
             nominal_doc = doc
         table.append(table_row(opt, doc))
+    labelled = [LabelledEta(n, e, f"{TUNING_DIR}/{n}.json") for _, n, e, _ in entries]
+    files += list(write_results_table(results_rows(loaded.info, labelled, per_run, "grid"), out))
     pareto = pareto_rows(archive, crb_max)
     files.append(write_pareto(out, pareto))
     notes = _notes(loaded, solutions, full, crb_max, archive, sweep, space)

@@ -232,6 +232,50 @@ def points_table(result: WorstCaseResult) -> Any:
     return pa.table(arrays)
 
 
+def results_table(result: WorstCaseResult, scenario: Scenario) -> Any:
+    """Every point under every eta as the evidence layer's per-run results table
+    (:mod:`fddflight.evidence.table`; ``source`` grid or search)."""
+    import pandas as pd
+
+    from fddflight.evidence.table import RESULT_COLUMNS
+
+    kinds = {f.id: (f.kind, float(f.onset_s)) for f in scenario.faults}
+    rows = []
+    archive = result.archive
+    for spec in archive.etas:
+        thr = archive.jth.get(spec.label)
+        thr = math.nan if thr is None else float(thr)
+        for p in sorted(archive.points.values(), key=lambda q: (q.kind, q.run_id)):
+            m = p.metrics.get(spec.label, {})
+            fault = p.kind == "fault"
+            kind, onset = kinds.get(p.labels.get("fault_id"), (None, math.nan))
+            t_det = m.get("t_det", math.nan) if fault else math.nan
+            mt = m.get("max_theta", math.nan)
+            rows.append(
+                {
+                    "eta": spec.label,
+                    **spec.as_dict(),
+                    "J_th": thr,
+                    "run_id": p.run_id,
+                    "source": p.source,
+                    **{ax: p.labels.get(ax) for ax in ENVELOPE_AXES},
+                    "mach": math.nan if p.mach is None else p.mach,
+                    "maneuver_id": p.labels.get("maneuver_id"),
+                    "disturbance_id": p.labels.get("disturbance_id"),
+                    "fault_id": p.labels.get("fault_id"),
+                    "fault_kind": kind if fault else None,
+                    "onset_s": onset if fault else math.nan,
+                    "is_fault": fault,
+                    "max_theta": mt,
+                    "max_theta_pre": m.get("max_theta_pre", math.nan) if fault else mt,
+                    "window_max": m.get("window_max", math.nan) if fault else math.nan,
+                    "detection_time_s": t_det,
+                    "alarm": bool(math.isfinite(t_det)) if fault else bool(mt >= thr),
+                }
+            )
+    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
+
+
 def _finite_or_none(v: Any) -> float | None:
     if v is None:
         return None
@@ -256,6 +300,10 @@ def write_outputs(
     }
     atomic_write_bytes(paths["table2_md"], table2_markdown(result, scenario).encode())
     atomic_write_bytes(paths["table2_csv"], table2_csv(result).encode())
+    from fddflight.evidence.table import write_results_table
+
+    runs_pq, runs_csv = write_results_table(results_table(result, scenario), out_dir)
+    paths["per_run"], paths["per_run_csv"] = runs_pq, runs_csv
     table = points_table(result)
     atomic_write_with(paths["points"], lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     etas_dir = out_dir / "etas"
