@@ -148,3 +148,13 @@ def test_the_checker_sees_a_bad_import(tmp_path, monkeypatch, source, message):
     finally:
         globals()["PKG"] = Path(__file__).resolve().parents[1] / "fddflight"
     assert any(message in b for b in bad), bad
+
+
+def test_no_module_is_over_600_lines():
+    """Files under about 600 lines: a longer one mixes concepts (split it by concept)."""
+    long = {
+        str(p.relative_to(PKG.parent)): n
+        for p in _modules()
+        if (n := len(p.read_text().splitlines())) > 600
+    }
+    assert not long, long

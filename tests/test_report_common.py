@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from fddflight.scenario import parse_scenario
-from fddflight.store import Store, consolidate, scenario_identity, write_record, write_trace
+from fddflight.scenario import canonical_json, parse_scenario, scenario_hash
+from fddflight.store import Store, consolidate, write_record, write_trace
 
 DT = 1.0 / 16.0
 DURATION = 10.0
@@ -126,7 +126,7 @@ def build_store(
     ``statuses`` overrides a run's status; ``missing`` ids are expected but have no
     record."""
     sc = parse_scenario(scenario_data(**scenario_overrides))
-    name, data, digest = scenario_identity(sc)
+    name, data, digest = sc.name, json.loads(canonical_json(sc)), scenario_hash(sc)
     store = Store.open_for(root, name=name, scenario=data, scenario_hash=digest)
     runs: list[tuple[str, np.ndarray, dict[str, Any] | None, dict[str, float]]] = []
     for i, peak in enumerate(free_peaks):

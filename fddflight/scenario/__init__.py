@@ -54,9 +54,9 @@ from .models import (
     Turbulence,
     Turn,
     WorstCaseOptions,
+    sample_points,
 )
 from .runspec import RunSpec
-from .sampling import sample_points
 
 __all__ = [
     "ENVELOPE_AXES",

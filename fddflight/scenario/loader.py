@@ -21,7 +21,8 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from .models import LocatedError, Scenario, format_loc
+from .base import LocatedError, format_loc
+from .models import Scenario
 
 __all__ = [
     "ScenarioError",

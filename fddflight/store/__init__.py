@@ -22,7 +22,6 @@ from fddflight.store.store import (
     Store,
     StoreError,
     StoreStatus,
-    scenario_identity,
     software_versions,
 )
 from fddflight.store.traces import (
@@ -55,7 +54,6 @@ __all__ = [
     "read_columns",
     "read_trace",
     "record_path",
-    "scenario_identity",
     "software_versions",
     "trace_metadata",
     "trace_path",

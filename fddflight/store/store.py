@@ -84,18 +84,6 @@ def software_versions() -> dict[str, str | None]:
     }
 
 
-def scenario_identity(scenario: Any) -> tuple[str, dict[str, Any], str]:
-    """(name, canonical dict, hash) of a validated ``fddflight.scenario.Scenario``."""
-    try:
-        from fddflight.scenario import canonical_json as scenario_json
-        from fddflight.scenario import scenario_hash
-    except ImportError:
-        from fddflight.scenario.loader import canonical_json as scenario_json
-        from fddflight.scenario.loader import scenario_hash
-
-    return scenario.name, json.loads(scenario_json(scenario)), scenario_hash(scenario)
-
-
 def _aside_name(root: Path) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%dT%H%M%S")
     candidate = root.with_name(f"{root.name}.old-{stamp}")
