@@ -128,3 +128,20 @@ def test_per_run_rows_name_the_run_and_carry_its_share(finished):
     assert (free["alarm"] == (free["max_theta"] >= free["J_th"])).all()
     fault = per_run[per_run["is_fault"]]
     assert (fault["alarm"] == fault["detection_time_s"].map(math.isfinite)).all()
+
+
+def test_the_maps_and_check_read_the_same_per_run_rows_as_the_tables(finished):
+    """Per run (not only the extremes): the rows the report's maps and ``check`` use
+    equal the tuning's and the worst case's per-run tables for every eta."""
+    results = load_results(finished)
+    traces = load_traces(finished, results.scenario)
+    tuned = read_results_table(finished / "tuning" / "per_run.parquet")
+    wc = read_results_table(finished / "worstcase" / "per_run.parquet")
+    wc = wc[wc["source"] == "grid"]
+    cols = ["max_theta", "window_max", "detection_time_s", "alarm", "J_th"]
+    for choice in all_etas(results):
+        ev = evaluate_eta(traces, choice, results.scenario)
+        mine = ev.table.set_index("run_id")[cols].sort_index()
+        for table in (tuned, wc):
+            theirs = table[table["eta"] == choice.label].set_index("run_id")[cols].sort_index()
+            pd.testing.assert_frame_equal(mine, theirs, check_exact=True)

@@ -155,7 +155,7 @@ def test_grid_map_from_stored_traces(tmp_path: Path) -> None:
     traces = res.traces()
     ev = evaluate_eta(traces, scenario_eta(res.scenario), res.scenario)
     np.testing.assert_allclose(ev.detection_times, [0.5, 1.5], atol=1e-12)
-    data = detection_time_map_data(grid_points(traces.fault_info, ev.detection_times))
+    data = detection_time_map_data(grid_points(ev.table))
     assert data["bin"].astype(str).tolist() == ["<= 1 s", "1-2 s"]
     assert data["run_id"].tolist() == ["f-0", "f-1"]
     # coordinates and Mach from the records and traces of each run

@@ -35,7 +35,7 @@ from fddflight.evidence import (
     nominal_eta,
 )
 from fddflight.evidence import evaluate_eta as evidence_evaluate
-from fddflight.evidence.table import read_results_table
+from fddflight.evidence.table import read_results_table, results_rows
 from fddflight.fdd import Criteria, Eta
 from fddflight.store import Store, StoreError, iter_records
 
@@ -290,12 +290,15 @@ class EtaEvaluation:
     ``detection_times`` and ``free_max`` follow ``traces.info`` order (fault rows
     and fault-free rows respectively); with a fixed threshold they are for it
     (``J_th`` then is that threshold, ``C_DT`` the worst time for it). ``runs`` holds
-    every run's share (:class:`fddflight.evidence.RunMetrics`).
+    every run's share (:class:`fddflight.evidence.RunMetrics`) and ``table`` the same
+    as rows of the per-run results table (:mod:`fddflight.evidence.table`): the maps and
+    the requirements read their runs from it.
     """
 
     choice: LabelledEta
     criteria: Criteria
     runs: RunMetrics
+    table: pd.DataFrame  # the per-run results table of this eta (trace-set order)
 
     @property
     def J_f(self) -> float:
@@ -335,7 +338,8 @@ def evaluate_eta(traces: Traces, choice: LabelledEta, scenario: Any) -> EtaEvalu
     crit, runs = evidence_evaluate(
         ts, choice.eta, float(req.t_d_s), float(req.eps), threshold=choice.threshold
     )
-    return EtaEvaluation(choice, crit, runs)
+    table = results_rows(traces.info, [choice], {choice.label: runs}, "grid")
+    return EtaEvaluation(choice, crit, runs, table)
 
 
 def finite_or_nan(values: Sequence[Any]) -> np.ndarray:

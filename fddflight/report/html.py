@@ -419,7 +419,7 @@ def build_report(
     for ev in evals:
         label = ev.choice.label
         try:
-            pts = [grid_points(traces.fault_info, ev.detection_times)]
+            pts = [grid_points(ev.table)]
             search = worstcase_points(results.worstcase_points, ev.choice.labels, grid_ids)
             if len(search):
                 pts.append(search)

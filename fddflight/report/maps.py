@@ -203,18 +203,17 @@ def bin_counts(data: pd.DataFrame) -> dict[str, int]:
 # --------------------------------------------------------------------------- gathering
 
 
-def grid_points(info: pd.DataFrame, detection_times: Sequence[float]) -> pd.DataFrame:
-    """Fault runs of the grid as map points (``info`` rows of the fault runs in the
-    trace set's order, as :class:`fddflight.report.data.LoadedTraces.fault_info`)."""
+def grid_points(rows: pd.DataFrame) -> pd.DataFrame:
+    """Fault runs of the grid as map points, from their rows of the per-run results table
+    (:mod:`fddflight.evidence.table`; fault-free rows are dropped)."""
     keep = [
         c
         for c in (*POINT_COLUMNS, "mach", "run_id", "fault_id", "maneuver_id", "disturbance_id")
-        if c in info.columns
+        if c in rows.columns
     ]
-    df = info[keep].reset_index(drop=True).copy()
-    if len(detection_times) != len(df):
-        raise ValueError(f"{len(detection_times)} detection times for {len(df)} fault runs")
-    df["detection_time_s"] = np.asarray(detection_times, dtype=float)
+    fault = rows[rows["is_fault"].astype(bool)] if "is_fault" in rows.columns else rows
+    df = fault[keep].reset_index(drop=True).copy()
+    df["detection_time_s"] = fault["detection_time_s"].to_numpy(dtype=float)
     df["source"] = "grid"
     return df
 

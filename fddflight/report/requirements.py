@@ -245,8 +245,9 @@ def check_requirements(
         ev = evaluate_eta(traces, choice, sc)
     except ValueError as exc:  # e.g. an eta with a pole a and a residual without k0
         raise ReportInputError(f"eta {choice.describe()}: {exc}") from None
-    free = traces.free_info
-    fault = traces.fault_info
+    # the runs as rows of the per-run results table (the evidence layer's metrics)
+    free = ev.table[~ev.table["is_fault"]].reset_index(drop=True)
+    fault = ev.table[ev.table["is_fault"]].reset_index(drop=True)
     cont = continuous_values(results, choice.labels)
     search = search_points(results, choice.labels)
 
@@ -278,7 +279,7 @@ def check_requirements(
 
     # detection time
     limit = float(req.detection_time_s)
-    times = ev.detection_times
+    times = fault["detection_time_s"].to_numpy(dtype=float)
     slow_i = int(np.argmax(times)) if times.size else 0
     slow_id = str(fault.iloc[slow_i]["run_id"]) if times.size else "-"
     msg = f"C_DT = {_fmt_s(ev.C_DT)} on the grid (slowest {slow_id}), required <= {limit:g} s"
@@ -298,7 +299,7 @@ def check_requirements(
     out.append(RequirementResult("detection_time", f"C_DT <= {limit:g} s", ok, msg, details))
 
     # false alarms
-    fm = np.asarray(ev.free_max, dtype=float)
+    fm = free["max_theta"].to_numpy(dtype=float)
     hits = np.flatnonzero(fm >= ev.J_th)
     details = [
         f"{free.iloc[i]['run_id']}: max theta {fm[i]:.6g} >= J_th {ev.J_th:.6g}"
