@@ -21,7 +21,7 @@ from test_report_common import (
     build_store,
 )
 
-from fddflight.fdd import evaluate
+from fddflight.evidence import evaluate_eta as evaluate_metrics
 from fddflight.report.data import choose_eta, evaluate_eta, load_results, scenario_eta
 from fddflight.report.maps import (
     BIN_ORDER,
@@ -176,8 +176,8 @@ def test_theta_plot_data_lines_and_runs(tmp_path: Path) -> None:
     root = build_store(tmp_path / "r", fault_levels=(0.6, 1.0), fault_delays=(0.5, 1.0))
     res = load_results(root)
     ts = res.traces().trace_set
-    crit = evaluate(ts, (1.0, 0.0, 0.1), t_d=5.0, eps=EPS)
-    data = theta_plot_data(ts, crit)
+    crit, metrics = evaluate_metrics(ts, (1.0, 0.0, 0.1), 5.0, EPS)
+    data = theta_plot_data(ts, crit, metrics)
     assert data.lines["J_f"] == pytest.approx(J_F, abs=1e-12)
     assert data.lines["J_d"] == pytest.approx(0.6, abs=1e-12)  # the lower fault level
     assert data.lines["J_th"] == pytest.approx(J_TH, abs=1e-12)
@@ -198,7 +198,8 @@ def test_theta_plot_data_lines_and_runs(tmp_path: Path) -> None:
         assert s.t_s[1] - s.t_s[0] == pytest.approx(DT)
         np.testing.assert_allclose(s.theta, np.abs(ts.y[ts.run_ids.index(s.run_id)]), atol=1e-12)
     # a fixed threshold replaces J_th and the detection times
-    fixed = theta_plot_data(ts, crit, J_th=0.9, detection_times=[math.inf, 1.0])
+    crit9, fixed_metrics = evaluate_metrics(ts, (1.0, 0.0, 0.1), 5.0, EPS, threshold=0.9)
+    fixed = theta_plot_data(ts, crit9, fixed_metrics)
     assert fixed.lines["J_th"] == 0.9
     assert next(s for s in fixed.fault if s.run_id == "f-0").role.endswith("; missed")
     assert next(s for s in fixed.fault if s.run_id == "f-0").detection_time_s == math.inf

@@ -467,11 +467,7 @@ def build_report(
         label = ev.choice.label
         try:
             data = theta_plot_data(
-                traces.trace_set,
-                ev.criteria,
-                J_th=ev.J_th,
-                detection_times=ev.detection_times,
-                title=f"theta, eta {ev.choice.describe()}",
+                traces.trace_set, ev.criteria, ev.runs, title=f"theta, eta {ev.choice.describe()}"
             )
             fig = draw_theta_plot(data)
             files = save_figure(fig, figdir / "theta" / f"theta_{_slug(label)}", ("png",), dpi=dpi)

@@ -98,10 +98,9 @@ def _default_rows(criteria: Any, detection_times: np.ndarray, n_free: int) -> li
 def theta_plot_data(
     trace_set: Any,
     criteria: Any,
+    metrics: Any,
     rows: Sequence[int] | None = None,
     *,
-    J_th: float | None = None,
-    detection_times: Sequence[float] | None = None,
     title: str = "",
 ) -> ThetaPlotData:
     """theta of chosen runs for ``criteria.eta`` with the J_f, J_d and J_th lines.
@@ -111,26 +110,21 @@ def theta_plot_data(
     trace_set : fddflight.fdd.TraceSet
         The runs (``criteria`` was evaluated on it).
     criteria : fddflight.fdd.Criteria
-        From :func:`fddflight.fdd.evaluate`; gives ``eta``, ``t_d``, ``J_f``, ``J_d``,
-        ``J_th`` and the runs attaining them.
+        From :func:`fddflight.evidence.criteria`; gives ``eta``, ``t_d``, ``J_f``,
+        ``J_d`` and the runs attaining them.
+    metrics : fddflight.evidence.RunMetrics
+        The per-run metrics the criteria were built on: the threshold drawn and each
+        shown run's max theta, window max and detection time come from here (the
+        numbers of the tables), only the curves are recomputed.
     rows : sequence of int, optional
         Trace-set rows to show; default: the worst fault-free run (J_f), the fault
         run attaining J_d, the slowest (or a missed) and the fastest fault run.
-    J_th : float, optional
-        Threshold to draw and detect with instead of ``criteria.J_th`` (a fixed one).
-    detection_times : sequence of float, optional
-        Per fault run (stored order) for that threshold; default ``criteria``'s.
     title : str
         Plot title.
     """
-    from fddflight.fdd import detection_times as _dt_fn
-    from fddflight.fdd import window_samples
-
-    thr = float(criteria.J_th if J_th is None else J_th)
-    times = np.asarray(
-        criteria.detection_times if detection_times is None else detection_times, dtype=float
-    )
+    thr = float(metrics.threshold)
     n_free = trace_set.n_free
+    times = np.asarray(metrics.detection_time[n_free:], dtype=float)
     chosen = (
         _default_rows(criteria, times, n_free)
         if rows is None
@@ -140,32 +134,19 @@ def theta_plot_data(
     nar = criteria.eta.narendra(trace_set.dt)
     abs_r = trace_set.abs_residual(criteria.eta.a)[idx]
     theta = nar.evaluate(abs_r)
-    nw = window_samples(criteria.t_d, trace_set.dt)
     series = []
     for k, (row, role) in enumerate(chosen):
         n = int(trace_set.lengths[row])
         onset_row = int(trace_set.onset[row])
         th = theta[k, :n].copy()
         t = np.arange(n) * trace_set.dt
+        rid = trace_set.run_ids[row]
         if onset_row >= 0:
-            win = th[onset_row : min(n, onset_row + nw)]
-            det = float(_dt_fn(th, onset_row, thr, trace_set.dt))
-            series.append(
-                ThetaSeries(
-                    trace_set.run_ids[row],
-                    role,
-                    True,
-                    t,
-                    th,
-                    onset_row * trace_set.dt,
-                    det,
-                    float(win.max()),
-                )
-            )
+            det, win = float(metrics.detection_time[row]), float(metrics.window_max[row])
+            series.append(ThetaSeries(rid, role, True, t, th, onset_row * trace_set.dt, det, win))
         else:
-            series.append(
-                ThetaSeries(trace_set.run_ids[row], role, False, t, th, None, None, float(th.max()))
-            )
+            mx = float(metrics.max_theta[row])
+            series.append(ThetaSeries(rid, role, False, t, th, None, None, mx))
     lines = {"J_f": float(criteria.J_f), "J_d": float(criteria.J_d), "J_th": thr}
     return ThetaPlotData(tuple(series), lines, float(criteria.t_d), title)
 
