@@ -83,16 +83,17 @@ def csv_cell(v: Any) -> Any:
     return v
 
 
-def fmt_num(v: Any, digits: int = 4) -> str:
-    """A number for a printed table: ``digits`` significant digits."""
+def fmt_num(v: Any, digits: int = 4, nan: str = "n/a") -> str:
+    """A number for a printed table: ``digits`` significant digits (``nan`` for NaN: a
+    table cell of a frame, where NaN is a missing value, passes ``"-"``)."""
     if v is None:
         return "-"
-    if isinstance(v, bool):
-        return str(v)
+    if isinstance(v, bool | np.bool_):
+        return str(bool(v))
     if isinstance(v, int | float | np.number):
         v = float(v)
         if math.isnan(v):
-            return "n/a"
+            return nan
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
         return f"{v:.{digits}g}"

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from fddflight.evidence import LabelledEta
+from fddflight.evidence.encoding import fmt_num
 from fddflight.report.data import (
     EtaEvaluation,
     ReportInputError,
@@ -75,17 +76,13 @@ def _img(b64: str, alt: str) -> str:
     return f'<img alt="{_esc(alt)}" src="data:image/png;base64,{b64}">'
 
 
-def _table(df: pd.DataFrame | None, *, floats: str = "{:.4g}") -> str:
+def _table(df: pd.DataFrame | None, *, digits: int = 4) -> str:
     if df is None or not len(df.columns):
         return "<p class='na'>empty</p>"
 
     def fmt(v: Any) -> str:
         if isinstance(v, float | np.floating):
-            if math.isnan(v):
-                return "-"
-            if math.isinf(v):
-                return "inf"
-            return floats.format(v)
+            return fmt_num(v, digits, nan="-")  # the one number format of every output
         return str(v)
 
     head = "".join(f"<th>{_esc(c)}</th>" for c in df.columns)

@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 
 from fddflight.evidence import LabelledEta
+from fddflight.evidence.encoding import fmt_seconds
 from fddflight.report.data import (
     EtaEvaluation,
     ReportInputError,
@@ -130,7 +131,7 @@ class CheckReport:
 
 
 def _fmt_s(value: float) -> str:
-    return "inf (a fault is missed)" if not math.isfinite(value) else f"{value:.3f} s"
+    return fmt_seconds(value, 3, missed="inf (a fault is missed)")
 
 
 def _isnull(v: Any) -> bool:
