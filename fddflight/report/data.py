@@ -48,7 +48,6 @@ __all__ = [
     "choose_eta",
     "evaluate_eta",
     "load_results",
-    "load_trace_set",
     "parse_eta",
     "scenario_eta",
     "tuned_etas",
@@ -147,7 +146,8 @@ class Results:
     def traces(self) -> Traces:
         """The grid runs' trace set (loaded once, through the evidence layer)."""
         if self._traces is None:
-            self._traces = load_trace_set(self.root, self.scenario)
+            # the Mach number at row 0 for the maps
+            self._traces = load_traces(self.root, self.scenario, columns=("mach",))
         return self._traces
 
 
@@ -275,12 +275,6 @@ def choose_eta(results: Results, problem: str | None = None, eta: str | None = N
 
 
 # --------------------------------------------------------------------------- traces
-
-
-def load_trace_set(root: str | Path, scenario: Any) -> Traces:
-    """The grid runs through the evidence layer (:func:`fddflight.evidence.load_traces`,
-    with the Mach number at row 0 for the maps)."""
-    return load_traces(root, scenario, columns=("mach",))
 
 
 @dataclass
