@@ -145,3 +145,12 @@ def test_the_maps_and_check_read_the_same_per_run_rows_as_the_tables(finished):
         for table in (tuned, wc):
             theirs = table[table["eta"] == choice.label].set_index("run_id")[cols].sort_index()
             pd.testing.assert_frame_equal(mine, theirs, check_exact=True)
+
+
+def test_campaign_status_lists_the_etas_in_the_evidence_order(finished):
+    from fddflight.campaign.status import campaign_status
+
+    status = campaign_status(finished)
+    assert status.etas == ("nominal", "min_crb", "min_cdt")
+    assert status.as_dict()["etas"] == ["nominal", "min_crb", "min_cdt"]
+    assert "etas: nominal, min_crb, min_cdt" in status.format()

@@ -1,7 +1,9 @@
 """What a results folder holds: ``fddflight campaign status``.
 
 :func:`campaign_status` refreshes ``runs.parquet`` from the records (unless a campaign
-holds the folder's lock right now) and counts the runs.
+holds the folder's lock right now), counts the runs and lists the folder's etas as the
+evidence layer finds them (:func:`fddflight.evidence.discover_etas`: the order of
+Table 1, Table 2 and the report).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from fddflight.evidence.etas import discover_etas
 from fddflight.evidence.summary import METRIC_TYPES
 from fddflight.store import Store, StoreError
 
@@ -24,6 +27,7 @@ class CampaignStatus:
     status: Any  # fddflight.store.StoreStatus
     manifest: dict[str, Any]
     rebuilt: bool  # runs.parquet rebuilt now (False: a campaign is writing the folder)
+    etas: tuple[str, ...] = ()  # the folder's etas (evidence.discover_etas), in order
 
     @property
     def complete(self) -> bool:
@@ -46,6 +50,7 @@ class CampaignStatus:
             "created": self.manifest.get("created"),
             "updated": self.manifest.get("updated"),
             "stages": last.get("stages"),
+            "etas": list(self.etas),
         }
 
     def format(self) -> str:
@@ -66,6 +71,8 @@ class CampaignStatus:
             lines += [f"    {f}" for f in st.failed_ids[:20]]
         if last.get("stages"):
             lines.append("  stages: " + "; ".join(f"{k} {v}" for k, v in last["stages"].items()))
+        if len(self.etas) > 1:
+            lines.append("  etas: " + ", ".join(self.etas))
         if st.complete:
             lines.append("  complete: yes")
         elif not self.rebuilt:
@@ -85,4 +92,8 @@ def campaign_status(root: str | os.PathLike[str]) -> CampaignStatus:
             store.consolidate(types=METRIC_TYPES)
     except StoreError:
         rebuilt = False  # a campaign is writing it right now: count, do not rewrite
-    return CampaignStatus(str(store.root), store.status(), dict(store.manifest), rebuilt)
+    try:
+        etas = tuple(e.label for e in discover_etas(store.root, store.scenario()))
+    except StoreError:
+        etas = ()  # a manifest without a valid scenario: counts only
+    return CampaignStatus(str(store.root), store.status(), dict(store.manifest), rebuilt, etas)
