@@ -18,6 +18,8 @@ detector
     :class:`OnlineDetector`, the plant's monitor protocol.
 criteria
     :class:`TraceSet` and the criteria ``J_f, J_d, C_RB, C_DT, C_LF`` (eq. 10-16).
+export
+    The detector's exact recursion as JSON and as a dependency-free C99 function.
 """
 
 from fddflight.fdd.criteria import (

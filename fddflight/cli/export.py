@@ -1,0 +1,203 @@
+"""``fddflight export DIR --eta NAME``: the tuned detector as JSON and as a C function.
+
+Writes ``detector.json`` (the discrete residual filter, the Narendra recursion, eta,
+J_th, where they came from) and ``<prefix>.h`` / ``<prefix>.c`` (plain C99: a state
+struct, ``<prefix>_init(&s, y0, u0)``, ``<prefix>_step(&s, y, u) -> {r, theta,
+alarm}``) into ``--out`` (default ``DIR/export/<NAME>/``). See
+``fddflight.fdd.export`` for the recursion.
+
+NAME is ``nominal`` (the scenario's ``fdd.evaluation``), a tuning result
+(``min_cdt``: ``DIR/tuning/min_cdt.json``) or a JSON file with an ``eta`` mapping
+(``alpha, beta, gamma[, a]``). J_th is the tuning stage's, ``(1 + eps) J_f`` on the
+grid (the file's ``criteria.J_th``; for ``nominal`` without ``tuning/nominal.json``
+the scenario's fixed ``fdd.threshold``), or ``--threshold``.
+
+Exit codes: 0 written; 2 bad input (not a results folder, unknown NAME, a file
+without eta or J_th, a bad prefix), nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from fddflight.cli import UserError
+
+#: where the tuning stage writes its per-problem results, relative to the results folder
+TUNING_DIR = "tuning"
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "export",
+        help="write a tuned detector as JSON and as a dependency-free C99 function",
+        description=__doc__.split("\n\n")[1].replace("\n", " "),
+    )
+    parser.add_argument("dir", metavar="DIR", help="results folder of a campaign")
+    parser.add_argument(
+        "--eta",
+        required=True,
+        metavar="NAME|FILE",
+        help="'nominal', a tuning result (min_crb, min_cdt, ...: DIR/tuning/NAME.json) or "
+        "a JSON file with an 'eta' mapping",
+    )
+    parser.add_argument(
+        "--threshold", type=float, metavar="J_TH", help="J_th to use instead of the tuned one"
+    )
+    parser.add_argument("--out", metavar="OUTDIR", help="output folder (default DIR/export/NAME)")
+    parser.add_argument(
+        "--prefix",
+        default="fdd_detector",
+        help="C prefix of the names and files (default fdd_detector)",
+    )
+    parser.set_defaults(handler=_export)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UserError(f"{path}: cannot read JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: not a JSON object")
+    return data
+
+
+def _eta_of(data: dict[str, Any], path: Path) -> dict[str, float | None]:
+    """``{alpha, beta, gamma, a}`` of a tuning document (``gamma_1ps``/``a_1ps`` accepted)."""
+    eta = data.get("eta")
+    if not isinstance(eta, dict):
+        raise UserError(f"{path}: eta: missing (an 'eta' mapping with alpha, beta, gamma)")
+    eta = dict(eta)
+    for long, short in (("gamma_1ps", "gamma"), ("a_1ps", "a")):
+        if long in eta and short not in eta:
+            eta[short] = eta.pop(long)
+    out: dict[str, float | None] = {}
+    for key in ("alpha", "beta", "gamma", "a"):
+        value = eta.get(key)
+        if value is None and key == "a":
+            out[key] = None
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise UserError(f"{path}: eta.{key}: expected a number, got {value!r}")
+        out[key] = float(value)
+    return out
+
+
+def _threshold_of(data: dict[str, Any]) -> float | None:
+    crit = data.get("criteria")
+    value = crit.get("J_th") if isinstance(crit, dict) else data.get("J_th")
+    return None if value is None else float(value)
+
+
+def resolve_eta(
+    root: Path, name: str, scenario: Any
+) -> tuple[str, dict[str, Any], float | None, str]:
+    """``(label, eta, J_th, source)`` for ``--eta NAME`` on results folder ``root``.
+
+    The label is the file stem or ``nominal``; ``J_th`` is the tuning stage's
+    (``criteria.J_th`` of the file), the scenario's fixed threshold for ``nominal``
+    without a tuning file, or None; ``source`` says where the eta came from.
+    """
+    tuning = root / TUNING_DIR
+    as_file = Path(name)
+    if name.endswith(".json") or (as_file.is_file() and name != "nominal"):
+        data = _read_json(as_file)
+        return as_file.stem, _eta_of(data, as_file), _threshold_of(data), str(as_file)
+    if not name.replace("_", "").isalnum():
+        raise UserError(f"--eta {name!r}: not a tuning name nor a .json file")
+    path = tuning / f"{name}.json"
+    if path.is_file():
+        data = _read_json(path)
+        return name, _eta_of(data, path), _threshold_of(data), str(path)
+    if name == "nominal":
+        ev = scenario.fdd.evaluation
+        eta = {"alpha": ev.alpha, "beta": ev.beta, "gamma": ev.gamma_1ps, "a": None}
+        return name, eta, scenario.fdd.threshold, "fdd.evaluation of the scenario"
+    have = sorted(p.stem for p in tuning.glob("*.json")) if tuning.is_dir() else []
+    raise UserError(
+        f"{root}: no tuning result {name!r} ({path} not found); have: "
+        f"{', '.join(have) or 'none (run fddflight tune first)'}"
+    )
+
+
+def build_exported_detector(scenario: Any, eta: dict[str, Any], threshold: float) -> Any:
+    """The campaign's online detector for the scenario with ``eta`` and ``J_th``.
+
+    Goes through the scenario's FDD model (validated) and the campaign's detector
+    builder, so the exported coefficients are those a campaign run would fly.
+    """
+    from pydantic import ValidationError
+
+    from fddflight.campaign.runner import build_detector
+
+    fdd = scenario.fdd.model_dump()
+    fdd["evaluation"] = {"alpha": eta["alpha"], "beta": eta["beta"], "gamma_1ps": eta["gamma"]}
+    fdd["threshold"] = threshold
+    if eta.get("a") is not None:
+        if fdd["residual"]["kind"] != "actuator_first_order":
+            raise UserError("eta.a: a residual pole needs an actuator_first_order residual")
+        fdd["residual"]["a_1ps"] = eta["a"]
+    try:
+        config = type(scenario.fdd).model_validate(fdd)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(map(str, err["loc"]))
+        raise UserError(f"eta: fdd.{loc}: {err['msg']}") from None
+    return build_detector(config, scenario.sim.dt_s)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from fddflight.fdd.export import detector_document, export_files
+    from fddflight.store import Store, StoreError, atomic_write_bytes
+
+    root = Path(args.dir)
+    try:
+        store = Store.open(root)
+        scenario = store.scenario()
+    except StoreError as exc:
+        raise UserError(str(exc)) from None
+    label, eta, j_th, source = resolve_eta(root, args.eta, scenario)
+    if args.threshold is not None:
+        j_th, thr_source = args.threshold, "--threshold"
+    else:
+        thr_source = f"{source} (criteria.J_th)" if source.endswith(".json") else source
+    if j_th is None or not math.isfinite(j_th) or j_th <= 0:
+        raise UserError(
+            f"--eta {args.eta}: no J_th ({source} has none: the scenario's threshold is "
+            "derived by tuning); run `fddflight tune` first or give --threshold"
+        )
+    detector = build_exported_detector(scenario, eta, j_th)
+    meta = {
+        "results": str(root),
+        "scenario": scenario.name,
+        "store_key": store.scenario_hash,
+        "eta_name": label,
+        "eta_source": source,
+        "threshold_source": thr_source,
+        "eta": eta,
+    }
+    try:
+        doc = detector_document(
+            detector.residual, detector.narendra, detector.threshold, source=meta
+        )
+        files = export_files(doc, args.prefix)
+    except ValueError as exc:
+        raise UserError(f"export: {exc}") from None
+    out = Path(args.out) if args.out else root / "export" / label
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            atomic_write_bytes(out / name, text.encode("utf-8"))
+    except OSError as exc:
+        raise UserError(f"{out}: cannot write: {exc.strerror or exc}") from None
+    print(
+        f"{out}: detector {label!r} (alpha {eta['alpha']:.4g}, beta {eta['beta']:.4g}, gamma "
+        f"{eta['gamma']:.4g}, J_th {j_th:.6g}): {', '.join(files)}"
+    )
+    return 0
