@@ -276,4 +276,7 @@ def test_json_schema_export() -> None:
     assert schema["$schema"].startswith("https://json-schema.org/")
     for name in ("Turn", "EnvelopePoint", "Jam", "Bias", "Disturbance", "FDDConfig"):
         assert name in schema["$defs"], name
-    assert "base" in schema["properties"] and schema["additionalProperties"] is False
+    full, overlay = schema["$defs"]["Scenario"], schema["$defs"]["ScenarioOverlay"]
+    assert "base" not in full["properties"] and full["additionalProperties"] is False
+    assert "base" in overlay["properties"] and overlay["additionalProperties"] is False
+    assert overlay["required"] == ["base"] and schema["if"] == {"required": ["base"]}

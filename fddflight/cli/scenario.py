@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 
@@ -31,7 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "schema",
         help="print the JSON Schema of scenario files (for editors)",
         description="Print the JSON Schema (draft 2020-12) of scenario files, or write it "
-        "to --out.",
+        "to --out. Standard keywords only; a file with base: is checked as an overlay "
+        "(keys may be left to the base).",
     )
     schema.add_argument("--out", metavar="FILE", help="write to FILE instead of stdout")
     schema.set_defaults(handler=_schema)
@@ -74,16 +73,15 @@ def _schema(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
         return 0
+    from fddflight.store import atomic_write_bytes
+
     out = Path(args.out)
     if out.is_dir():
         raise UserError(f"{out}: is a directory")
     if not out.parent.is_dir():
         raise UserError(f"{out}: directory {out.parent} does not exist")
-    try:  # temporary file + rename: never a half-written schema
-        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, out)
+    try:  # temporary file + rename: never a half-written schema; mode from the umask
+        atomic_write_bytes(out, text.encode("utf-8"))
     except OSError as exc:
         raise UserError(f"{out}: cannot write: {exc.strerror}") from None
     print(f"wrote {out}")

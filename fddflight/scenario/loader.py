@@ -424,24 +424,151 @@ def scenario_hash(scenario: Scenario) -> str:
     return hashlib.sha256(canonical_json(scenario).encode("utf-8")).hexdigest()
 
 
-def export_json_schema() -> dict[str, Any]:
+#: pydantic's constraint names (left in the schema where a constraint sits on an
+#: annotated type with a validator) -> the standard JSON Schema keywords
+_STANDARD_BOUNDS = {
+    "ge": "minimum",
+    "le": "maximum",
+    "gt": "exclusiveMinimum",
+    "lt": "exclusiveMaximum",
+}
+#: keywords whose value maps names to schemas (their keys are names, not keywords)
+_NAME_MAPS = ("properties", "$defs", "patternProperties", "dependentSchemas")
+#: name of the overlay variant of a definition
+_OVERLAY = "{}Overlay"
+
+
+def _standard_bounds(node: Any) -> Any:
+    """A copy of a schema with pydantic's ``ge``/``le``/``gt``/``lt`` as standard keywords."""
+    if isinstance(node, list):
+        return [_standard_bounds(v) for v in node]
+    if not isinstance(node, dict):
+        return node
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if key in _NAME_MAPS and isinstance(value, dict):
+            out[key] = {name: _standard_bounds(v) for name, v in value.items()}
+        elif key in _STANDARD_BOUNDS and isinstance(value, int | float):
+            std = _STANDARD_BOUNDS[key]
+            # both given: the tighter bound wins
+            tighter = max if std in ("minimum", "exclusiveMinimum") else min
+            out[std] = tighter(value, out[std]) if std in out else value
+        elif key == "discriminator":
+            continue  # OpenAPI, not JSON Schema: editors flag it as an unknown keyword
+        else:
+            out[key] = _standard_bounds(value)
+    return out
+
+
+def _overlay(node: Any, todo: list[str]) -> Any:
+    """The overlay variant of a schema reached through mappings only from the top.
+
+    A file with ``base`` deep-merges its mappings over the base's, so there a key
+    may be left out (no ``required``) and a union member may be given in part
+    (``oneOf`` becomes ``anyOf``); lists replace the base's, so their items are
+    complete and keep the full schema. Definitions referenced here get an overlay
+    variant (``<Name>Overlay``), whose names are appended to ``todo``.
+    """
+    if not isinstance(node, dict):
+        return node
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if key == "$ref" and isinstance(value, str) and value.startswith("#/$defs/"):
+            name = value.rsplit("/", 1)[1]
+            todo.append(name)
+            out[key] = f"#/$defs/{_OVERLAY.format(name)}"
+        elif key == "required":
+            continue
+        elif key in ("properties", "patternProperties") and isinstance(value, dict):
+            out[key] = {k: _overlay(v, todo) for k, v in value.items()}
+        elif key == "additionalProperties" and isinstance(value, dict):
+            out[key] = _overlay(value, todo)
+        elif key in ("oneOf", "anyOf") and isinstance(value, list):
+            out["anyOf"] = [_overlay(v, todo) for v in value]
+        elif key == "allOf" and isinstance(value, list):
+            out[key] = [_overlay(v, todo) for v in value]
+        else:  # items, prefixItems, bounds, types, descriptions: as they are
+            out[key] = value
+    return out
+
+
+def apply_axis_limits(
+    schema: dict[str, Any], limits: Mapping[str, tuple[float, float]]
+) -> dict[str, Any]:
+    """Set the envelope axes' ``minimum``/``maximum`` of a schema to an aircraft's limits.
+
+    The hook for per-aircraft physical limits (``aircraft/<name>/``): ``limits`` maps
+    an axis of :data:`~fddflight.scenario.models.ENVELOPE_AXES` to ``(lo, hi)``; the
+    bounds of that axis in ``EnvelopePoint`` (the reference point) and in
+    ``Envelope`` (both ends of each range) are replaced. Modifies ``schema`` in
+    place (as :func:`export_json_schema` returns it) and returns it.
+    """
+    defs = schema["$defs"]
+    for axis, (lo, hi) in limits.items():
+        bound = {"minimum": float(lo), "maximum": float(hi)}
+        targets = [defs["EnvelopePoint"]["properties"][axis]]
+        targets += defs["Envelope"]["properties"][axis]["prefixItems"]
+        for target in targets:
+            for key in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):
+                target.pop(key, None)
+            target.update(bound)
+    return schema
+
+
+def export_json_schema(
+    limits: Mapping[str, tuple[float, float]] | None = None,
+) -> dict[str, Any]:
     """JSON Schema (draft 2020-12) of a scenario file, for editors.
 
-    The top level also allows ``base`` (a file deep-merged under this one).
-    Files with a ``base`` usually leave required keys to the base, which a
-    schema-only editor check reports as missing.
+    Standard keywords only (``minimum``, ``exclusiveMaximum``, ...), so an editor
+    flags an out-of-range value. A file without ``base`` must be a complete
+    scenario (``$defs/Scenario``); a file with ``base`` is an overlay
+    (``$defs/ScenarioOverlay``): every key may be left to the base, but what it
+    gives is checked (types, bounds, unknown keys; list items in full, since
+    lists replace the base's).
+
+    Parameters
+    ----------
+    limits : mapping, optional
+        Physical limits ``{axis: (lo, hi)}`` of the scenario's aircraft for the
+        envelope axes (see :func:`apply_axis_limits`); default
+        :data:`~fddflight.scenario.models.PHYSICAL_BOUNDS`, which the models enforce.
     """
-    schema = Scenario.model_json_schema(mode="validation")
-    schema = {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        **schema,
-    }
-    schema["title"] = "fddflight scenario"
-    schema["properties"] = {
+    raw = _standard_bounds(Scenario.model_json_schema(mode="validation"))
+    defs: dict[str, Any] = raw.pop("$defs", {})
+    full = {k: v for k, v in raw.items() if k != "$schema"}
+    full["title"] = "fddflight scenario"
+    defs["Scenario"] = full
+    todo: list[str] = []
+    overlay = _overlay(full, todo)
+    overlay["title"] = "fddflight scenario overlay (a file with base)"
+    overlay["properties"] = {
         BASE_KEY: {
             "type": "string",
             "description": "file (relative to this one) whose keys this file deep-merges over",
         },
-        **schema["properties"],
+        **overlay["properties"],
     }
+    overlay["required"] = [BASE_KEY]
+    defs["ScenarioOverlay"] = overlay
+    done: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name in done:
+            continue
+        done.add(name)
+        defs[_OVERLAY.format(name)] = _overlay(defs[name], todo)
+    schema: dict[str, Any] = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "fddflight scenario",
+        "description": "A scenario file (scenarios/*.yaml), or with base: an overlay "
+        "merged over another (campaigns/*.yaml).",
+        "type": "object",
+        "if": {"required": [BASE_KEY]},
+        "then": {"$ref": "#/$defs/ScenarioOverlay"},
+        "else": {"$ref": "#/$defs/Scenario"},
+        "$defs": defs,
+    }
+    if limits is not None:
+        apply_axis_limits(schema, limits)
     return schema
