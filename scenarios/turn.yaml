@@ -17,8 +17,9 @@
 #     vary this scenario without copying it.
 #   - Ids (maneuvers, disturbances, faults) are identifiers: letters, digits, _.
 #     They name runs and results, so keep them stable.
-#   - Any change of a value gives the scenario a new hash: results of an older
-#     version are never mixed with new ones.
+#   - Any change of a simulated value (all but name, description, tuning,
+#     worstcase, stages) or of the plant gives a new store key (`scenario check`
+#     prints it): results of an older version are never mixed with new ones.
 
 name: turn                  # results go to results/turn/
 description: >-

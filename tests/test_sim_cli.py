@@ -1,5 +1,7 @@
 """``fddflight sim run``: one run from the command line to a Parquet trace."""
 
+import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +11,16 @@ import pyarrow.parquet as pq
 
 REPO = Path(__file__).resolve().parents[1]
 TURN = REPO / "scenarios" / "turn.yaml"
+
+
+def documented_trace_metadata_keys() -> list[str]:
+    """The ``fddflight.*`` keys of the trace metadata table in docs/store.md."""
+    text = (REPO / "docs" / "store.md").read_text()
+    section = text.split("Key-value metadata", 1)[1].split("\n## ", 1)[0]
+    rows = [ln.split("|")[1] for ln in section.splitlines() if ln.startswith("| `")]
+    keys = [k for row in rows for k in re.findall(r"`(fddflight\.[a-z_]+)`", row)]
+    assert keys, "docs/store.md has no trace metadata table"
+    return keys
 
 
 def _cli(*args, cwd):
@@ -62,8 +74,13 @@ def test_sim_run_writes_a_trace_with_inputs_as_metadata(tmp_path):
     ):
         assert name in table.column_names, name
     meta = {k.decode(): v.decode() for k, v in table.schema.metadata.items()}
-    assert '"mass_t":70.0' in meta["fddflight.inputs"].replace(" ", "")
-    assert '"fault_kind":"jam"' in meta["fddflight.inputs"].replace(" ", "")
+    assert '"mass_t":70.0' in meta["fddflight.run"].replace(" ", "")
+    assert '"fault_kind":"jam"' in meta["fddflight.run"].replace(" ", "")
+    # the keys docs/store.md documents, exactly (a campaign's traces: test_store_docs)
+    assert set(meta) == set(documented_trace_metadata_keys())
+    assert json.loads(meta["fddflight.status"]) == "ok"
+    assert json.loads(meta["fddflight.fdd"])["residual"]["kind"] == "actuator_first_order"
+    assert "trim" in json.loads(meta["fddflight.plant"])
     x = table.column("x_deg").to_numpy()
     t = table.column("t_s").to_numpy()
     assert np.all(x[t >= 10.0] == x[np.searchsorted(t, 10.0 - 1e-9)])  # jammed
@@ -106,5 +123,5 @@ def test_sim_run_flies_the_campaigns_run_for_the_same_inputs(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f"{corner.run_id}: ok")
-    meta = pq.read_table(out).schema.metadata[b"fddflight.inputs"].decode()
+    meta = pq.read_table(out).schema.metadata[b"fddflight.run"].decode()
     assert f'"seed":{corner.seed}' in meta.replace(" ", "")

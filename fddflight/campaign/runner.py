@@ -89,6 +89,24 @@ def _status(value: Any) -> str:
     return str(getattr(value, "value", value))
 
 
+def trace_metadata_of(
+    run: Any, status: str, reason: str, plant_metadata: Any, fdd_config: Any
+) -> dict[str, Any]:
+    """The key-value metadata of a trace (``fddflight.<key>``, keys in ``docs/store.md``).
+
+    One definition for the campaign's traces and ``fddflight sim run``'s. The plant's
+    traceback (of an error) is left out: it holds paths of this machine.
+    """
+    plant = {k: v for k, v in dict(plant_metadata or {}).items() if k != "traceback"}
+    return {
+        "run": run.to_dict(),
+        "status": status,
+        "reason": reason,
+        "plant": plant,
+        "fdd": None if fdd_config is None else fdd_config.model_dump(mode="json"),
+    }
+
+
 def worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
@@ -147,13 +165,7 @@ def execute_run(
         columns = result.columns or {}
         n = len(next(iter(columns.values()))) if columns else 0
         if n > 0:
-            meta = {
-                "run": run.to_dict(),
-                "status": status,
-                "reason": reason,
-                "plant": dict(result.metadata or {}),
-                "fdd": None if fdd_config is None else fdd_config.model_dump(mode="json"),
-            }
+            meta = trace_metadata_of(run, status, reason, result.metadata, fdd_config)
             kept = (
                 columns
                 if trace_columns is None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from fddflight import __version__
@@ -19,6 +20,29 @@ COMMAND_MODULES = ("scenario", "sim", "campaign", "tune", "worstcase", "report",
 
 class UserError(Exception):
     """An error caused by the user's input; printed as one line, exit code 2."""
+
+
+#: what ``fddflight --help`` says above the command list (plain text, no markup)
+DESCRIPTION = (
+    "Simulate, tune and verify a fault detector over a flight envelope: JSBSim "
+    "closed-loop campaigns (see README.md). 'fddflight COMMAND --help' for each command."
+)
+
+_RST_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def plain(text: str) -> str:
+    """A docstring as help text: RST roles and double backquotes removed.
+
+    ``:func:`x``` and ````x```` become ``x``.
+
+    Examples
+    --------
+    >>> plain("Writes ``DIR/report.html``; see :func:`~fddflight.report.build`.")
+    'Writes DIR/report.html; see fddflight.report.build.'
+    """
+    text = _RST_ROLE.sub(lambda m: m.group(1), text)
+    return text.replace("``", "")
 
 
 def positive_int(text: str) -> int:
@@ -33,7 +57,7 @@ def positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fddflight", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="fddflight", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"fddflight {__version__}")
     subparsers = parser.add_subparsers(dest="group", required=True)
     for name in COMMAND_MODULES:

@@ -141,7 +141,7 @@ def _status(args: argparse.Namespace) -> int:
     expected = "?" if st.expected is None else str(st.expected)
     missing = "?" if st.missing is None else str(st.missing)
     lines = [
-        f"{store.root}: scenario {st.name} (hash {st.scenario_hash[:12]})",
+        f"{store.root}: scenario {st.name} (store key {st.scenario_hash[:12]})",
         f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
     ]
     if st.invalid:

@@ -24,7 +24,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fddflight.cli import UserError
+from fddflight.cli import UserError, plain
 
 #: where the tuning stage writes its per-problem results, relative to the results folder
 TUNING_DIR = "tuning"
@@ -34,7 +34,7 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "export",
         help="write a tuned detector as JSON and as a dependency-free C99 function",
-        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        description=plain(__doc__.split("\n\n")[1].replace("\n", " ")),
     )
     parser.add_argument("dir", metavar="DIR", help="results folder of a campaign")
     parser.add_argument(

@@ -19,8 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "check",
         help="validate scenario files and print what they expand to",
         description="Validate scenario files (base chains resolved). Prints a summary per "
-        "file; on the first invalid file prints one line FILE: field.path: message and "
-        "exits with 2. Writes nothing.",
+        "file, with its store key (results of another key are refused in the same folder; "
+        "campaign status shows the folder's); on the first invalid file prints one line "
+        "FILE: field.path: message and exits with 2. Writes nothing.",
     )
     check.add_argument("files", nargs="+", metavar="FILE", help="scenario YAML file")
     check.set_defaults(handler=_check)
@@ -37,8 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from fddflight.campaign.expand import campaign_identity
     from fddflight.cli import UserError
-    from fddflight.scenario import ScenarioError, load_scenario, scenario_hash
+    from fddflight.scenario import ScenarioError, load_scenario
 
     summaries = []
     for file in args.files:  # validate all before printing: stdout stays empty on error
@@ -46,16 +48,18 @@ def _check(args: argparse.Namespace) -> int:
             scenario = load_scenario(file)
         except ScenarioError as exc:
             raise UserError(str(exc)) from None
-        summaries.append(_summary(file, scenario, scenario_hash(scenario)))
+        summaries.append(_summary(file, scenario, campaign_identity(scenario)[2]))
     print("\n".join(summaries))
     return 0
 
 
-def _summary(file: str, scenario, digest: str) -> str:  # noqa: ANN001
+def _summary(file: str, scenario, store_key: str) -> str:  # noqa: ANN001
+    """The summary of one file; ``store_key`` is what its results folder is keyed by
+    (the value ``campaign status`` shows: same key, same simulations)."""
     c = scenario.run_counts()
     plan = scenario.sampling.plan
     return (
-        f"{file}: ok: scenario {scenario.name!r} (hash {digest[:12]}), "
+        f"{file}: ok: scenario {scenario.name!r} (store key {store_key[:12]}), "
         f"aircraft {scenario.aircraft}\n"
         f"  {c['points']} points ({plan}) x {c['maneuvers']} maneuvers x "
         f"{c['disturbances']} disturbances, {c['faults']} faults\n"

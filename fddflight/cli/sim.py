@@ -2,7 +2,7 @@
 
     fddflight sim run scenarios/turn.yaml \\
         --point altitude_ft=17750,cas_kt=275,mass_t=62,cg_mac=25 \\
-        --maneuver turn_left_30 --disturbance calm --fault jam_before_left_turn \\
+        --disturbance light_turbulence --fault jam_turn_left \\
         --out trace.parquet
 
 Axes left out of ``--point`` take the scenario's reference values; ``--fault``
@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fddflight.cli import UserError
+from fddflight.cli import UserError, plain
 
 
 def register(subparsers) -> None:
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     run = sub.add_parser(
         "run",
         help="fly one run of a scenario and write its trace",
-        description=__doc__,
+        description=plain(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     run.add_argument("scenario", type=Path, help="scenario YAML file")
@@ -76,15 +76,13 @@ def _pick(items, wanted: str | None, option: str):
     raise UserError(f"{option}: unknown id {wanted!r} (known: {', '.join(i.id for i in items)})")
 
 
-def _run(args) -> int:
-    import pyarrow.parquet as pq
+def resolve_run(args):
+    """The scenario and the :class:`~fddflight.scenario.RunSpec` that ``args`` name.
 
+    Raises :class:`UserError` for a bad scenario, point or id; simulates nothing.
+    """
     from fddflight.campaign.expand import make_run
-    from fddflight.campaign.runner import build_detector
-    from fddflight.plant.sim import RunStatus, simulate
     from fddflight.scenario import ScenarioError, load_scenario
-    from fddflight.store._atomic import atomic_write_with
-    from fddflight.store.traces import trace_table
 
     try:
         scenario = load_scenario(args.scenario)
@@ -98,11 +96,24 @@ def _run(args) -> int:
     run = make_run(scenario, point, maneuver, disturbance, fault)
     if args.seed is not None:
         run = run.model_copy(update={"seed": args.seed})
+    return scenario, run
 
+
+def _run(args) -> int:
+    import pyarrow.parquet as pq
+
+    from fddflight.campaign.runner import build_detector, trace_metadata_of
+    from fddflight.plant.sim import RunStatus, simulate
+    from fddflight.store._atomic import atomic_write_with
+    from fddflight.store.traces import trace_table
+
+    scenario, run = resolve_run(args)
     detector = build_detector(scenario.fdd, scenario.sim.dt_s)
     result = simulate(run, monitor=detector)
     if result.n_rows:
-        metadata = {k: v for k, v in result.metadata.items() if k != "traceback"}
+        metadata = trace_metadata_of(
+            run, result.status.value, result.reason or "", result.metadata, scenario.fdd
+        )
         table = trace_table(run.run_id, result.columns, metadata)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_with(args.out, lambda tmp: pq.write_table(table, tmp, compression="zstd"))

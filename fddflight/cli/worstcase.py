@@ -18,14 +18,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from fddflight.cli import UserError, positive_int
+from fddflight.cli import UserError, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "worstcase",
         help="worst case over the continuous envelope for the nominal and tuned etas (Table 2)",
-        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        description=plain(__doc__.split("\n\n")[1].replace("\n", " ")),
     )
     parser.add_argument("dir", metavar="DIR", help="a campaign's results folder")
     parser.add_argument(

@@ -193,7 +193,7 @@ class Store:
                 if old != scenario_hash:
                     raise ScenarioMismatch(
                         f"{root} holds results of another version of scenario "
-                        f"{manifest.get('name')!r} or of the plant (hash {str(old)[:12]}, now "
+                        f"{manifest.get('name')!r} or of the plant (store key {str(old)[:12]}, now "
                         f"{scenario_hash[:12]}); rerun with --restart to move them aside, "
                         "or choose another --out"
                     )
