@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["residual", "evaluation", "decision", "detector", "criteria"]
+MODULES = ["residual", "evaluation", "decision", "detector", "criteria", "export"]
 
 
 @pytest.mark.parametrize("name", MODULES)

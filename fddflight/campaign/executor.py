@@ -35,7 +35,6 @@ import logging
 import multiprocessing as mp
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -174,23 +173,23 @@ def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
 
 
 class _Progress:
-    def __init__(self, total: int | None, quiet: bool, desc: str, summary: ExecSummary):
-        self.summary = summary
-        self.bar = None
-        if not quiet and sys.stderr.isatty():
-            from tqdm import tqdm
+    """The executor's use of :class:`fddflight.progress.Progress`: a bar on a terminal,
+    a line every few seconds in a log (counts, failed, rate, ETA)."""
 
-            self.bar = tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True, smoothing=0.05)
+    def __init__(self, total: int | None, quiet: bool, desc: str, summary: ExecSummary):
+        from fddflight.progress import Progress
+
+        self.summary = summary
+        self.progress = Progress(total, desc, unit="run", quiet=quiet)
 
     def update(self) -> None:
-        if self.bar is not None:
-            s = self.summary
-            self.bar.set_postfix_str(f"ok={s.counts.get('ok', 0)} failed={s.failed}", refresh=False)
-            self.bar.update(1)
+        s = self.summary
+        self.progress.update(
+            failed=s.failed, postfix=f"ok={s.counts.get('ok', 0)} failed={s.failed}"
+        )
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+        self.progress.close()
 
 
 # --------------------------------------------------------------------------- executor
