@@ -233,3 +233,32 @@ def test_bad_input_exit_2_nothing_written(tuned: Path, tmp_path: Path) -> None:
     code, _, err = _cli("export", str(tmp_path), "--eta", "min_cdt")
     assert code == 2
     assert not out.exists()
+
+
+def test_untuned_nominal_uses_the_fixed_threshold_and_a_tuned_pole(tmp_path: Path) -> None:
+    """No tuning yet: 'nominal' is fdd.evaluation with fdd.threshold; an eta file's
+    residual pole a replaces the scenario's (eq. 26 rebuilt with it)."""
+    path = write_scenario(tmp_path, stages=["simulate"])
+    summary = run_campaign(path, tmp_path / "res", jobs=1, quiet=True, simulate=FakePlant())
+    assert summary.exit_code() == 0 and not (tmp_path / "res" / "tuning").exists()
+    code, _, err = _cli("export", str(tmp_path / "res"), "--eta", "nominal")
+    assert code == 0, err
+    doc = json.loads((tmp_path / "res" / "export" / "nominal" / "detector.json").read_text())
+    assert doc["threshold"]["J_th"] == 0.05
+    assert doc["source"]["eta_source"] == "fdd.evaluation of the scenario"
+    assert doc["source"]["threshold_source"] == "fdd.threshold of the scenario"
+    assert (doc["evaluation"]["alpha"], doc["evaluation"]["beta"]) == (1.0, 0.5)
+    eta = tmp_path / "pole.json"
+    eta.write_text(json.dumps({"eta": {"alpha": 1, "beta": 0, "gamma": 0, "a": 4.0}, "J_th": 0.2}))
+    code, _, err = _cli("export", str(tmp_path / "res"), "--eta", str(eta))
+    assert code == 0, err
+    doc = json.loads((tmp_path / "res" / "export" / "pole" / "detector.json").read_text())
+    assert doc["residual"]["design"] == {
+        "kind": "actuator_first_order",
+        "a_1ps": 4.0,
+        "k0_1ps": 15.7,
+    }
+    assert doc["threshold"]["J_th"] == 0.2
+    assert detector_from_document(doc).residual == LinearResidual.actuator_first_order(
+        4.0, 15.7, 0.05
+    )

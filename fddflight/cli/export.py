@@ -9,8 +9,9 @@ alarm}``) into ``--out`` (default ``DIR/export/<NAME>/``). See
 NAME is ``nominal`` (the scenario's ``fdd.evaluation``), a tuning result
 (``min_cdt``: ``DIR/tuning/min_cdt.json``) or a JSON file with an ``eta`` mapping
 (``alpha, beta, gamma[, a]``). J_th is the tuning stage's, ``(1 + eps) J_f`` on the
-grid (the file's ``criteria.J_th``; for ``nominal`` without ``tuning/nominal.json``
-the scenario's fixed ``fdd.threshold``), or ``--threshold``.
+grid (the file's ``criteria.J_th``, or its top-level ``J_th``; for ``nominal``
+without ``tuning/nominal.json`` the scenario's fixed ``fdd.threshold``), or
+``--threshold``.
 
 Exit codes: 0 written; 2 bad input (not a results folder, unknown NAME, a file
 without eta or J_th, a bad prefix), nothing written.
@@ -166,8 +167,14 @@ def _export(args: argparse.Namespace) -> int:
     if args.threshold is not None:
         j_th, thr_source = args.threshold, "--threshold"
     else:
-        thr_source = f"{source} (criteria.J_th)" if source.endswith(".json") else source
-    if j_th is None or not math.isfinite(j_th) or j_th <= 0:
+        thr_source = (
+            f"{source} (criteria.J_th)"
+            if source.endswith(".json")
+            else "fdd.threshold of the scenario"
+        )
+    if j_th is not None and not (math.isfinite(j_th) and j_th > 0):
+        raise UserError(f"--eta {args.eta}: J_th must be a finite number > 0, got {j_th!r}")
+    if j_th is None:
         raise UserError(
             f"--eta {args.eta}: no J_th ({source} has none: the scenario's threshold is "
             "derived by tuning); run `fddflight tune` first or give --threshold"
