@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["residual", "evaluation", "decision", "detector", "traceset", "criteria"]
+MODULES = ["residual", "evaluation", "decision", "detector", "traceset", "criteria", "export"]
 
 
 @pytest.mark.parametrize("name", MODULES)

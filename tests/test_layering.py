@@ -8,7 +8,7 @@ lower layer, never one of its own layer or a higher one):
     4  campaign, tune, worstcase, report, montecarlo   the stages, independent peers
     3  execution                          runs flown in parallel into a store
     2  evidence                           stored traces -> criteria, etas, tables
-    1  plant, fdd, store, stats           independent peers
+    1  plant, fdd, store, stats, progress independent peers
     0  scenario                           the validated configuration
 
 ``fdd`` is pure numpy/scipy and never imports jsbsim; only ``plant`` does. No module
@@ -40,6 +40,7 @@ LAYERS: dict[str, int] = {
     "fdd": 1,
     "store": 1,
     "stats": 1,
+    "progress": 1,
     "scenario": 0,
 }
 

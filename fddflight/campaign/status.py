@@ -59,7 +59,7 @@ class CampaignStatus:
         expected = "?" if st.expected is None else str(st.expected)
         missing = "?" if st.missing is None else str(st.missing)
         lines = [
-            f"{self.dir}: scenario {st.name} (hash {st.scenario_hash[:12]})",
+            f"{self.dir}: scenario {st.name} (store key {st.scenario_hash[:12]})",
             f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
         ]
         if st.invalid:

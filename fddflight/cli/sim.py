@@ -2,7 +2,7 @@
 
     fddflight sim run scenarios/turn.yaml \\
         --point altitude_ft=17750,cas_kt=275,mass_t=62,cg_mac=25 \\
-        --maneuver turn_left_30 --disturbance calm --fault jam_before_left_turn \\
+        --disturbance light_turbulence --fault jam_turn_left \\
         --out trace.parquet
 
 Axes left out of ``--point`` take the scenario's reference values; ``--fault``
@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fddflight.cli import UserError
+from fddflight.cli import UserError, plain
 
 
 def register(subparsers) -> None:
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     run = sub.add_parser(
         "run",
         help="fly one run of a scenario and write its trace",
-        description=__doc__,
+        description=plain(__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     run.add_argument("scenario", type=Path, help="scenario YAML file")
@@ -76,10 +76,12 @@ def _pick(items, wanted: str | None, option: str):
     raise UserError(f"{option}: unknown id {wanted!r} (known: {', '.join(i.id for i in items)})")
 
 
-def _run(args) -> int:
+def resolve_run(args):
+    """The scenario and the :class:`~fddflight.scenario.RunSpec` that ``args`` name.
+
+    Raises :class:`UserError` for a bad scenario, point or id; simulates nothing.
+    """
     from fddflight.execution.expand import make_run
-    from fddflight.execution.single import fly_and_write, run_line
-    from fddflight.plant.sim import RunStatus
     from fddflight.scenario import ScenarioError, load_scenario
 
     try:
@@ -94,6 +96,14 @@ def _run(args) -> int:
     run = make_run(scenario, point, maneuver, disturbance, fault)
     if args.seed is not None:
         run = run.model_copy(update={"seed": args.seed})
+    return scenario, run
+
+
+def _run(args) -> int:
+    from fddflight.execution.single import fly_and_write, run_line
+    from fddflight.plant.sim import RunStatus
+
+    scenario, run = resolve_run(args)
     result = fly_and_write(run, scenario.fdd, args.out)
     print(run_line(run, result, args.out))
     return 0 if result.status is RunStatus.OK else 1

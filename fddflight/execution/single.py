@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.evidence.detector import build_detector
+from fddflight.execution.worker import trace_metadata_of
 from fddflight.store import atomic_write_with
 from fddflight.store.traces import trace_table
 
@@ -26,7 +27,9 @@ def fly_and_write(run: Any, fdd_config: Any, out: str | os.PathLike[str]) -> Any
 
     result = simulate(run, monitor=build_detector(fdd_config, run.sim.dt_s))
     if result.n_rows:
-        metadata = {k: v for k, v in result.metadata.items() if k != "traceback"}
+        metadata = trace_metadata_of(
+            run, result.status.value, result.reason or "", result.metadata, fdd_config
+        )
         table = trace_table(run.run_id, result.columns, metadata)
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
