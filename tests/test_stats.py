@@ -235,3 +235,28 @@ def test_docstring_examples(name: str) -> None:
 
     result = doctest.testmod(importlib.import_module(f"fddflight.stats.{name}"))
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_vectorised_gumbel_mle_and_ad_match_scipy():
+    from fddflight.stats.extremes import gumbel_ad_test, gumbel_mle
+
+    rng = np.random.default_rng(11)
+    samples = [
+        st.gumbel_r.rvs(3.0, 0.05, size=50, random_state=rng),
+        st.gumbel_r.rvs(-2.0, 40.0, size=400, random_state=rng),
+        rng.uniform(0, 1, size=(60, 10)).max(axis=1),  # not Gumbel at all
+    ]
+    for x in samples:
+        loc, scale = gumbel_mle(x)
+        ref_loc, ref_scale = st.gumbel_r.fit(x)
+        assert loc == pytest.approx(ref_loc, rel=1e-7, abs=1e-9 * abs(ref_scale))
+        assert scale == pytest.approx(ref_scale, rel=1e-7)
+        ref = st.goodness_of_fit(
+            st.gumbel_r, x, statistic="ad", n_mc_samples=999, rng=np.random.default_rng(0)
+        )
+        stat, p = gumbel_ad_test(x, n_mc=999, seed=0)
+        assert stat == pytest.approx(ref.statistic, rel=1e-6)
+        # same null distribution, other random samples: p-values agree to Monte Carlo error
+        assert abs(p - ref.pvalue) < 4 * math.sqrt(max(ref.pvalue * (1 - ref.pvalue), 1e-3) / 999)
+    locs, scales = gumbel_mle(np.stack(samples[:1] * 3))
+    assert locs.shape == scales.shape == (3,) and np.ptp(locs) == 0.0

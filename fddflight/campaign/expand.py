@@ -43,7 +43,10 @@ def _canonical(obj: Any) -> str:
 
 
 #: scenario sections that do not change what is simulated: editing them keeps a store
-POST_SIMULATION_KEYS = ("name", "description", "tuning", "worstcase", "stages")
+POST_SIMULATION_KEYS = ("name", "description", "tuning", "worstcase", "montecarlo", "stages")
+#: requirements that only gate results (the Monte Carlo bounds): left out of the digest,
+#: so stating them keeps a store (and stores made before they existed stay valid)
+POST_SIMULATION_REQUIREMENTS = ("max_false_alarm_per_hour", "max_missed_probability")
 
 
 def campaign_identity(scenario: Scenario) -> tuple[str, dict[str, Any], str]:
@@ -60,6 +63,11 @@ def campaign_identity(scenario: Scenario) -> tuple[str, dict[str, Any], str]:
 
     data = json.loads(canonical_json(scenario))
     simulated = {k: v for k, v in data.items() if k not in POST_SIMULATION_KEYS}
+    simulated["requirements"] = {
+        k: v
+        for k, v in simulated.get("requirements", {}).items()
+        if k not in POST_SIMULATION_REQUIREMENTS
+    }
     text = _canonical(
         {"scenario": simulated, "plant": model_fingerprint(), "expand_version": EXPAND_VERSION}
     )

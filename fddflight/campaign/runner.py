@@ -45,6 +45,7 @@ Simulate = Callable[..., Any]
 STAGES: dict[str, str] = {
     "tune": "fddflight.tune.stage:run_stage",
     "worstcase": "fddflight.campaign.worstcase:run_stage",
+    "montecarlo": "fddflight.montecarlo.stage:run_stage",
     "report": "fddflight.report.stage:run_stage",
 }
 

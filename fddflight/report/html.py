@@ -428,6 +428,16 @@ def build_report(
     if t2 is None:
         t2 = _not_run("Worst-case search", "stage 'worstcase'; or fddflight worstcase DIR")
     sections.append(("table2", "Table 2: worst case over the continuous envelope", t2))
+    try:
+        from fddflight.montecarlo.report import montecarlo_section
+
+        mc_html, mc_files, mc_notes = montecarlo_section(root, sc, figdir / "montecarlo", dpi)
+        output.figures += mc_files
+        output.notes += mc_notes
+    except Exception as exc:  # noqa: BLE001 - one section must not sink the report
+        output.notes.append(f"montecarlo: {exc}")
+        mc_html = _error("The Monte Carlo section", exc)
+    sections.append(("montecarlo", "Monte Carlo: probabilities with confidence bounds", mc_html))
 
     # maps
     env = {ax: sc.envelope.range(ax) for ax in ("altitude_ft", "cas_kt", "mass_t", "cg_mac")}

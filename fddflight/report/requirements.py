@@ -332,6 +332,11 @@ def check_requirements(
     out.append(
         RequirementResult("no_missed_detection", "no missed detection", not n_bad, msg, details)
     )
+    # the Monte Carlo bounds (requirements.max_false_alarm_per_hour / max_missed_probability)
+    from fddflight.montecarlo.check import montecarlo_verdicts
+
+    mc = montecarlo_verdicts(results.root, sc, choice.labels, choice.eta)
+    out += [RequirementResult(**v) for v in mc]
     return CheckReport(results.name, str(results.root), choice, out, ev)
 
 

@@ -48,6 +48,9 @@ __all__ = [
     "LocatedError",
     "LossOfEffectiveness",
     "Maneuver",
+    "MonteCarloGrid",
+    "MonteCarloGust",
+    "MonteCarloOptions",
     "NarendraParams",
     "Oscillation",
     "PitchDoublet",
@@ -830,11 +833,28 @@ class Requirements(_Frozen):
         Threshold margin in [0, 1): ``(1+eps) J_f <= J_th <= (1-eps) J_d``.
     detection_time_s : float
         Required worst-case detection time C_DT [s].
+    max_false_alarm_per_hour : float or None
+        Gate of the ``montecarlo`` stage: the one-sided upper confidence bound of the
+        false-alarm rate per flight hour must not exceed it [1/h].
+    max_missed_probability : float or None
+        Gate of the ``montecarlo`` stage: the one-sided upper confidence bound of the
+        probability that a fault is not detected within ``t_d_s`` must not exceed it.
     """
 
     t_d_s: Float = Field(gt=0.0, le=600.0, description="detectability window [s]")
     eps: Float = Field(0.05, ge=0.0, lt=1.0, description="threshold margin [-]")
     detection_time_s: Float = Field(gt=0.0, le=600.0, description="required C_DT [s]")
+    max_false_alarm_per_hour: Float | None = Field(
+        None,
+        gt=0.0,
+        description="Monte Carlo: upper confidence bound of false alarms per flight hour [1/h]",
+    )
+    max_missed_probability: Float | None = Field(
+        None,
+        gt=0.0,
+        lt=1.0,
+        description="Monte Carlo: upper confidence bound of P(no detection within t_d) [-]",
+    )
 
 
 # --------------------------------------------------------------------------- tuning / worst case
@@ -951,11 +971,97 @@ class WorstCaseOptions(_Frozen):
     refine: bool = True
 
 
+# --------------------------------------------------------------------------- Monte Carlo
+
+
+class MonteCarloGrid(_Frozen):
+    """Monte Carlo draws at the scenario's own grid points (``sampling``)."""
+
+    plan: Literal["grid"] = "grid"
+
+
+MonteCarloPoints = Annotated[
+    Union[MonteCarloGrid, LatinHypercubeSampling],  # noqa: UP007
+    Field(discriminator="plan"),
+]
+
+
+_GustStart = tuple[Annotated[Float, Field(ge=0.0)], Annotated[Float, Field(ge=0.0)]]
+_GustDuration = tuple[Annotated[Float, Field(gt=0.0, le=600.0)], Annotated[Float, Field(gt=0.0)]]
+_GustAmplitude = tuple[
+    Annotated[Float, Field(ge=-200.0, le=200.0)], Annotated[Float, Field(ge=-200.0, le=200.0)]
+]
+
+
+class MonteCarloGust(_Frozen):
+    """Ranges of the discrete gust, drawn per draw for every disturbance that has a gust.
+
+    A range left out keeps the disturbance's own value.
+
+    Parameters
+    ----------
+    start_s : tuple of float or None
+        ``(lo, hi)`` gust start [s].
+    duration_s : tuple of float or None
+        ``(lo, hi)`` gust length [s].
+    amplitude_fps : tuple of float or None
+        ``(lo, hi)`` signed peak gust velocity [ft/s].
+    """
+
+    start_s: _GustStart | None = Field(None, description="(lo, hi) gust start [s]")
+    duration_s: _GustDuration | None = Field(None, description="(lo, hi) gust length [s]")
+    amplitude_fps: _GustAmplitude | None = Field(
+        None, description="(lo, hi) peak gust velocity [ft/s]"
+    )
+
+    @field_validator("start_s", "duration_s", "amplitude_fps")
+    @classmethod
+    def _ordered(cls, value: tuple[float, float] | None) -> tuple[float, float] | None:
+        return None if value is None else _check_range(value)
+
+
+class MonteCarloOptions(_Frozen):
+    """Statistical verification: independent draws of the disturbances per point.
+
+    Every draw gets its own run seed (so its own JSBSim turbulence and sensor noise)
+    and, where the disturbance has a gust, a gust drawn from ``gust``. The seed of a
+    draw is a hash of the scenario seed, the point, the case (maneuver or fault, and
+    disturbance) and the draw index: adding draws keeps the earlier ones.
+
+    Parameters
+    ----------
+    draws : int
+        Draws per point and case.
+    points : MonteCarloGrid or LatinHypercubeSampling
+        ``{plan: grid}`` (the scenario's grid) or ``{plan: lhs, n: N}`` (a Latin
+        hypercube over the envelope, seeded from the scenario seed).
+    confidence : float
+        Confidence level of every bound.
+    maneuvers, faults, disturbances : tuple of str or None
+        Ids flown (fault-free: maneuvers x disturbances; faults: each fault with its
+        disturbances among these); None: all of the scenario's.
+    gust : MonteCarloGust or None
+        Gust ranges; None keeps each disturbance's gust as it is (only turbulence and
+        noise vary).
+    bootstrap_resamples : int
+        Resamples of the detection-time quantile intervals.
+    """
+
+    draws: Int = Field(ge=1, le=100_000, description="draws per point and case")
+    points: MonteCarloPoints = Field(default_factory=MonteCarloGrid)
+    confidence: Float = Field(0.95, ge=0.5, lt=1.0, description="confidence of the bounds")
+    maneuvers: tuple[Identifier, ...] | None = Field(None, description="null: all")
+    faults: tuple[Identifier, ...] | None = Field(None, description="null: all")
+    disturbances: tuple[Identifier, ...] | None = Field(None, min_length=1, description="null: all")
+    gust: MonteCarloGust | None = None
+    bootstrap_resamples: Int = Field(2000, ge=100, le=1_000_000)
+
+
 # --------------------------------------------------------------------------- scenario
 
 
-Stage = Literal["simulate", "tune", "worstcase", "report"]
-STAGES: tuple[str, ...] = ("simulate", "tune", "worstcase", "report")
+Stage = Literal["simulate", "tune", "worstcase", "montecarlo", "report"]
+STAGES: tuple[str, ...] = ("simulate", "tune", "worstcase", "montecarlo", "report")
 
 
 class Scenario(_Frozen):
@@ -979,6 +1085,7 @@ class Scenario(_Frozen):
     requirements: Requirements
     tuning: TuningOptions | None = None
     worstcase: WorstCaseOptions | None = Field(None, description="null: defaults")
+    montecarlo: MonteCarloOptions | None = Field(None, description="statistical verification")
     stages: tuple[Stage, ...] = Field(("simulate",), min_length=1, description="stages to run")
 
     @model_validator(mode="after")
@@ -1049,7 +1156,59 @@ class Scenario(_Frozen):
                 raise LocatedError(("faults",), "at least one fault is required to tune")
         if self.tuning is not None:
             self._check_tuning(self.tuning)
+        if "montecarlo" in self.stages and self.montecarlo is None:
+            raise LocatedError(("montecarlo",), "required when stages include 'montecarlo'")
+        if self.montecarlo is not None:
+            self._check_montecarlo(self.montecarlo)
         return self
+
+    def _check_montecarlo(self, mc: MonteCarloOptions) -> None:
+        known = {
+            "maneuvers": {m.id for m in self.maneuvers},
+            "faults": {f.id for f in self.faults},
+            "disturbances": {d.id for d in self.disturbances},
+        }
+        for section, ids in known.items():
+            chosen = getattr(mc, section)
+            for j, item in enumerate(chosen or ()):
+                if item not in ids:
+                    raise LocatedError(
+                        ("montecarlo", section, j),
+                        f"unknown {section[:-1]} {item!r}; known: {', '.join(sorted(ids))}",
+                    )
+            if chosen is not None and len(set(chosen)) != len(chosen):
+                raise LocatedError(("montecarlo", section), f"duplicate {section[:-1]} id")
+        if mc.gust is not None and mc.gust.start_s is not None:
+            if mc.gust.start_s[1] >= self.sim.duration_s:
+                raise LocatedError(
+                    ("montecarlo", "gust", "start_s"),
+                    f"{mc.gust.start_s[1]:g} s is not inside sim.duration_s = "
+                    f"{self.sim.duration_s:g} s",
+                )
+        if not self.mc_maneuvers() and not self.mc_faults():
+            raise LocatedError(("montecarlo",), "selects no maneuver and no fault to fly")
+
+    def mc_maneuvers(self) -> tuple[Maneuver, ...]:
+        """The maneuvers the Monte Carlo stage flies fault-free (``montecarlo.maneuvers``)."""
+        mc = self.montecarlo
+        if mc is None or mc.maneuvers is None:
+            return self.maneuvers
+        return tuple(m for m in self.maneuvers if m.id in mc.maneuvers)
+
+    def mc_faults(self) -> tuple[Fault, ...]:
+        """The faults the Monte Carlo stage flies (``montecarlo.faults``)."""
+        mc = self.montecarlo
+        if mc is None or mc.faults is None:
+            return self.faults
+        return tuple(f for f in self.faults if f.id in mc.faults)
+
+    def mc_disturbances(self, fault: Fault | None = None) -> tuple[Disturbance, ...]:
+        """The disturbances of the Monte Carlo stage (of ``fault``, when given)."""
+        mc = self.montecarlo
+        pool = self.disturbances if fault is None else self.fault_disturbances(fault)
+        if mc is None or mc.disturbances is None:
+            return pool
+        return tuple(d for d in pool if d.id in mc.disturbances)
 
     def _check_tuning(self, tuning: TuningOptions) -> None:
         if "a" in tuning.parameters and self.fdd.residual.kind != "actuator_first_order":

@@ -13,8 +13,9 @@ and ``genextreme``; note scipy's GEV shape ``c`` is minus the usual ``xi``: ``c 
 is a bounded upper tail, ``c < 0`` a heavy one) and reports goodness of fit:
 
 - ``ad_pvalue``: Anderson-Darling test of the Gumbel family with the parameters
-  re-estimated in every Monte Carlo sample (``scipy.stats.goodness_of_fit``), so the
-  p-value is honest for fitted parameters;
+  re-estimated in every Monte Carlo sample (what ``scipy.stats.goodness_of_fit``
+  does; vectorised in :func:`gumbel_ad_test`), so the p-value is honest for fitted
+  parameters;
 - ``ks_statistic`` / ``ks_pvalue``: Kolmogorov-Smirnov against the fitted
   distribution (p-value optimistic, since the parameters come from the same data);
 - ``ppcc``: probability-plot correlation coefficient (1 is a perfect fit);
@@ -38,7 +39,14 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-__all__ = ["block_maxima", "exceedance", "fit_maxima", "tail_summary"]
+__all__ = [
+    "block_maxima",
+    "exceedance",
+    "fit_maxima",
+    "gumbel_ad_test",
+    "gumbel_mle",
+    "tail_summary",
+]
 
 #: smallest sample the fits accept
 MIN_SAMPLES = 10
@@ -73,6 +81,84 @@ def _sample(maxima: npt.ArrayLike) -> np.ndarray:
     return x
 
 
+def gumbel_mle(x: npt.ArrayLike, *, iterations: int = 100, tol: float = 1e-12) -> tuple:
+    """Maximum-likelihood Gumbel ``(loc, scale)`` of each row of ``x`` (vectorised).
+
+    The scale solves ``b = mean(x) - sum(x w) / sum(w)`` with ``w = exp(-x / b)``
+    (Newton: the derivative of the weighted mean in ``b`` is ``var_w(x) / b^2``), the
+    location is ``-b ln(mean(exp(-x / b)))``; rows are standardised first and
+    exponentials shifted by the row minimum, so any units work. The same MLE as
+    ``scipy.stats.gumbel_r.fit``, for thousands of samples at once (the bootstraps).
+
+    Returns
+    -------
+    (loc, scale)
+        Arrays of shape ``x.shape[:-1]`` (floats for a 1-d ``x``).
+    """
+    a = np.asarray(x, dtype=float)
+    one = a.ndim == 1
+    a = np.atleast_2d(a)
+    mu0 = a.mean(axis=-1, keepdims=True)
+    sd0 = a.std(axis=-1, keepdims=True)
+    sd0 = np.where(sd0 > 0, sd0, 1.0)
+    z = (a - mu0) / sd0
+    zmin = z.min(axis=-1, keepdims=True)
+    zs = z - zmin  # >= 0: exp(-zs / b) <= 1
+    b = np.full(z.shape[:-1] + (1,), math.sqrt(6.0) / math.pi)
+    mean = zs.mean(axis=-1, keepdims=True)
+    for _ in range(iterations):
+        w = np.exp(-zs / b)
+        sw = w.sum(axis=-1, keepdims=True)
+        m1 = (zs * w).sum(axis=-1, keepdims=True) / sw
+        var = (zs * zs * w).sum(axis=-1, keepdims=True) / sw - m1 * m1
+        g = b - mean + m1
+        step = g / (1.0 + var / (b * b))
+        b = np.maximum(b - step, 0.5 * b)  # Newton, never more than halving
+        if np.all(np.abs(step) <= tol * b):
+            break
+    w = np.exp(-zs / b)
+    loc = zmin - b * np.log(w.mean(axis=-1, keepdims=True))
+    loc = (mu0 + sd0 * loc)[..., 0]
+    scale = (sd0 * b)[..., 0]
+    if one:
+        return float(loc[0]), float(scale[0])
+    return loc, scale
+
+
+def _gumbel_ad(x: np.ndarray, loc: Any, scale: Any) -> np.ndarray:
+    """Anderson-Darling statistic of each row of ``x`` against Gumbel(loc, scale)."""
+    xs = np.sort(np.atleast_2d(x), axis=-1)
+    n = xs.shape[-1]
+    s = (xs - np.reshape(loc, (-1, 1))) / np.reshape(scale, (-1, 1))
+    log_f = -np.exp(-s)  # ln F
+    log_sf = np.log(-np.expm1(log_f))  # ln (1 - F)
+    i = np.arange(1, n + 1)
+    return -n - np.sum((2 * i - 1) * (log_f + log_sf[:, ::-1]), axis=-1) / n
+
+
+def gumbel_ad_test(
+    x: npt.ArrayLike, n_mc: int = 499, seed: int | np.random.Generator | None = 0
+) -> tuple[float, float]:
+    """Anderson-Darling test of the Gumbel family with estimated parameters.
+
+    The statistic's null distribution comes from ``n_mc`` samples of the fitted law,
+    each refitted (as ``scipy.stats.goodness_of_fit`` does, vectorised here);
+    p-value ``(1 + #{A_sim >= A_obs}) / (n_mc + 1)``.
+
+    Returns
+    -------
+    (statistic, pvalue)
+    """
+    a = np.asarray(x, dtype=float).ravel()
+    loc, scale = gumbel_mle(a)
+    stat = float(_gumbel_ad(a, loc, scale)[0])
+    rng = np.random.default_rng(seed)
+    sims = stats.gumbel_r.rvs(loc, scale, size=(int(n_mc), a.size), random_state=rng)
+    ls, ss = gumbel_mle(sims)
+    null = _gumbel_ad(sims, ls, ss)
+    return stat, float((1 + np.count_nonzero(null >= stat)) / (int(n_mc) + 1))
+
+
 def _ppcc(x: np.ndarray, dist: Any, params: tuple[float, ...]) -> float:
     (_, _), (_, _, r) = stats.probplot(x, sparams=params[:-2], dist=dist, fit=True)
     return float(r)
@@ -100,15 +186,17 @@ def fit_maxima(
     dict
         ``n``, ``gumbel``: ``{loc, scale, loglik, ad_statistic, ad_pvalue,
         ks_statistic, ks_pvalue, ppcc}``, ``gev``: ``{c, loc, scale, loglik,
-        ks_statistic, ks_pvalue, ppcc}``, ``lr_statistic``, ``lr_pvalue`` and
-        ``preferred`` (``"gumbel"`` unless the likelihood ratio rejects it at 5 %).
+        ks_statistic, ks_pvalue, ppcc}``, ``lr_statistic``, ``lr_pvalue``,
+        ``gev_regular`` (``|c| < 1``, where the GEV likelihood is regular) and
+        ``preferred``: ``"gev"`` when the likelihood ratio rejects Gumbel at 5 %, the
+        GEV is regular and its KS distance is not larger; ``"gumbel"`` otherwise.
     """
     x = _sample(maxima)
     rng = np.random.default_rng(seed)
-    loc, scale = (float(v) for v in stats.gumbel_r.fit(x))
+    loc, scale = gumbel_mle(x)
     ll_g = float(np.sum(stats.gumbel_r.logpdf(x, loc, scale)))
     ks_g = stats.kstest(x, stats.gumbel_r(loc, scale).cdf)
-    ad = stats.goodness_of_fit(stats.gumbel_r, x, statistic="ad", n_mc_samples=int(n_mc), rng=rng)
+    ad_stat, ad_p = gumbel_ad_test(x, n_mc, rng)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         c, gloc, gscale = (float(v) for v in stats.genextreme.fit(x, 0.0, loc=loc, scale=scale))
@@ -118,14 +206,18 @@ def fit_maxima(
     ks_v = stats.kstest(x, stats.genextreme(c, gloc, gscale).cdf)
     lr = max(0.0, 2.0 * (ll_gev - ll_g))
     lr_p = float(stats.chi2.sf(lr, 1))
+    # the GEV likelihood is irregular for |c| >= 1 (and unbounded on tied samples): a
+    # better likelihood there is no better tail; prefer GEV only when it also fits the
+    # sample's distribution better
+    gev_ok = abs(c) < 1.0 and ks_v.statistic <= ks_g.statistic
     return {
         "n": int(x.size),
         "gumbel": {
             "loc": loc,
             "scale": scale,
             "loglik": ll_g,
-            "ad_statistic": float(ad.statistic),
-            "ad_pvalue": float(ad.pvalue),
+            "ad_statistic": ad_stat,
+            "ad_pvalue": ad_p,
             "ks_statistic": float(ks_g.statistic),
             "ks_pvalue": float(ks_g.pvalue),
             "ppcc": _ppcc(x, stats.gumbel_r, (loc, scale)),
@@ -141,7 +233,8 @@ def fit_maxima(
         },
         "lr_statistic": lr,
         "lr_pvalue": lr_p,
-        "preferred": "gev" if lr_p < 0.05 else "gumbel",
+        "gev_regular": bool(abs(c) < 1.0),
+        "preferred": "gev" if lr_p < 0.05 and gev_ok else "gumbel",
     }
 
 
@@ -201,10 +294,8 @@ def exceedance(
         rng = np.random.default_rng(seed)
         n = int(fit["n"])
         sims = stats.gumbel_r.rvs(g["loc"], g["scale"], size=(int(n_boot), n), random_state=rng)
-        ps = np.empty(int(n_boot))
-        for i, s in enumerate(sims):
-            lb, sb = stats.gumbel_r.fit(s)
-            ps[i] = stats.gumbel_r.sf(level, lb, sb)
+        lb, sb = gumbel_mle(sims)
+        ps = stats.gumbel_r.sf(level, lb, sb)
         p_up = float(np.quantile(ps, float(confidence), method="inverted_cdf"))
         _, rate_up = _per_hour(p_up, m)
         out["gumbel"].update(
