@@ -223,4 +223,14 @@ worstcase:
   refine: true
 
 # Stages `fddflight campaign run` performs, in this order.
-stages: [simulate, tune, worstcase, report]
+montecarlo:                  # statistical verification: fddflight montecarlo results/turn
+  draws: 5                   # per point and case: 16 x (10 x 3 + 2 x 3) x 5 = 2880 runs
+  points: {plan: grid}       # the 16 corners (or {plan: lhs, n: N})
+  confidence: 0.95           # of every bound (one-sided upper bounds are gated)
+  faults: [jam_turn_left, jam_turn_right]   # the paper's case (the bias is the C_LF class)
+  gust:                      # moderate_turbulence_gust gets a new gust per draw
+    start_s: [5, 55]
+    duration_s: [1, 4]
+    amplitude_fps: [-25, 25]
+
+stages: [simulate, tune, worstcase, montecarlo, report]

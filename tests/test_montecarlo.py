@@ -147,11 +147,13 @@ def test_estimates_count_alarms_misses_and_groups():
         mt = 0.5 + 0.01 * i if not (p == 0 and i < 6) else 1.0 + i
         rows.append(
             dict(eta="e", kind="free", point_index=p, disturbance_id="d", max_theta=mt, t_det=0)
+            | {"maneuver_id": "m"}
         )
     for i in range(30):  # fault: 2 never detected, 1 late (t_d 3 s), rest 0.5 s
         t = math.inf if i < 2 else (4.0 if i == 2 else 0.5)
         rows.append(
             dict(eta="e", kind="fault", point_index=i % 2, disturbance_id="d", max_theta=9, t_det=t)
+            | {"maneuver_id": "m"}
         )
     s = Settings(0.95, 1 / 60, 3.0, 1.0, 500, 7)
     recs = estimate(_table(rows), {"e": 1.0}, s)
@@ -160,6 +162,7 @@ def test_estimates_count_alarms_misses_and_groups():
         ("point", "0"),
         ("point", "1"),
         ("disturbance", "d"),
+        ("maneuver", "m"),
     ]
     o = recs[0]
     assert (o["false_alarm"]["k"], o["false_alarm"]["n"]) == (3, 40)
@@ -222,7 +225,7 @@ def test_new_eta_is_evaluated_on_stored_draws_without_new_runs(tmp_path, flown):
     assert r.overall("min_crb")["J_th"] != r.overall("nominal")["J_th"]
     flat = pd.read_csv(root / "montecarlo" / "estimates.csv")
     assert set(flat["eta"]) == {"nominal", "min_crb"}
-    assert set(flat["group"]) == {"overall", "point", "disturbance"}
+    assert set(flat["group"]) == {"overall", "point", "disturbance", "maneuver"}
 
 
 def test_failed_draws_are_excluded_and_reported(tmp_path):
@@ -326,3 +329,20 @@ def test_report_has_the_section(tmp_path, flown):
 def test_scenario_file_section_loads(tmp_path):
     path = write_scenario(tmp_path, "file.yaml", **scenario_data())
     assert load_scenario(path).montecarlo.gust.amplitude_fps == (5.0, 20.0)
+
+
+def test_metrics_in_chunks_equal_one_pass(flown):
+    from fddflight.montecarlo import _evidence as ev
+    from fddflight.store import iter_records
+
+    root, r = flown
+    sc = ev.scenario_of(root)
+    etas = ev.etas_of(sc, root)
+    jth = {
+        e["label"]: e["J_th"]
+        for e in json.loads((root / "montecarlo/estimates.json").read_text())["etas"]
+    }
+    records = {rec["run_id"]: rec for rec in iter_records(root / "montecarlo")}
+    whole, ex1 = ev.metrics_of_runs(root / "montecarlo", records, etas, jth, sc)
+    parts, ex2 = ev.metrics_of_runs(root / "montecarlo", records, etas, jth, sc, chunk=7)
+    assert whole == parts and ex1 == ex2 == [] and len(whole) == r.draws

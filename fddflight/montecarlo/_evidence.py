@@ -24,12 +24,14 @@ from fddflight.campaign.worstcase import (
     trace_metrics,
 )
 from fddflight.scenario import Scenario
-from fddflight.tune.traces import LoadedTraces, TuneError, load_trace_set
+from fddflight.tune.traces import ExcludedRun, LoadedTraces, TuneError, load_trace_set
 
 __all__ = [
     "EtaSpec",
     "EvidenceError",
+    "ExcludedRun",
     "etas_of",
+    "metrics_of_runs",
     "grid_thresholds",
     "load_runs",
     "run_metrics",
@@ -101,6 +103,33 @@ def run_metrics(
         residual=residual,
         k0=k0,
     )
+
+
+def metrics_of_runs(
+    root: str | Path,
+    records: Mapping[str, Mapping[str, Any]],
+    etas: Sequence[EtaSpec],
+    jth: Mapping[str, float],
+    scenario: Scenario,
+    *,
+    chunk: int = 500,
+) -> tuple[dict[str, dict[str, dict[str, float]]], list[ExcludedRun]]:
+    """:func:`run_metrics` of every ``ok`` run of ``records`` (``{run_id: record}``),
+    read ``chunk`` runs at a time (memory stays bounded however many draws), and the
+    runs left out with why (not ``ok``, unreadable), in run-id order."""
+    ok = [rid for rid, rec in records.items() if rec.get("status") == "ok"]
+    excluded = [
+        ExcludedRun(rid, str(rec.get("status")), str(rec.get("reason") or ""))
+        for rid, rec in records.items()
+        if rec.get("status") != "ok"
+    ]
+    metrics: dict[str, dict[str, dict[str, float]]] = {}
+    for start in range(0, len(ok), chunk):
+        loaded = load_runs(root, ok[start : start + chunk], scenario)
+        excluded += loaded.excluded
+        metrics.update(run_metrics(loaded, etas, jth, scenario))
+    excluded.sort(key=lambda e: e.run_id)
+    return metrics, excluded
 
 
 def grid_thresholds(

@@ -2,8 +2,9 @@
 
 The input is the long table of the stage (one row per draw and eta, see
 :func:`estimate`); the output one record per (eta, group), where the groups are the
-whole sample (``overall``), each flight condition (``point``) and each disturbance
-(``disturbance``). Per record:
+whole sample (``overall``), each flight condition (``point``), each disturbance
+(``disturbance``) and each maneuver (``maneuver``; a fault draw counts under the
+maneuver its fault is flown with). Per record:
 
 - false alarms: fault-free draws whose max theta reaches ``J_th``, the per-run
   probability with exact bounds and the rate per flight hour
@@ -96,6 +97,8 @@ def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
         out.append(("point", str(int(p_i)), sub))
     for d_id, sub in df.groupby("disturbance_id", sort=True):
         out.append(("disturbance", str(d_id), sub))
+    for m_id, sub in df.groupby("maneuver_id", sort=True):
+        out.append(("maneuver", str(m_id), sub))
     return out
 
 
@@ -149,7 +152,8 @@ def estimate(
     ----------
     draws : pandas.DataFrame
         One row per ok draw and eta: ``eta``, ``kind`` (``free`` / ``fault``),
-        ``point_index``, the envelope axes, ``disturbance_id``, ``max_theta`` and, for
+        ``point_index``, the envelope axes, ``disturbance_id``, ``maneuver_id``,
+        ``max_theta`` and, for
         fault draws, ``t_det`` (``inf`` when never detected).
     jth : mapping
         ``J_th`` per eta label (the etas estimated, in this order).
@@ -159,7 +163,7 @@ def estimate(
     -------
     list of dict
         JSON-safe records (``inf`` as the string ``"inf"``), eta by eta, groups in
-        the order overall, points, disturbances.
+        the order overall, points, disturbances, maneuvers.
     """
     out = []
     for label, thr in jth.items():

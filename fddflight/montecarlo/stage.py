@@ -29,6 +29,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -241,10 +242,9 @@ def run_montecarlo(
         records = {r["run_id"]: r for r in recs}
         mc_store.consolidate(types=METRIC_TYPES)
         try:
-            loaded = ev.load_runs(mc_root, ids, scenario)
+            metrics, left_out = ev.metrics_of_runs(mc_root, records, etas, jth, scenario)
         except ev.EvidenceError as exc:
             raise MonteCarloError(str(exc)) from None
-        metrics = ev.run_metrics(loaded, etas, jth, scenario)
         table = draws_table(draws, records, metrics, labels)
         settings = Settings(
             confidence=float(mc.confidence),
@@ -256,7 +256,7 @@ def run_montecarlo(
         )
         ok = table[table["eta"].notna()]
         estimates = estimate(ok, {k: jth[k] for k in labels}, settings)
-        excluded = loaded.excluded_counts()
+        excluded = dict(sorted(Counter(e.status for e in left_out).items()))
         payload = {
             "scenario": name,
             "scenario_hash": digest,
@@ -283,7 +283,7 @@ def run_montecarlo(
             "wall_time_s": round(elapsed, 3),
             "jobs": jobs or os.cpu_count(),
             "scheduler": scheduler,
-            "excluded": [e.as_dict() for e in loaded.excluded],
+            "excluded": [e.as_dict() for e in left_out],
         }
         atomic_write_bytes(mc_root / "summary.json", _json(summary))
         paths["summary"] = str(mc_root / "summary.json")
