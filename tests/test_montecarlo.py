@@ -147,13 +147,13 @@ def test_estimates_count_alarms_misses_and_groups():
         mt = 0.5 + 0.01 * i if not (p == 0 and i < 6) else 1.0 + i
         rows.append(
             dict(eta="e", kind="free", point_index=p, disturbance_id="d", max_theta=mt, t_det=0)
-            | {"maneuver_id": "m"}
+            | {"maneuver_id": "m", "case": "ff-m-d" if i < 30 else "ff-m2-d"}
         )
     for i in range(30):  # fault: 2 never detected, 1 late (t_d 3 s), rest 0.5 s
         t = math.inf if i < 2 else (4.0 if i == 2 else 0.5)
         rows.append(
             dict(eta="e", kind="fault", point_index=i % 2, disturbance_id="d", max_theta=9, t_det=t)
-            | {"maneuver_id": "m"}
+            | {"maneuver_id": "m", "case": "f-j-d"}
         )
     s = Settings(0.95, 1 / 60, 3.0, 1.0, 500, 7)
     recs = estimate(_table(rows), {"e": 1.0}, s)
@@ -163,6 +163,9 @@ def test_estimates_count_alarms_misses_and_groups():
         ("point", "1"),
         ("disturbance", "d"),
         ("maneuver", "m"),
+        ("case", "f-j-d"),
+        ("case", "ff-m-d"),
+        ("case", "ff-m2-d"),
     ]
     o = recs[0]
     assert (o["false_alarm"]["k"], o["false_alarm"]["n"]) == (3, 40)
@@ -170,8 +173,15 @@ def test_estimates_count_alarms_misses_and_groups():
     assert (o["missed"]["k"], o["missed"]["never"], o["late"]["k"]) == (3, 2, 3)
     assert o["detection_time"][0]["estimate"] == 0.5
     assert o["detection_time"][2]["estimate"] == "inf"  # 10 % missed: the 99 % is a miss
+    # the stratified tail: the two fault-free cases' fits, weighted 30 : 10
+    strat = o["tail_by_case"]
+    assert (strat["cases"], strat["fitted"]) == (2, 2)
+    p_cases = [r["tail"]["exceedance"]["gumbel"]["p_block"] for r in recs[-2:]]
+    assert strat["gumbel"]["p_run"] == pytest.approx(0.75 * p_cases[0] + 0.25 * p_cases[1])
+    assert strat["worst"]["case"] in ("ff-m-d", "ff-m2-d")
     flat = flat_rows(recs)
     assert flat.loc[0, "t99_s"] == math.inf and flat.loc[0, "false_alarm_runs"] == 3
+    assert flat.loc[0, "tail_worst_case"] == strat["worst"]["case"]
     assert estimate(_table(rows), {"e": 1.0}, s) == recs  # seeded: identical again
 
 
@@ -225,7 +235,7 @@ def test_new_eta_is_evaluated_on_stored_draws_without_new_runs(tmp_path, flown):
     assert r.overall("min_crb")["J_th"] != r.overall("nominal")["J_th"]
     flat = pd.read_csv(root / "montecarlo" / "estimates.csv")
     assert set(flat["eta"]) == {"nominal", "min_crb"}
-    assert set(flat["group"]) == {"overall", "point", "disturbance", "maneuver"}
+    assert set(flat["group"]) == {"overall", "point", "disturbance", "maneuver", "case"}
 
 
 def test_failed_draws_are_excluded_and_reported(tmp_path):
@@ -289,6 +299,11 @@ def test_check_fails_without_estimates_and_cli_runs_them(tmp_path, monkeypatch, 
     run_campaign(path, root, jobs=1, quiet=True, simulate=FakePlant())
     assert main(["check", str(root)]) == 1
     assert "another montecarlo section" in capsys.readouterr().out
+    # one more draw per point and case: only those are flown, and the gate passes again
+    assert main(["montecarlo", str(root), "--scenario", str(path), "--quiet"]) == 0
+    summary = json.loads((root / "montecarlo" / "summary.json").read_text())
+    assert (summary["simulated"], summary["reused"]) == (2 * 7, 2 * 7 * 6)
+    assert main(["check", str(root)]) == 0
 
 
 # --------------------------------------------------------------------------- figures (data)

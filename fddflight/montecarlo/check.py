@@ -109,15 +109,17 @@ def montecarlo_verdicts(
                 )
                 continue
             value, conf = _f(fa["rate_per_hour_upper"]), fa["confidence"]
-            tail = (overall.get("tail") or {}).get("exceedance") or {}
-            fam = tail.get("preferred")
+            strat = overall.get("tail_by_case") or {}
             msg = (
                 f"{fa['k']} of {fa['n']} fault-free draws ({fa['exposure_hours']:.3g} h) reach "
                 f"J_th {_f(overall['J_th']):.4g}: rate <= {value:.3g}/h at {100 * conf:g} % "
                 f"(required <= {limit:g}/h)"
             )
-            if fam:
-                msg += f"; {fam} tail at J_th: {_f(tail[fam]['rate_per_hour']):.3g}/h"
+            if strat.get("preferred"):
+                msg += (
+                    f"; fitted tail at J_th {_f(strat['preferred']['rate_per_hour']):.3g}/h "
+                    f"(worst case {strat['worst']['case']})"
+                )
             key = ("false_alarm", "rate_per_hour_upper")
         else:
             m = overall.get("missed")

@@ -3,8 +3,9 @@
 The input is the long table of the stage (one row per draw and eta, see
 :func:`estimate`); the output one record per (eta, group), where the groups are the
 whole sample (``overall``), each flight condition (``point``), each disturbance
-(``disturbance``) and each maneuver (``maneuver``; a fault draw counts under the
-maneuver its fault is flown with). Per record:
+(``disturbance``), each maneuver (``maneuver``; a fault draw counts under the
+maneuver its fault is flown with) and each case (``case``: maneuver x disturbance, or
+fault x disturbance). Per record:
 
 - false alarms: fault-free draws whose max theta reaches ``J_th``, the per-run
   probability with exact bounds and the rate per flight hour
@@ -13,7 +14,9 @@ maneuver its fault is flown with). Per record:
   and the extrapolated probability and rate at ``J_th``
   (:func:`fddflight.stats.tail_summary`; one block = one run). Pooling draws of
   different maneuvers (and points) fits a mixture: the goodness of fit says whether
-  that is acceptable, and the per-point groups show the spread;
+  that is acceptable, and the per-point groups show the spread. The ``overall``
+  record adds ``tail_by_case``: the per-case fits (homogeneous strata) combined with
+  their draw weights, which is the better estimate for a mixed sample;
 - missed detection within ``t_d`` (:func:`fddflight.stats.missed_detection`), late
   detection (after ``requirements.detection_time_s``), and the detection-time
   quantiles 50/95/99 % with bootstrap intervals (:func:`fddflight.stats.time_quantiles`).
@@ -99,6 +102,58 @@ def _groups(df: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
         out.append(("disturbance", str(d_id), sub))
     for m_id, sub in df.groupby("maneuver_id", sort=True):
         out.append(("maneuver", str(m_id), sub))
+    if "case" in df.columns:
+        for c_id, sub in df.groupby("case", sort=True):
+            out.append(("case", str(c_id), sub))
+    return out
+
+
+def _per_hour(p: float, run_hours: float) -> tuple[float, float]:
+    if p >= 1.0:
+        return 1.0, math.inf
+    rate = -math.log1p(-p) / run_hours
+    return -math.expm1(-rate), rate
+
+
+def _preferred_p(rec: dict[str, Any]) -> float:
+    ex = rec["tail"]["exceedance"]
+    return float(ex[ex["preferred"]]["p_block"])
+
+
+def _tail_by_case(records: list[dict[str, Any]], s: Settings) -> dict[str, Any] | None:
+    """The stratified tail: the case fits' exceedance at J_th, weighted by their draws.
+
+    Each fault-free case (maneuver x disturbance) is a stratum of the sample design in
+    which only the flight condition and the random draw vary; the pooled sample is a
+    mixture of them, whose exceedance is the draw-weighted mean of the strata's. So
+    this estimate fits homogeneous samples, where one fit to the pooled maxima fits a
+    mixture. Cases that could not be fitted are counted, not guessed.
+    """
+    cases = [r for r in records if r["group"] == "case" and r["fault_free_draws"] > 0]
+    if not cases:
+        return None
+    fitted = [r for r in cases if (r.get("tail") or {}).get("exceedance")]
+    out: dict[str, Any] = {"cases": len(cases), "fitted": len(fitted)}
+    if not fitted:
+        return out
+    weights = np.array([r["fault_free_draws"] for r in fitted], dtype=float)
+    weights /= weights.sum()
+    for fam in ("preferred", "gumbel", "gev"):
+        if fam == "preferred":
+            ps = np.array([_preferred_p(r) for r in fitted])
+        else:
+            ps = np.array([r["tail"]["exceedance"][fam]["p_block"] for r in fitted], dtype=float)
+        p = float(np.dot(weights, ps))
+        p_hour, rate = _per_hour(p, s.run_hours)
+        out[fam] = {"p_run": p, "p_hour": p_hour, "rate_per_hour": rate}
+    worst = max(fitted, key=_preferred_p)
+    ex = worst["tail"]["exceedance"]
+    out["worst"] = {
+        "case": worst["key"],
+        "family": ex["preferred"],
+        "p_run": _preferred_p(worst),
+        "rate_per_hour": ex[ex["preferred"]]["rate_per_hour"],
+    }
     return out
 
 
@@ -163,13 +218,19 @@ def estimate(
     -------
     list of dict
         JSON-safe records (``inf`` as the string ``"inf"``), eta by eta, groups in
-        the order overall, points, disturbances, maneuvers.
+        the order overall, points, disturbances, maneuvers, cases.
     """
     out = []
     for label, thr in jth.items():
         df = draws[draws["eta"] == label]
-        for group, key, sub in _groups(df):
-            out.append(_finite(_group_record(sub, label, float(thr), group, key, settings)))
+        recs = [
+            _group_record(sub, label, float(thr), group, key, settings)
+            for group, key, sub in _groups(df)
+        ]
+        strat = _tail_by_case(recs, settings)
+        if strat is not None:
+            recs[0]["tail_by_case"] = strat
+        out += [_finite(r) for r in recs]
     return out
 
 
@@ -209,6 +270,9 @@ def flat_rows(records: list[dict[str, Any]]) -> pd.DataFrame:
         row["tail_gumbel_per_hour_upper"] = _num(
             (ex.get("gumbel") or {}).get("rate_per_hour_upper")
         )
+        strat = r.get("tail_by_case") or {}
+        row["tail_by_case_per_hour"] = _num((strat.get("preferred") or {}).get("rate_per_hour"))
+        row["tail_worst_case"] = (strat.get("worst") or {}).get("case")
         row["fault_draws"] = r["fault_draws"]
         m = r.get("missed") or {}
         row["missed"] = m.get("k")

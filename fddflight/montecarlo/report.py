@@ -34,10 +34,12 @@ OVERALL_COLUMNS = {
     "fault_free_draws": "fault-free draws",
     "false_alarm_runs": "alarmed",
     "false_alarm_per_hour_upper": "FA/h upper",
-    "tail_preferred": "tail law",
-    "gumbel_ad_pvalue": "Gumbel AD p",
-    "tail_gumbel_per_hour": "Gumbel FA/h at J_th",
-    "tail_gev_per_hour": "GEV FA/h at J_th",
+    "tail_by_case_per_hour": "tail FA/h at J_th (per case)",
+    "tail_worst_case": "worst case",
+    "tail_preferred": "pooled tail law",
+    "gumbel_ad_pvalue": "pooled Gumbel AD p",
+    "tail_gumbel_per_hour": "pooled Gumbel FA/h",
+    "tail_gev_per_hour": "pooled GEV FA/h",
     "fault_draws": "fault draws",
     "missed": "missed in t_d",
     "p_missed_upper": "P(missed) upper",
@@ -103,8 +105,10 @@ def montecarlo_section(
         "sensor-noise stream and gust per draw. Each eta keeps its grid threshold "
         "J_th = (1 + eps) J_f(grid). Bounds are one-sided upper bounds at "
         f"{conf:g} % (Clopper-Pearson); false alarms per flight hour from the per-run "
-        f"probability, one run = {float(scenario.sim.duration_s):g} s. Tail: Gumbel/GEV fit "
-        "of the per-run max theta, extrapolated to J_th.</p>",
+        f"probability, one run = {float(scenario.sim.duration_s):g} s. Tail: Gumbel/GEV fits "
+        "of the per-run max theta extrapolated to J_th, per case (maneuver x disturbance) "
+        "and combined with the draw weights, and one fit of the pooled sample (a mixture: "
+        "see its Anderson-Darling p-value).</p>",
         _table(overall_table(estimates)),
     ]
     figdir.mkdir(parents=True, exist_ok=True)

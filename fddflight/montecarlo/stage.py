@@ -343,10 +343,12 @@ def headline(result: MonteCarloResult) -> str:
                 f"false alarms {fa['k']}/{fa['n']}, <= {float(fa['rate_per_hour_upper']):.3g}/h "
                 f"({100 * fa['confidence']:g} %)"
             )
-        tail = (r.get("tail") or {}).get("exceedance")
-        if tail:
-            fam = tail["preferred"]
-            parts.append(f"tail ({fam}) {float(tail[fam]['rate_per_hour']):.3g}/h at J_th")
+        strat = r.get("tail_by_case") or {}
+        if strat.get("preferred"):
+            parts.append(
+                f"tail at J_th {float(strat['preferred']['rate_per_hour']):.3g}/h "
+                f"(per-case fits; worst {strat['worst']['case']})"
+            )
         m = r.get("missed")
         if m:
             parts.append(f"missed {m['k']}/{m['n']}, P <= {float(m['upper_one_sided']):.3g}")
