@@ -179,6 +179,8 @@ def test_estimates_count_alarms_misses_and_groups():
     p_cases = [r["tail"]["exceedance"]["gumbel"]["p_block"] for r in recs[-2:]]
     assert strat["gumbel"]["p_run"] == pytest.approx(0.75 * p_cases[0] + 0.25 * p_cases[1])
     assert strat["worst"]["case"] in ("ff-m-d", "ff-m2-d")
+    assert strat["observed"] == 3
+    assert strat["gumbel"]["expected_in_sample"] == pytest.approx(30 * p_cases[0] + 10 * p_cases[1])
     flat = flat_rows(recs)
     assert flat.loc[0, "t99_s"] == math.inf and flat.loc[0, "false_alarm_runs"] == 3
     assert flat.loc[0, "tail_worst_case"] == strat["worst"]["case"]

@@ -260,3 +260,17 @@ def test_vectorised_gumbel_mle_and_ad_match_scipy():
         assert abs(p - ref.pvalue) < 4 * math.sqrt(max(ref.pvalue * (1 - ref.pvalue), 1e-3) / 999)
     locs, scales = gumbel_mle(np.stack(samples[:1] * 3))
     assert locs.shape == scales.shape == (3,) and np.ptp(locs) == 0.0
+
+
+def test_consistency_of_a_tail_with_the_observed_count():
+    from fddflight.stats.extremes import consistency
+
+    c = consistency(0, 100, 0.05)
+    assert c["expected"] == pytest.approx(5.0)
+    assert c["p_low"] == pytest.approx(0.95**100, rel=1e-12)  # P(K = 0)
+    assert c["p_high"] == 1.0
+    c = consistency(3, 10, 0.3)
+    assert c["p_low"] + c["p_high"] == pytest.approx(1 + st.binom.pmf(3, 10, 0.3))
+    s = tail_summary(np.arange(20.0), 18.0, 60, n_boot=10, n_mc=50)
+    g = s["exceedance"]["gumbel"]
+    assert g["expected"] == pytest.approx(20 * g["p_block"])

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from fddflight.campaign.expand import derive_seed
 from fddflight.scenario import ENVELOPE_AXES
@@ -136,8 +137,10 @@ def _tail_by_case(records: list[dict[str, Any]], s: Settings) -> dict[str, Any] 
     out: dict[str, Any] = {"cases": len(cases), "fitted": len(fitted)}
     if not fitted:
         return out
-    weights = np.array([r["fault_free_draws"] for r in fitted], dtype=float)
-    weights /= weights.sum()
+    counts = np.array([r["fault_free_draws"] for r in fitted], dtype=float)
+    weights = counts / counts.sum()
+    observed = sum(int(r["tail"]["observed"]) for r in fitted)
+    out["observed"] = observed
     for fam in ("preferred", "gumbel", "gev"):
         if fam == "preferred":
             ps = np.array([_preferred_p(r) for r in fitted])
@@ -145,7 +148,16 @@ def _tail_by_case(records: list[dict[str, Any]], s: Settings) -> dict[str, Any] 
             ps = np.array([r["tail"]["exceedance"][fam]["p_block"] for r in fitted], dtype=float)
         p = float(np.dot(weights, ps))
         p_hour, rate = _per_hour(p, s.run_hours)
-        out[fam] = {"p_run": p, "p_hour": p_hour, "rate_per_hour": rate}
+        # exceedances the fits predict in the sample against those seen (Poisson
+        # approximation of the sum of the cases' binomials)
+        expected = float(np.dot(counts, ps))
+        out[fam] = {
+            "p_run": p,
+            "p_hour": p_hour,
+            "rate_per_hour": rate,
+            "expected_in_sample": expected,
+            "p_low": float(stats.poisson.cdf(observed, expected)),
+        }
     worst = max(fitted, key=_preferred_p)
     ex = worst["tail"]["exceedance"]
     out["worst"] = {
@@ -273,6 +285,10 @@ def flat_rows(records: list[dict[str, Any]]) -> pd.DataFrame:
         strat = r.get("tail_by_case") or {}
         row["tail_by_case_per_hour"] = _num((strat.get("preferred") or {}).get("rate_per_hour"))
         row["tail_worst_case"] = (strat.get("worst") or {}).get("case")
+        row["tail_by_case_expected"] = _num(
+            (strat.get("preferred") or {}).get("expected_in_sample")
+        )
+        row["tail_by_case_p_low"] = _num((strat.get("preferred") or {}).get("p_low"))
         row["fault_draws"] = r["fault_draws"]
         m = r.get("missed") or {}
         row["missed"] = m.get("k")

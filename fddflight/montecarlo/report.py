@@ -35,6 +35,7 @@ OVERALL_COLUMNS = {
     "false_alarm_runs": "alarmed",
     "false_alarm_per_hour_upper": "FA/h upper",
     "tail_by_case_per_hour": "tail FA/h at J_th (per case)",
+    "tail_by_case_expected": "alarms the fits expect",
     "tail_worst_case": "worst case",
     "tail_preferred": "pooled tail law",
     "gumbel_ad_pvalue": "pooled Gumbel AD p",

@@ -345,9 +345,11 @@ def headline(result: MonteCarloResult) -> str:
             )
         strat = r.get("tail_by_case") or {}
         if strat.get("preferred"):
+            pref = strat["preferred"]
             parts.append(
-                f"tail at J_th {float(strat['preferred']['rate_per_hour']):.3g}/h "
-                f"(per-case fits; worst {strat['worst']['case']})"
+                f"tail at J_th {float(pref['rate_per_hour']):.3g}/h (per-case fits: "
+                f"{float(pref['expected_in_sample']):.3g} alarms expected in the sample, "
+                f"{strat['observed']} seen; worst {strat['worst']['case']})"
             )
         m = r.get("missed")
         if m:

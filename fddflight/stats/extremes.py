@@ -41,6 +41,7 @@ from scipy import stats
 
 __all__ = [
     "block_maxima",
+    "consistency",
     "exceedance",
     "fit_maxima",
     "gumbel_ad_test",
@@ -317,7 +318,8 @@ def tail_summary(
     """:func:`fit_maxima` and :func:`exceedance` at ``level`` in one JSON-able record.
 
     Also ``observed``: how many maxima reach the level (``>= level``: the decision
-    rule ``theta >= J_th`` of eq. 9). Fewer than :data:`MIN_SAMPLES` maxima, or all
+    rule ``theta >= J_th`` of eq. 9), and per family :func:`consistency` of the
+    fitted probability with that count. Fewer than :data:`MIN_SAMPLES` maxima, or all
     equal, give ``{"error": why}`` instead of a fit.
     """
     rng = np.random.default_rng(seed)
@@ -329,7 +331,28 @@ def tail_summary(
         out["error"] = str(exc)
         return out
     out["fit"] = fit
-    out["exceedance"] = exceedance(
-        fit, level, blocks_per_hour, confidence=confidence, n_boot=n_boot, seed=rng
-    )
+    ex = exceedance(fit, level, blocks_per_hour, confidence=confidence, n_boot=n_boot, seed=rng)
+    for fam in ("gumbel", "gev"):
+        ex[fam].update(consistency(out["observed"], x.size, ex[fam]["p_block"]))
+    out["exceedance"] = ex
     return out
+
+
+def consistency(observed: int, n: int, p: float) -> dict[str, float]:
+    """Does a fitted exceedance probability agree with the count seen in the sample?
+
+    ``expected = n p``; ``p_low = P(K <= observed)`` and ``p_high = P(K >= observed)``
+    for ``K ~ Binomial(n, p)``. A tail that predicts many exceedances where none were
+    seen (``p_low`` small) is contradicted by the very sample it was fitted to.
+
+    Examples
+    --------
+    >>> c = consistency(0, 100, 0.05)        # 5 expected, none seen
+    >>> round(c["expected"], 3), round(c["p_low"], 4)
+    (5.0, 0.0059)
+    """
+    return {
+        "expected": float(n * p),
+        "p_low": float(stats.binom.cdf(observed, n, p)),
+        "p_high": float(stats.binom.sf(observed - 1, n, p)),
+    }
