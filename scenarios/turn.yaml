@@ -192,6 +192,8 @@ requirements:
   t_d_s: 5                    # detectability window after onset (J_d)
   eps: 0.05                   # margin: (1 + eps) J_f <= J_th <= (1 - eps) J_d
   detection_time_s: 2         # required worst-case detection time C_DT
+  max_false_alarm_per_hour: 0.1   # Monte Carlo: 95 % upper bound of false alarms per hour
+  max_missed_probability: 0.01    # Monte Carlo: 95 % upper bound of P(no detection in t_d)
 
 # Tuning (stage "tune"): problems (17)-(20) by differential evolution on the stored
 # traces. parameters: [lo, hi] to search, a number to fix; names alpha, beta,

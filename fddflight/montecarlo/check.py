@@ -115,10 +115,20 @@ def montecarlo_verdicts(
                 f"J_th {_f(overall['J_th']):.4g}: rate <= {value:.3g}/h at {100 * conf:g} % "
                 f"(required <= {limit:g}/h)"
             )
-            if strat.get("preferred"):
+            pooled = (overall.get("tail") or {}).get("exceedance")
+            if pooled:
+                fam = pooled["preferred"]
+                rate = _f(pooled[fam]["rate_per_hour"])
                 msg += (
-                    f"; fitted tail at J_th {_f(strat['preferred']['rate_per_hour']):.3g}/h "
-                    f"(worst case {strat['worst']['case']})"
+                    f"; fitted tails at J_th: pooled {fam} {rate:.3g}/h "
+                    f"({_f(pooled[fam]['expected']):.3g} alarms expected, "
+                    f"{overall['tail']['observed']} seen)"
+                )
+            if strat.get("preferred"):
+                pref = strat["preferred"]
+                msg += (
+                    f", per case {_f(pref['rate_per_hour']):.3g}/h "
+                    f"({_f(pref['expected_in_sample']):.3g} expected)"
                 )
             key = ("false_alarm", "rate_per_hour_upper")
         else:
@@ -134,13 +144,20 @@ def montecarlo_verdicts(
                 f"P <= {value:.3g} at {100 * conf:g} % (required <= {limit:g})"
             )
             key = ("missed", "upper_one_sided")
+        # where the events are (a small group's bound reflects its size, not a finding)
         details = []
         for r in groups:
-            if r["group"] == "overall" or not r.get(key[0]):
+            got = r.get(key[0])
+            if r["group"] in ("overall", "point") or not got or not got["k"]:
                 continue
-            v = _f(r[key[0]][key[1]])
-            if v > limit:
-                details.append(f"{r['group']} {r['key']}: bound {v:.3g} > {limit:g}")
+            details.append(
+                f"{r['group']} {r['key']}: {got['k']} of {got['n']}, bound {_f(got[key[1]]):.3g}"
+            )
+        for r in groups:
+            got = r.get(key[0])
+            if r["group"] == "point" and got and got["k"]:
+                where = ", ".join(f"{k} {v:g}" for k, v in (r.get("point") or {}).items())
+                details.append(f"point {r['key']} ({where}): {got['k']} of {got['n']}")
         out.append(
             {
                 "id": rid,

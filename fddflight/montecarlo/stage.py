@@ -343,13 +343,21 @@ def headline(result: MonteCarloResult) -> str:
                 f"false alarms {fa['k']}/{fa['n']}, <= {float(fa['rate_per_hour_upper']):.3g}/h "
                 f"({100 * fa['confidence']:g} %)"
             )
+        pooled = (r.get("tail") or {}).get("exceedance")
+        if pooled:
+            fam = pooled["preferred"]
+            parts.append(
+                f"pooled {fam} tail at J_th {float(pooled[fam]['rate_per_hour']):.3g}/h "
+                f"({float(pooled[fam]['expected']):.3g} alarms expected, "
+                f"{r['tail']['observed']} seen)"
+            )
         strat = r.get("tail_by_case") or {}
         if strat.get("preferred"):
             pref = strat["preferred"]
             parts.append(
-                f"tail at J_th {float(pref['rate_per_hour']):.3g}/h (per-case fits: "
-                f"{float(pref['expected_in_sample']):.3g} alarms expected in the sample, "
-                f"{strat['observed']} seen; worst {strat['worst']['case']})"
+                f"per-case tails {float(pref['rate_per_hour']):.3g}/h "
+                f"({float(pref['expected_in_sample']):.3g} expected, {strat['observed']} seen; "
+                f"worst {strat['worst']['case']})"
             )
         m = r.get("missed")
         if m:
