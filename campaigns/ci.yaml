@@ -78,10 +78,6 @@ faults:
 # checked on the full campaign: `fddflight check results/turn`.
 requirements:
   detection_time_s: 5
-  max_false_alarm_per_hour: null   # no Monte Carlo stage in CI: its bounds are not gated
-  max_missed_probability: null
-
-montecarlo: null
 
 # A small tuning: problems (17) and (18) of the full campaign (no C_LF runs), a smaller population and
 # fewer generations (each evaluation is one pass over the 48 stored traces).

@@ -192,8 +192,6 @@ requirements:
   t_d_s: 5                    # detectability window after onset (J_d)
   eps: 0.05                   # margin: (1 + eps) J_f <= J_th <= (1 - eps) J_d
   detection_time_s: 2         # required worst-case detection time C_DT
-  max_false_alarm_per_hour: 0.1   # Monte Carlo: 95 % upper bound of false alarms per hour
-  max_missed_probability: 0.01    # Monte Carlo: 95 % upper bound of P(no detection in t_d)
 
 # Tuning (stage "tune"): problems (17)-(20) by differential evolution on the stored
 # traces. parameters: [lo, hi] to search, a number to fix; names alpha, beta,
@@ -225,14 +223,4 @@ worstcase:
   refine: true
 
 # Stages `fddflight campaign run` performs, in this order.
-montecarlo:                  # statistical verification: fddflight montecarlo results/turn
-  draws: 5                   # per point and case: 16 x (10 x 3 + 2 x 3) x 5 = 2880 runs
-  points: {plan: grid}       # the 16 corners (or {plan: lhs, n: N})
-  confidence: 0.95           # of every bound (one-sided upper bounds are gated)
-  faults: [jam_turn_left, jam_turn_right]   # the paper's case (the bias is the C_LF class)
-  gust:                      # moderate_turbulence_gust gets a new gust per draw
-    start_s: [5, 55]
-    duration_s: [1, 4]
-    amplitude_fps: [-25, 25]
-
-stages: [simulate, tune, worstcase, montecarlo, report]
+stages: [simulate, tune, worstcase, report]

@@ -321,7 +321,7 @@ def test_cli_exit_codes(tmp_path, scenario_file):
 
 
 def test_later_stages_are_reported_not_silently_dropped(tmp_path, monkeypatch):
-    assert set(STAGES) == {"tune", "worstcase", "report"}
+    assert set(STAGES) == {"tune", "worstcase", "montecarlo", "report"}
     monkeypatch.setitem(STAGES, "worstcase", "fddflight.no_such_stage:run_stage")
     monkeypatch.setitem(STAGES, "report", "_campaign_common:probe_stage")
     path = write_scenario(tmp_path, stages=["simulate", "worstcase", "report"])

@@ -363,3 +363,24 @@ def test_metrics_in_chunks_equal_one_pass(flown):
     whole, ex1 = ev.metrics_of_runs(root / "montecarlo", records, etas, jth, sc)
     parts, ex2 = ev.metrics_of_runs(root / "montecarlo", records, etas, jth, sc, chunk=7)
     assert whole == parts and ex1 == ex2 == [] and len(whole) == r.draws
+
+
+def test_dask_gives_the_same_estimates(tmp_path, flown):
+    pytest.importorskip("distributed")
+    root = tmp_path / "dask"
+    shutil.copytree(flown[0], root, ignore=shutil.ignore_patterns("montecarlo"))
+    r = run_montecarlo(root, scheduler="local", jobs=2, quiet=True, simulate=FakePlant())
+    assert r.simulated == flown[1].draws
+    a = json.loads((root / "montecarlo" / "estimates.json").read_text())
+    b = json.loads((flown[0] / "montecarlo" / "estimates.json").read_text())
+    assert a == b
+
+
+def test_turn_montecarlo_campaign_keeps_the_turn_store():
+    repo = Path(__file__).resolve().parents[1]
+    mc = load_scenario(repo / "campaigns" / "turn_montecarlo.yaml")
+    turn = load_scenario(repo / "scenarios" / "turn.yaml")
+    assert campaign_identity(mc)[2] == campaign_identity(turn)[2]
+    assert mc.name == turn.name and turn.montecarlo is None
+    assert len(mc_draws(mc)) == 16 * (10 * 3 + 2 * 3) * 5
+    assert mc.requirements.max_missed_probability == 0.01
