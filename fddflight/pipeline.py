@@ -1,4 +1,4 @@
-"""The whole pipeline: the campaign stage, then tune, worst case and report.
+"""The whole pipeline: the campaign stage, then tune, worst case, Monte Carlo and report.
 
 The one place that composes the stages (each stage package imports none of the others;
 ``tests/test_layering.py``). ``fddflight campaign run`` calls :func:`run_pipeline`.
@@ -10,6 +10,7 @@ import os
 from typing import Any
 
 from fddflight.campaign.runner import CampaignSummary, StageFn, run_campaign
+from fddflight.montecarlo.stage import run_stage as montecarlo_stage
 from fddflight.report.stage import run_stage as report_stage
 from fddflight.tune.stage import run_stage as tune_stage
 from fddflight.worstcase.stage import run_stage as worstcase_stage
@@ -20,6 +21,7 @@ __all__ = ["STAGES", "run_pipeline"]
 STAGES: dict[str, StageFn] = {
     "tune": tune_stage,
     "worstcase": worstcase_stage,
+    "montecarlo": montecarlo_stage,
     "report": report_stage,
 }
 

@@ -83,3 +83,7 @@ def _check_range(value: tuple[float, float]) -> tuple[float, float]:
     if lo > hi:
         raise ValueError(f"range lower end {lo:g} is above its upper end {hi:g}")
     return value
+
+
+#: the four envelope axes, in the order used everywhere (sampling, tables, maps)
+ENVELOPE_AXES: tuple[str, ...] = ("altitude_ft", "cas_kt", "mass_t", "cg_mac")

@@ -139,11 +139,28 @@ class Requirements(_Frozen):
         Threshold margin in [0, 1): ``(1+eps) J_f <= J_th <= (1-eps) J_d``.
     detection_time_s : float
         Required worst-case detection time C_DT [s].
+    max_false_alarm_per_hour : float or None
+        Gate of the ``montecarlo`` stage: the one-sided upper confidence bound of the
+        false-alarm rate per flight hour must not exceed it [1/h].
+    max_missed_probability : float or None
+        Gate of the ``montecarlo`` stage: the one-sided upper confidence bound of the
+        probability that a fault is not detected within ``t_d_s`` must not exceed it.
     """
 
     t_d_s: Float = Field(gt=0.0, le=600.0, description="detectability window [s]")
     eps: Float = Field(0.05, ge=0.0, lt=1.0, description="threshold margin [-]")
     detection_time_s: Float = Field(gt=0.0, le=600.0, description="required C_DT [s]")
+    max_false_alarm_per_hour: Float | None = Field(
+        None,
+        gt=0.0,
+        description="Monte Carlo: upper confidence bound of false alarms per flight hour [1/h]",
+    )
+    max_missed_probability: Float | None = Field(
+        None,
+        gt=0.0,
+        lt=1.0,
+        description="Monte Carlo: upper confidence bound of P(no detection within t_d) [-]",
+    )
 
 
 # --------------------------------------------------------------------------- tuning / worst case

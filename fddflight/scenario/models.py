@@ -13,8 +13,7 @@ report the exact field path.
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     Field,
@@ -23,6 +22,7 @@ from pydantic import (
 )
 
 from .base import (
+    ENVELOPE_AXES,
     Float,
     Identifier,
     Int,
@@ -41,6 +41,8 @@ from .fddspec import (
     TuningOptions,
     WorstCaseOptions,
 )
+from .montecarlo import MonteCarloGrid, MonteCarloGust, MonteCarloOptions, check_montecarlo
+from .plans import CornersSampling, FactorialSampling, LatinHypercubeSampling, Sampling
 from .sets import (
     AltitudeChange,
     Bias,
@@ -85,6 +87,9 @@ __all__ = [
     "LocatedError",
     "LossOfEffectiveness",
     "Maneuver",
+    "MonteCarloGrid",
+    "MonteCarloGust",
+    "MonteCarloOptions",
     "NarendraParams",
     "Oscillation",
     "PitchDoublet",
@@ -104,8 +109,6 @@ __all__ = [
     "sample_points",
 ]
 
-#: the four envelope axes, in the order used everywhere (sampling, tables, maps)
-ENVELOPE_AXES: tuple[str, ...] = ("altitude_ft", "cas_kt", "mass_t", "cg_mac")
 
 #: physical bounds of each axis for the supported aircraft (fdd737); values
 #: outside are refused: altitude in ft, calibrated airspeed in kt, mass in t, CG in % MAC
@@ -199,78 +202,6 @@ class Envelope(_Frozen):
         return [(ax, self.range(ax)) for ax in ENVELOPE_AXES]
 
 
-# --------------------------------------------------------------------------- sampling
-
-
-class CornersSampling(_Frozen):
-    """The paper's grid: the 2^4 = 16 corners of the envelope.
-
-    Parameters
-    ----------
-    include_reference : bool
-        Also fly the reference point (appended after the corners).
-    """
-
-    plan: Literal["corners"] = "corners"
-    include_reference: bool = Field(False, description="append the reference point")
-
-
-class FactorialSampling(_Frozen):
-    """Full factorial grid with evenly spaced levels from ``lo`` to ``hi``.
-
-    Parameters
-    ----------
-    levels : int or mapping
-        Levels per axis (>= 2), either one number for all axes or
-        ``{axis: levels}`` naming all four axes.
-    """
-
-    plan: Literal["factorial"] = "factorial"
-    levels: (
-        Annotated[Int, Field(ge=2, le=101)]
-        | dict[
-            Literal["altitude_ft", "cas_kt", "mass_t", "cg_mac"],
-            Annotated[Int, Field(ge=2, le=101)],
-        ]
-    ) = Field(description="levels per axis: one int for all, or {axis: int} for all four axes")
-
-    @field_validator("levels")
-    @classmethod
-    def _all_axes(cls, value: Any) -> Any:
-        if isinstance(value, Mapping):
-            missing = [ax for ax in ENVELOPE_AXES if ax not in value]
-            if missing:
-                raise ValueError(f"levels missing for axis {', '.join(missing)}")
-            return {ax: value[ax] for ax in ENVELOPE_AXES}
-        return value
-
-    def levels_of(self, axis: str) -> int:
-        """Number of levels on ``axis``."""
-        if isinstance(self.levels, Mapping):
-            return int(self.levels[axis])
-        return int(self.levels)
-
-
-class LatinHypercubeSampling(_Frozen):
-    """Latin hypercube over the envelope, drawn with the scenario seed.
-
-    Parameters
-    ----------
-    n : int
-        Number of points (>= 1): each axis is cut into ``n`` equal strata and
-        every stratum holds exactly one point.
-    """
-
-    plan: Literal["lhs"] = "lhs"
-    n: Annotated[Int, Field(ge=1, le=1_000_000)] = Field(description="number of points")
-
-
-Sampling = Annotated[
-    Union[CornersSampling, FactorialSampling, LatinHypercubeSampling],  # noqa: UP007
-    Field(discriminator="plan"),
-]
-
-
 # --------------------------------------------------------------------------- simulation
 
 
@@ -328,8 +259,8 @@ class SimOptions(_Frozen):
 # --------------------------------------------------------------------------- scenario
 
 
-Stage = Literal["simulate", "tune", "worstcase", "report"]
-STAGES: tuple[str, ...] = ("simulate", "tune", "worstcase", "report")
+Stage = Literal["simulate", "tune", "worstcase", "montecarlo", "report"]
+STAGES: tuple[str, ...] = ("simulate", "tune", "worstcase", "montecarlo", "report")
 
 
 class Scenario(_Frozen):
@@ -353,6 +284,7 @@ class Scenario(_Frozen):
     requirements: Requirements
     tuning: TuningOptions | None = None
     worstcase: WorstCaseOptions | None = Field(None, description="null: defaults")
+    montecarlo: MonteCarloOptions | None = Field(None, description="statistical verification")
     stages: tuple[Stage, ...] = Field(("simulate",), min_length=1, description="stages to run")
 
     @model_validator(mode="after")
@@ -423,7 +355,33 @@ class Scenario(_Frozen):
                 raise LocatedError(("faults",), "at least one fault is required to tune")
         if self.tuning is not None:
             self._check_tuning(self.tuning)
+        if "montecarlo" in self.stages and self.montecarlo is None:
+            raise LocatedError(("montecarlo",), "required when stages include 'montecarlo'")
+        if self.montecarlo is not None:
+            check_montecarlo(self, self.montecarlo)
         return self
+
+    def mc_maneuvers(self) -> tuple[Maneuver, ...]:
+        """The maneuvers the Monte Carlo stage flies fault-free (``montecarlo.maneuvers``)."""
+        mc = self.montecarlo
+        if mc is None or mc.maneuvers is None:
+            return self.maneuvers
+        return tuple(m for m in self.maneuvers if m.id in mc.maneuvers)
+
+    def mc_faults(self) -> tuple[Fault, ...]:
+        """The faults the Monte Carlo stage flies (``montecarlo.faults``)."""
+        mc = self.montecarlo
+        if mc is None or mc.faults is None:
+            return self.faults
+        return tuple(f for f in self.faults if f.id in mc.faults)
+
+    def mc_disturbances(self, fault: Fault | None = None) -> tuple[Disturbance, ...]:
+        """The disturbances of the Monte Carlo stage (of ``fault``, when given)."""
+        mc = self.montecarlo
+        pool = self.disturbances if fault is None else self.fault_disturbances(fault)
+        if mc is None or mc.disturbances is None:
+            return pool
+        return tuple(d for d in pool if d.id in mc.disturbances)
 
     def _check_tuning(self, tuning: TuningOptions) -> None:
         if "a" in tuning.parameters and self.fdd.residual.kind != "actuator_first_order":
