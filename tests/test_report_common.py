@@ -136,7 +136,7 @@ def build_store(
         runs.append((f"f-{i}", fault_trace(level, delay), fault, POINTS[i % 2]))
     statuses = statuses or {}
     for rid, y, fault, point in runs:
-        path, rows, nbytes = write_trace(root, rid, _columns(y, point["mach"]), {"run": rid})
+        path, rows, nbytes, _ = write_trace(root, rid, _columns(y, point["mach"]), {"run": rid})
         rec = {
             "run_id": rid,
             "status": statuses.get(rid, "ok"),

@@ -97,7 +97,7 @@ def test_clean_temp_files_removes_dead_writers_only(tmp_path):
 
 def test_trace_round_trip_and_metadata(tmp_path):
     cols = _columns(50)
-    path, rows, nbytes = write_trace(tmp_path, "r1", cols, {"run": {"seed": 3, "x": [1, 2]}})
+    path, rows, nbytes, _ = write_trace(tmp_path, "r1", cols, {"run": {"seed": 3, "x": [1, 2]}})
     assert path == tmp_path / "traces" / "r1.parquet"
     assert rows == 50 and nbytes == path.stat().st_size
     assert pq.ParquetFile(path).metadata.row_group(0).column(1).compression == "ZSTD"
@@ -221,13 +221,14 @@ def test_consolidate_types_order_and_prefix_drop(tmp_path):
     assert table.column("run_id").to_pylist() == ["a", "b", "c"]
     names = table.column_names
     assert names[:3] == ["run_id", "status", "reason"]
-    assert names[-6:] == [
+    assert names[-7:] == [
         "wall_time_s",
         "worker",
         "finished_at",
         "trace_file",
         "trace_rows",
         "trace_bytes",
+        "trace_sha256",
     ]
     assert "fault" not in names and "fault.kind" in names  # null prefix column dropped
     schema = table.schema
@@ -324,7 +325,7 @@ def test_lock_refuses_a_second_writer(tmp_path):
 def test_finished_ignores_broken_leftovers_and_retries_errors(tmp_path):
     store = _store(tmp_path)
     for rid in ("ok1", "trunc", "gone", "bad"):
-        _, rows, nbytes = write_trace(store.root, rid, _columns(20))
+        _, rows, nbytes, _ = write_trace(store.root, rid, _columns(20))
         write_record(
             store.root,
             _record(rid, trace_file=f"traces/{rid}.parquet", trace_rows=rows, trace_bytes=nbytes),

@@ -184,7 +184,7 @@ def write_run(
             "x_deg": np.asarray(y),
             "y_deg": np.asarray(y),
         }
-        path, rows, nbytes = write_trace(root, run_id, cols, {"run": {"run_id": run_id}})
+        path, rows, nbytes, _ = write_trace(root, run_id, cols, {"run": {"run_id": run_id}})
         trace = (f"traces/{path.name}", rows, nbytes)
     point = point or {"altitude_ft": 17750.0, "cas_kt": 275.0, "mass_t": 62.0, "cg_mac": 25.0}
     record = {

@@ -20,7 +20,13 @@ Failures:
   (a death also makes the tasks queued on that worker suspicious), and a second
   ``KilledWorker`` records it as ``worker crashed``;
 - Ctrl-C stops submitting, kills the workers and returns with ``interrupted`` set;
-  every run already finished is on disk (workers write atomically).
+  every run already finished is on disk (workers write atomically). Pool start-up is
+  covered too: the forkserver starts with SIGINT blocked and ignored (so its preload
+  and every worker it forks ignore Ctrl-C from birth), and a Ctrl-C while a worker is
+  being spawned is held until the spawn is done, then acted on;
+- an exception whose ``stop_execution`` attribute is true (the store's ``DiskFull``)
+  stops the whole execution at once: it propagates from the worker to the parent,
+  the workers are killed, no further task is started, and it is re-raised.
 
 Local workers use the ``forkserver`` start method where available (``spawn``
 otherwise): nothing from the parent's memory (such as a JSBSim object) is inherited,
@@ -31,6 +37,7 @@ the parent dies, so a ``kill -9`` of the parent leaves no orphan computing.
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import multiprocessing as mp
 import os
@@ -95,6 +102,11 @@ class ExecSummary:
             self.failures.append((str(record.get("run_id")), status, str(record.get("reason"))))
 
 
+def stops_execution(exc: BaseException) -> bool:
+    """Whether ``exc`` must stop every run (a full disk), not just fail one."""
+    return bool(getattr(exc, "stop_execution", False))
+
+
 def default_on_lost(run_id: str, payload: Any, reason: str) -> Record:
     """The record for a task whose worker returned none: status ``error``."""
     return {"run_id": run_id, "status": "error", "reason": reason}
@@ -110,6 +122,8 @@ def _run_task(
     try:
         record = fn(payload)
     except Exception as exc:  # noqa: BLE001 - every failure of a run is a result
+        if stops_execution(exc):
+            raise
         return run_id, None, one_line(exc)
     if not isinstance(record, dict) or "status" not in record:
         return run_id, None, f"worker function returned {type(record).__name__}, not a record"
@@ -154,13 +168,72 @@ def mp_context() -> mp.context.BaseContext:
     return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C that arrives inside until the block is done, then raise it.
+
+    Around the spawn of a worker: interrupted half way, the child would be left
+    rebuilding semaphores its parent is already removing (a ``SemLock._rebuild``
+    traceback). No-op outside the main thread.
+    """
+    if not _in_main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if caught and old is signal.default_int_handler:
+            raise KeyboardInterrupt
+        if caught and callable(old):
+            old(signal.SIGINT, None)
+
+
+def _start_forkserver(ctx: mp.context.BaseContext) -> None:
+    """Start the forkserver (and resource tracker) with SIGINT blocked and ignored.
+
+    Both are inherited across fork and exec: the forkserver's preload and every worker
+    it forks then ignore the terminal's Ctrl-C (the parent decides). A Ctrl-C that
+    arrives meanwhile stays pending (Linux keeps a blocked signal even when ignored)
+    and reaches the parent once its handler is back.
+    """
+    if ctx.get_start_method() != "forkserver" or not _in_main_thread():
+        return
+    from multiprocessing import forkserver
+
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, old)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _worker_context(preload: Iterable[str] = ()) -> mp.context.BaseContext:
     """:func:`mp_context` with ``preload`` imported once in the forkserver."""
     ctx = mp_context()
     preload = list(preload)
     if preload and ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(preload)  # type: ignore[attr-defined]
+    _start_forkserver(ctx)
     return ctx
+
+
+def _kill_children() -> None:
+    """Kill this process's own multiprocessing children still alive (after Ctrl-C)."""
+    for p in mp.active_children():
+        try:
+            p.kill()
+            p.join(timeout=5)
+        except Exception:  # noqa: BLE001 - already gone
+            pass
 
 
 def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
@@ -293,7 +366,8 @@ def _execute_local(
         """Submit; False when the pool turned out to be broken (the task did not run)."""
         assert pool is not None
         try:
-            fut = pool.submit(_run_task, fn, task[0], task[1])
+            with sigint_deferred():  # submit may spawn a worker
+                fut = pool.submit(_run_task, fn, task[0], task[1])
         except (BrokenProcessPool, RuntimeError):
             return False
         in_flight[fut] = task
@@ -321,6 +395,8 @@ def _execute_local(
                 broken.append(task)
                 continue
             except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
+                if stops_execution(exc):
+                    raise
                 record, reason = None, one_line(exc)
             deliver(record if record is not None else on_lost(task[0], task[1], reason))
 
@@ -377,6 +453,12 @@ def _execute_local(
         if pool is not None:
             _kill_pool(pool)
             pool = None
+        _kill_children()
+    except BaseException:  # a full disk (stops_execution): no further run starts
+        if pool is not None:
+            _kill_pool(pool)
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -432,11 +514,14 @@ class LocalPool:
             summary.add(record)
             on_record(record)
 
-        pool = self._ensure()
-        futures = {pool.submit(_run_task, self.fn, rid, p): (rid, p) for rid, p in tasks}
-        summary.submitted = len(futures)
+        futures: dict[Future, tuple[str, Any]] = {}
         broken: list[tuple[str, Any]] = []
         try:
+            pool = self._ensure()
+            for rid, p in tasks:
+                with sigint_deferred():  # submit may spawn a worker
+                    futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
+            summary.submitted = len(futures)
             for fut in as_completed(futures):
                 rid, payload = futures[fut]
                 try:
@@ -445,14 +530,23 @@ class LocalPool:
                     broken.append((rid, payload))
                     continue
                 except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
+                    if stops_execution(exc):
+                        raise
                     record, reason = None, one_line(exc)
                 deliver(record if record is not None else on_lost(rid, payload, reason))
         except KeyboardInterrupt:
             summary.interrupted = True
-            _kill_pool(pool)
+            if self._pool is not None:
+                _kill_pool(self._pool)
             self._pool = None
+            _kill_children()
             summary.wall_time_s = time.perf_counter() - t0
             return summary
+        except BaseException:  # a full disk (stops_execution): no further run starts
+            if self._pool is not None:
+                _kill_pool(self._pool)
+            self._pool = None
+            raise
         if broken:  # a worker died: let the executor isolate the culprit, then rebuild
             summary.crashes += 1
             _kill_pool(pool)
@@ -594,6 +688,8 @@ def _execute_dask(
                     record = None
                     suspects.append(task)
             except Exception as exc:  # noqa: BLE001 - e.g. a payload the cluster cannot load
+                if stops_execution(exc):
+                    raise
                 record = on_lost(task[0], task[1], one_line(exc))
             fut.release()
             if record is not None:

@@ -34,7 +34,7 @@ from fddflight.campaign.expand import (
     iter_runs,
 )
 from fddflight.campaign.summary import METRIC_TYPES, METRICS, summarize
-from fddflight.store import Store, write_record, write_trace
+from fddflight.store import RETRY_STATUSES, DiskFull, Store, as_disk_full, write_record, write_trace
 
 Simulate = Callable[..., Any]
 
@@ -139,7 +139,7 @@ def execute_run(
     t0 = time.perf_counter()
     record = base_record(run)
     metrics: dict[str, Any] = dict.fromkeys(METRICS)
-    trace: tuple[str | None, int, int | None] = (None, 0, None)
+    trace: tuple[str | None, int, int | None, str | None] = (None, 0, None, None)
     try:
         monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
         result = (simulate or _real_simulate())(run, monitor=monitor)
@@ -159,11 +159,13 @@ def execute_run(
                 if trace_columns is None
                 else {k: v for k, v in columns.items() if k in trace_columns}
             )
-            path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
-            trace = (f"traces/{path.name}", rows, nbytes)
+            written = write_trace(store_dir, run.run_id, kept, meta)
+            trace = (f"traces/{written.path.name}", *written[1:])
         onset = None if run.fault is None else float(run.fault.onset_s)
         metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
     except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
+        if getattr(exc, "stop_execution", False):
+            raise  # a full disk: no run can finish, stop them all (see the executor)
         status, reason = "error", one_line(exc)
     record.update(status=status, reason=reason, **metrics)
     record.update(
@@ -173,6 +175,7 @@ def execute_run(
         trace_file=trace[0],
         trace_rows=trace[1],
         trace_bytes=trace[2],
+        trace_sha256=trace[3],
     )
     write_record(store_dir, record)
     return record
@@ -232,6 +235,7 @@ class CampaignSummary:
     missing: int = 0
     stages: dict[str, str] = field(default_factory=dict)  # stage -> done/skipped (why)/failed
     failures: list[str] = field(default_factory=list)  # "id: status: reason" (capped)
+    redone: list[str] = field(default_factory=list)  # damaged runs simulated again
     moved_aside: Path | None = None
 
     @property
@@ -266,6 +270,9 @@ class CampaignSummary:
         ]
         if ex.crashes:
             lines.append(f"  worker crashes: {ex.crashes}")
+        if self.redone:
+            lines.append(f"  damaged runs simulated again ({len(self.redone)}):")
+            lines += [f"    {r}" for r in self.redone[:20]]
         if self.failures:
             lines.append(f"  not ok ({self.failed}):")
             lines += [f"    {f}" for f in self.failures[:20]]
@@ -290,6 +297,7 @@ def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
             trace_file=None,
             trace_rows=0,
             trace_bytes=None,
+            trace_sha256=None,
         )
         write_record(store_dir, record)
         return record
@@ -325,6 +333,9 @@ def run_stages(ctx: StageContext, requested: tuple[str, ...]) -> dict[str, str]:
                 continue
             result = fn(ctx)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
+            full = as_disk_full(exc)
+            if full is not None:
+                raise full from None  # a full disk stops the campaign, one line
             out[name] = f"failed ({one_line(exc)})"
             continue
         out[name] = "done" if result is None else f"done ({result})"
@@ -357,11 +368,13 @@ def run_campaign(
     with any multiprocessing code, guard a script's entry point with
     ``if __name__ == "__main__":``.
     """
+    from fddflight.campaign.preflight import check_scheduler
     from fddflight.scenario.loader import load_scenario
 
     scenario = load_scenario(scenario_path)
     root = Path(out_dir) if out_dir is not None else Path("results") / scenario.name
     name, data, digest = campaign_identity(scenario)
+    check_scheduler(scheduler)  # before anything is created
     store = Store.open_for(
         root,
         name=name,
@@ -379,7 +392,13 @@ def run_campaign(
         store.write_run_ids(ids)
         summary.expected = len(ids)
         if "simulate" in scenario.stages:
-            finished = {k: v for k, v in store.finished().items() if k in ids}
+            check = store.verify(ids)  # sizes and checksums: a damaged run is redone
+            finished = {
+                k: r["status"]
+                for k, r in check.records.items()
+                if r["status"] not in RETRY_STATUSES
+            }
+            summary.redone = [b.describe() for b in check.bad]
             summary.skipped = len(finished)
             store_dir = str(root)
             t_d_s = float(scenario.requirements.t_d_s)
@@ -388,18 +407,21 @@ def run_campaign(
                 for run in iter_runs(scenario)
                 if run.run_id not in finished
             )
-            summary.execution = execute(
-                tasks,
-                execute_task,
-                jobs=jobs,
-                scheduler=scheduler,
-                max_in_flight=max_in_flight,
-                total=len(ids) - summary.skipped,
-                quiet=quiet,
-                desc=name,
-                on_lost=lost_record(store_dir),
-                preload=PRELOAD,
-            )
+            try:
+                summary.execution = execute(
+                    tasks,
+                    execute_task,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    max_in_flight=max_in_flight,
+                    total=len(ids) - summary.skipped,
+                    quiet=quiet,
+                    desc=name,
+                    on_lost=lost_record(store_dir),
+                    preload=PRELOAD,
+                )
+            except DiskFull as exc:
+                raise exc.needing(_space_needed(store, ids)) from None
             summary.stages["simulate"] = "interrupted" if summary.interrupted else "done"
         else:
             summary.stages["simulate"] = "skipped (not in the scenario's stages)"
@@ -428,6 +450,12 @@ def run_campaign(
     if not quiet:
         print(summary.format(), file=stream or sys.stdout)
     return summary
+
+
+def _space_needed(store: Store, ids: list[str]) -> int:
+    """Bytes the runs not finished yet will take, from the mean of those finished."""
+    done = sum(1 for p in store.runs_dir.glob("*.json"))
+    return store.bytes_per_run() * max(1, len(ids) - done)
 
 
 def campaign_status(store_dir: str | os.PathLike[str]) -> dict[str, Any]:

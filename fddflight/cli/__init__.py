@@ -8,8 +8,10 @@ stays fast. A handler returns the process exit code.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
+from pathlib import Path
 
 from fddflight import __version__
 
@@ -47,10 +49,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: exit code of a command stopped by a full disk, a quota or a read-only filesystem
+EXIT_DISK = 3
+#: errno values of :data:`EXIT_DISK` (ENOSPC, EDQUOT, EROFS)
+_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+
+def disk_message(exc: OSError) -> str:
+    """One line for a full-disk error: its own text when it is the store's ``DiskFull``."""
+    if getattr(exc, "stop_execution", False):
+        return str(exc)
+    where = Path(exc.filename).parent if exc.filename else Path(".")
+    return f"{where}: {exc.strerror}; finished work is kept: free space and rerun to resume"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command; the exit code (0 ok, 1 not all ok, 2 bad input, 3 disk, 130 Ctrl-C).
+
+    Whatever goes wrong in the environment ends in one line on stderr, also with
+    ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130).
+    """
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.handler(args) or 0)
     except UserError as exc:
         print(f"fddflight: error: {exc}", file=sys.stderr)
@@ -58,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fddflight: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in _DISK_ERRNOS:
+            raise
+        print(f"fddflight: error: {disk_message(exc)}", file=sys.stderr)
+        return EXIT_DISK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,7 +6,14 @@ store of another scenario without ``--restart``, a folder in use); 130 Ctrl-C
 (finished runs are kept: rerun the same command to resume).
 
 ``status``: 0 the store is complete (every expected run has a record and none is an
-``error``), 1 it is not, 2 it is not a results folder.
+``error``, and every trace matches its record's checksum), 1 it is not (damaged runs
+are named: run id and flight condition), 2 it is not a results folder.
+
+``verify``: checks every record and trace of a store (size, SHA-256, Parquet page
+checksums); 0 all intact, 1 some damaged (each named), 2 not a results folder.
+
+A full disk (or a read-only filesystem) stops any command at once with one line
+naming the folder and the space needed, exit code 3 (see ``fddflight.cli.main``).
 
 Testing hook: with ``FDDFLIGHT_FAKE_PLANT`` set (JSON options of
 :class:`fddflight.campaign.fake.FakePlant`, or ``1``), ``run`` flies the fake plant
@@ -63,6 +70,17 @@ def register(subparsers: Any) -> None:
     status.add_argument("dir", metavar="DIR", help="results folder")
     status.add_argument("--json", action="store_true", help="machine-readable output")
     status.set_defaults(handler=_status)
+
+    verify = sub.add_parser(
+        "verify",
+        help="check every trace of a results folder against its record's checksum",
+        description="Read every record and trace of DIR and check the trace's size, "
+        "SHA-256 and Parquet page checksums; name each damaged run (id and flight "
+        "condition). A damaged run is re-simulated by the next `campaign run`.",
+    )
+    verify.add_argument("dir", metavar="DIR", help="results folder (or a worstcase/ or clf/ store)")
+    verify.add_argument("--json", action="store_true", help="machine-readable output")
+    verify.set_defaults(handler=_verify)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -128,6 +146,7 @@ def _status(args: argparse.Namespace) -> int:
             "counts": st.counts,
             "missing": st.missing,
             "invalid": st.invalid,
+            "damaged": [b.describe() for b in st.bad],
             "complete": st.complete,
             "failed": st.failed_ids,
             "runs_parquet_rebuilt": rebuilt,
@@ -144,8 +163,14 @@ def _status(args: argparse.Namespace) -> int:
         f"{store.root}: scenario {st.name} (hash {st.scenario_hash[:12]})",
         f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
     ]
-    if st.invalid:
-        lines.append(f"  {st.invalid} unreadable record(s) or trace(s): those runs will be redone")
+    if st.bad:
+        lines.append(
+            f"  {len(st.bad)} damaged run(s) (counted as missing; `fddflight campaign run` "
+            "re-simulates them):"
+        )
+        lines += [f"    {b.describe()}" for b in st.bad[:20]]
+        if len(st.bad) > 20:
+            lines.append(f"    ... {len(st.bad) - 20} more: fddflight campaign verify DIR")
     if st.failed_ids:
         lines.append(f"  not ok ({st.done - st.counts.get('ok', 0)}):")
         lines += [f"    {f}" for f in st.failed_ids[:20]]
@@ -159,3 +184,37 @@ def _status(args: argparse.Namespace) -> int:
         lines.append("  complete: no (rerun `fddflight campaign run` to finish it)")
     print("\n".join(lines))
     return 0 if st.complete else 1
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fddflight.store import Store, StoreError
+    from fddflight.store.records import record_files
+
+    root = Path(args.dir)
+    try:
+        store = Store.open(root)
+    except StoreError as exc:
+        if not (root / "runs").is_dir():
+            raise UserError(str(exc)) from None
+        store = Store(root, {})  # a search store (worstcase/, clf/) may have no manifest
+    n = len(record_files(root))
+    ver = store.verify()
+    if args.json:
+        out = {
+            "dir": str(root),
+            "records": n,
+            "intact": len(ver.records),
+            "damaged": [
+                {"run_id": b.run_id, "reason": b.reason, "label": b.describe()} for b in ver.bad
+            ],
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{root}: {n} record(s), {len(ver.records)} intact, {len(ver.bad)} damaged")
+        for b in ver.bad:
+            print(f"  {b.describe()}")
+        if ver.bad:
+            print("  rerun `fddflight campaign run` to re-simulate them")
+    return 1 if ver.bad else 0

@@ -6,6 +6,15 @@ but the store's path; the campaign's parent uses :class:`Store`.
 """
 
 from fddflight.store._atomic import atomic_write_bytes, atomic_write_with, clean_temp_files
+from fddflight.store.integrity import (
+    CHECKSUM_KEY,
+    DiskFull,
+    TraceCorrupt,
+    as_disk_full,
+    check_out_dir,
+    flight_condition,
+    run_label,
+)
 from fddflight.store.records import (
     NONDETERMINISTIC_COLUMNS,
     STATUSES,
@@ -18,10 +27,14 @@ from fddflight.store.records import (
 )
 from fddflight.store.store import (
     RETRY_STATUSES,
+    BadRun,
+    CorruptStore,
     ScenarioMismatch,
     Store,
     StoreError,
+    StoreInUse,
     StoreStatus,
+    Verification,
     scenario_identity,
     software_versions,
 )
@@ -30,20 +43,33 @@ from fddflight.store.traces import (
     canonical_json,
     read_columns,
     read_trace,
+    read_verified,
     trace_metadata,
     trace_path,
     write_trace,
 )
 
 __all__ = [
+    "CHECKSUM_KEY",
     "NONDETERMINISTIC_COLUMNS",
     "RETRY_STATUSES",
     "STATUSES",
+    "BadRun",
+    "CorruptStore",
+    "DiskFull",
     "ScenarioMismatch",
     "Store",
     "StoreError",
+    "StoreInUse",
     "StoreStatus",
+    "TraceCorrupt",
     "TraceError",
+    "Verification",
+    "as_disk_full",
+    "check_out_dir",
+    "flight_condition",
+    "run_label",
+    "read_verified",
     "atomic_write_bytes",
     "atomic_write_with",
     "canonical_json",

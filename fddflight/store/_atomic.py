@@ -16,6 +16,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from fddflight.store.integrity import disk_errors
+
 TEMP_SUFFIX = ".tmp"
 _HOST = socket.gethostname().replace(".", "_") or "host"
 
@@ -39,22 +41,28 @@ def fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def atomic_write_with(path: Path, write: Callable[[Path], None], *, durable: bool = True) -> None:
+def atomic_write_with(
+    path: Path, write: Callable[[Path], None], *, durable: bool = True, size: int | None = None
+) -> None:
     """Call ``write(tmp)`` to produce the file at a temporary name, then rename it to ``path``.
 
     ``write`` must create the file at the path it is given. The file is fsync'd
-    before the rename and, with ``durable``, the directory after it.
+    before the rename and, with ``durable``, the directory after it. A full disk (or
+    a read-only filesystem) raises :class:`~fddflight.store.integrity.DiskFull` naming
+    the folder (and ``size``, the bytes being written, as the space needed); the
+    old file, if any, is kept and no temporary file is left.
     """
     path = Path(path)
     tmp = temp_path(path)
     try:
-        write(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
+        with disk_errors(path.parent, needed=size, what=path.name):
+            write(tmp)
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
     except BaseException:
         try:
             tmp.unlink()
@@ -72,7 +80,7 @@ def atomic_write_bytes(path: Path, data: bytes, *, durable: bool = True) -> None
         with open(tmp, "wb") as f:
             f.write(data)
 
-    atomic_write_with(path, write, durable=durable)
+    atomic_write_with(path, write, durable=durable, size=len(data))
 
 
 def _pid_alive(pid: int) -> bool:

@@ -25,12 +25,20 @@ import platform
 import sys
 from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import metadata as _md
 from pathlib import Path
 from typing import Any
 
 from fddflight.store._atomic import atomic_write_bytes, clean_temp_files
+from fddflight.store.integrity import (
+    check_out_dir,
+    disk_errors,
+    remove_created,
+    run_label,
+    trace_problem,
+)
 from fddflight.store.records import (
     RUNS_DIR,
     RUNS_PARQUET,
@@ -53,6 +61,10 @@ RETRY_STATUSES = frozenset({"error"})
 
 class StoreError(Exception):
     """A store that cannot be opened or used as asked; ``str()`` is one line."""
+
+
+class StoreInUse(StoreError):
+    """Another fddflight campaign holds the store's lock (or is creating the folder)."""
 
 
 class ScenarioMismatch(StoreError):
@@ -106,6 +118,39 @@ def _aside_name(root: Path) -> Path:
     return candidate
 
 
+@dataclass(frozen=True)
+class BadRun:
+    """A run whose record does not parse or whose trace does not match it."""
+
+    run_id: str
+    record: Mapping[str, Any] | None
+    reason: str
+
+    def describe(self) -> str:
+        """``run <id> (<flight condition>): <reason>``."""
+        return f"{run_label(self.run_id, self.record)}: {self.reason}"
+
+
+@dataclass
+class Verification:
+    """What :meth:`Store.verify` found: intact records by run id, and the bad runs."""
+
+    records: dict[str, dict[str, Any]] = field(default_factory=dict)
+    bad: list[BadRun] = field(default_factory=list)
+
+
+class CorruptStore(StoreError):
+    """Runs whose record or trace is damaged; one line naming the first of them."""
+
+    def __init__(self, root: Path | str, bad: list[BadRun]):
+        self.bad = list(bad)
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        super().__init__(
+            f"{root}: {bad[0].describe()}{more}; rerun `fddflight campaign run` to "
+            "re-simulate (`fddflight campaign verify` lists them all)"
+        )
+
+
 @dataclass
 class StoreStatus:
     """What a store holds: counts per status, expected and missing runs."""
@@ -119,6 +164,8 @@ class StoreStatus:
     extra: int
     consolidated: bool
     failed_ids: list[str] = field(default_factory=list)
+    #: runs whose record does not parse or whose trace does not match it (redone on resume)
+    bad: list[BadRun] = field(default_factory=list)
 
     @property
     def done(self) -> int:
@@ -126,7 +173,7 @@ class StoreStatus:
 
     @property
     def complete(self) -> bool:
-        return self.missing == 0 and self.counts.get("error", 0) == 0
+        return self.missing == 0 and self.counts.get("error", 0) == 0 and not self.bad
 
 
 class Store:
@@ -169,25 +216,27 @@ class Store:
         ``extra`` goes into the manifest (e.g. the expansion version).
         """
         root = Path(root)
+        check_out_dir(root)
         aside: Path | None = None
         if root.exists():
-            if not root.is_dir():
-                raise StoreError(f"{root}: exists and is not a directory")
             manifest = _read_manifest(root)
-            if manifest is None and any(root.iterdir()):
+            if manifest is None and not _only_skeleton(root):
                 raise StoreError(
                     f"{root}: exists, is not empty and is not a fddflight results folder; "
                     "choose another --out"
                 )
+            holder = _lock_holder(root)
+            if holder is not None:
+                # also a folder being created right now by a campaign started at the
+                # same instant: the one message for "someone else writes here"
+                aside_note = "; not moving it aside" if restart and manifest is not None else ""
+                raise StoreInUse(
+                    f"{root} is in use by another fddflight campaign (pid {holder}){aside_note}"
+                )
             if manifest is not None and restart:
-                holder = _lock_holder(root)
-                if holder is not None:
-                    raise StoreError(
-                        f"{root} is in use by another fddflight campaign (pid {holder}); "
-                        "not moving it aside"
-                    )
                 aside = _aside_name(root)
-                os.replace(root, aside)
+                with disk_errors(root.parent):
+                    os.replace(root, aside)
             elif manifest is not None:
                 old = manifest.get("scenario_hash")
                 if old != scenario_hash:
@@ -207,7 +256,8 @@ class Store:
                 # sections -- tuning, worst case, stages -- may have changed).
                 manifest["scenario"] = json.loads(canonical_json(scenario))
                 store = cls(root, manifest)
-                store._ensure_dirs()
+                with disk_errors(root):
+                    store._ensure_dirs()
                 versions = software_versions()
                 if manifest.get("versions") != versions:
                     seen = manifest.setdefault("versions_seen", [])
@@ -216,7 +266,6 @@ class Store:
                 store.manifest["updated"] = utc_now()
                 store.write_manifest()
                 return store
-        root.mkdir(parents=True, exist_ok=True)
         now = utc_now()
         manifest = {
             "format": FORMAT,
@@ -232,10 +281,45 @@ class Store:
         if aside is not None:
             manifest["previous"] = str(aside)
         store = cls(root, manifest)
-        store._ensure_dirs()
-        store.write_manifest()
+        store._create()
         store.moved_aside = aside
         return store
+
+    def _create(self) -> None:
+        """Make the folder, its sub-folders and the manifest, under the lock.
+
+        Two campaigns creating the same new folder at once: the one that does not get
+        the lock is refused with the in-use message. A failure (a full disk) removes
+        what this call created, so nothing is left behind.
+        """
+        root = self.root
+        top = root
+        while not top.parent.exists() and top.parent != top:
+            top = top.parent
+        created: Path | None = None
+        try:
+            with disk_errors(top.parent):
+                root.parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    root.mkdir()
+                    created = top
+                except FileExistsError:
+                    created = top if top != root else None
+            with self.locked():
+                if _read_manifest(root) is not None:
+                    # the other campaign of a simultaneous start got here first
+                    holder = _lock_holder(root) or "?"
+                    raise StoreInUse(
+                        f"{root} is in use by another fddflight campaign (pid {holder})"
+                    )
+                with disk_errors(root):
+                    self._ensure_dirs()
+                self.write_manifest()
+        except StoreInUse:
+            raise  # the folder is the other campaign's: leave it
+        except BaseException:
+            remove_created(created)
+            raise
 
     def scenario(self) -> Any:
         """The validated :class:`~fddflight.scenario.Scenario` of the manifest.
@@ -304,17 +388,24 @@ class Store:
         import fcntl
 
         path = self.root / LOCK
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        with disk_errors(self.root, what=LOCK):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
             os.close(fd)
-            raise StoreError(
+            raise StoreInUse(
                 f"{self.root} is in use by another fddflight campaign (pid {holder})"
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            with disk_errors(self.root, what=LOCK):
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except BaseException:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+            raise
         self._lock_fd = fd
         try:
             yield self
@@ -341,71 +432,121 @@ class Store:
         return [line for line in path.read_text().splitlines() if line]
 
     # ------------------------------------------------------------------ records
-    def valid_record(self, path: Path, *, verify_trace: bool = False) -> dict[str, Any] | None:
-        """The record at ``path`` when it and the trace it names are intact, else None.
+    def check_record(self, path: Path) -> tuple[dict[str, Any] | None, str | None]:
+        """(record, problem) of the record file at ``path``.
 
-        The trace must exist with the size the record noted (``trace_bytes``); with
-        ``verify_trace`` its Parquet footer must parse too.
+        ``record`` is None when the file does not parse as a record. ``problem`` is
+        None when the record and the trace it names are intact: the trace exists with
+        the size and SHA-256 the record noted (``fddflight.store.integrity``), else
+        one line saying what is wrong with it.
         """
         record = parse_record(path)
         if record is None:
-            return None
+            return None, "record does not parse"
         name = record.get("trace_file")
-        if name:
-            trace = self.root / name
-            try:
-                size = trace.stat().st_size
-            except OSError:
-                return None
-            if record.get("trace_bytes") not in (None, size):
-                return None
-            if verify_trace:
-                from fddflight.store.traces import trace_is_readable
+        if not name:
+            return record, None
+        try:
+            data: bytes | None = (self.root / name).read_bytes()
+        except FileNotFoundError:
+            data = None
+        except OSError as exc:
+            return record, f"trace unreadable ({exc.strerror or exc})"
+        return record, trace_problem(data, record)
 
-                if not trace_is_readable(trace):
-                    return None
-        return record
+    def valid_record(self, path: Path) -> dict[str, Any] | None:
+        """The record at ``path`` when it and its trace are intact (:meth:`check_record`)."""
+        record, problem = self.check_record(path)
+        return record if problem is None else None
+
+    def verify(self, run_ids: Iterable[str] | None = None, *, threads: int = 8) -> Verification:
+        """Check every record (of ``run_ids``, default all) and its trace's checksum.
+
+        Files are read and hashed ``threads`` at a time (hashing releases the GIL).
+        """
+        files = record_files(self.root)
+        if run_ids is not None:
+            wanted = set(run_ids)
+            files = [p for p in files if p.stem in wanted]
+        out = Verification()
+        if not files:
+            return out
+        with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
+            results = list(pool.map(self.check_record, files))
+        for path, (record, problem) in zip(files, results, strict=True):
+            if record is None:
+                out.bad.append(BadRun(path.stem, self._condition_of(path.stem), str(problem)))
+            elif problem is not None:
+                out.bad.append(BadRun(path.stem, record, f"trace {problem}"))
+            else:
+                out.records[path.stem] = record
+        return out
+
+    def _condition_of(self, run_id: str) -> dict[str, Any] | None:
+        """The run's inputs from its trace's metadata (when its record is unreadable)."""
+        from fddflight.store.traces import trace_metadata
+
+        try:
+            run = trace_metadata(self.trace_path(run_id)).get("run")
+        except Exception:  # noqa: BLE001 - no or unreadable trace: condition unknown
+            return None
+        return run if isinstance(run, dict) else None
 
     def finished(
-        self, *, retry: Iterable[str] = RETRY_STATUSES, verify_trace: bool = False
+        self, *, retry: Iterable[str] = RETRY_STATUSES, run_ids: Iterable[str] | None = None
     ) -> dict[str, str]:
         """``{run_id: status}`` of runs a resumed campaign skips.
 
-        Unparsable records, records whose trace is missing or truncated, and records
-        whose status is in ``retry`` (by default ``error``) are left out: those runs
-        are redone.
+        Unparsable records, records whose trace is missing, truncated or does not
+        match its checksum, and records whose status is in ``retry`` (by default
+        ``error``) are left out: those runs are redone.
         """
         retry = frozenset(retry)
-        out: dict[str, str] = {}
-        for path in record_files(self.root):
-            record = self.valid_record(path, verify_trace=verify_trace)
-            if record is not None and record["status"] not in retry:
-                out[record["run_id"]] = record["status"]
-        return out
+        return {
+            rid: rec["status"]
+            for rid, rec in self.verify(run_ids).records.items()
+            if rec["status"] not in retry
+        }
+
+    def require_intact(self, run_ids: Iterable[str]) -> dict[str, dict[str, Any]]:
+        """The records of ``run_ids``; :class:`CorruptStore` when a record or trace is bad.
+
+        Runs without a record are left out (not run yet is not corrupt).
+        """
+        ver = self.verify(run_ids)
+        if ver.bad:
+            raise CorruptStore(self.root, ver.bad)
+        return ver.records
 
     def consolidate(self, **kwargs: Any) -> tuple[Path, int]:
         """Rebuild ``runs.parquet`` (kept to the expected run ids when known)."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
         return consolidate(self.root, **kwargs)
 
+    def bytes_per_run(self) -> int:
+        """Mean bytes a finished run takes (trace + record), for "space needed" estimates."""
+        sizes = [
+            int(r.get("trace_bytes") or 0) + 2048
+            for r in (parse_record(p) for p in record_files(self.root))
+            if r is not None
+        ]
+        return int(sum(sizes) / len(sizes)) if sizes else 0
+
     def status(self, *, max_failed: int = 50) -> StoreStatus:
-        """Counts per status, missing and invalid records, whether complete."""
+        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete."""
         expected = self.expected_run_ids()
         expected_set = set(expected) if expected is not None else None
         counts: Counter[str] = Counter()
-        invalid = extra = 0
+        extra = 0
         failed: list[str] = []
-        for path in record_files(self.root):
-            if expected_set is not None and path.stem not in expected_set:
-                extra += 1
-                continue
-            record = self.valid_record(path)
-            if record is None:
-                invalid += 1
-                continue
+        files = record_files(self.root)
+        if expected_set is not None:
+            extra = sum(1 for p in files if p.stem not in expected_set)
+        ver = self.verify(expected_set)
+        for rid, record in ver.records.items():
             counts[record["status"]] += 1
             if record["status"] != "ok" and len(failed) < max_failed:
-                failed.append(f"{record['run_id']}: {record['status']}: {record.get('reason')}")
+                failed.append(f"{rid}: {record['status']}: {record.get('reason')}")
         done = sum(counts.values())
         missing = None if expected is None else len(expected) - done
         consolidated = self.runs_parquet.exists() and all(
@@ -419,10 +560,24 @@ class Store:
             expected=None if expected is None else len(expected),
             counts={s: counts.get(s, 0) for s in STATUSES},
             missing=missing,
-            invalid=invalid,
+            invalid=len(ver.bad),
             extra=extra,
             consolidated=consolidated,
             failed_ids=failed,
+            bad=ver.bad,
+        )
+
+
+#: what a folder holds between its creation and its manifest (or after a failed start)
+_SKELETON = frozenset({LOCK, RUNS_DIR, TRACES_DIR})
+
+
+def _only_skeleton(root: Path) -> bool:
+    """True when ``root`` is empty or holds only what :meth:`Store._create` makes first."""
+    with os.scandir(root) as entries:
+        return all(
+            e.name in _SKELETON or (e.name.startswith(f".{MANIFEST}.") and e.name.endswith(".tmp"))
+            for e in entries
         )
 
 

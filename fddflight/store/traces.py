@@ -1,6 +1,9 @@
 """Per-run traces: ``traces/<run_id>.parquet``, one zstd Parquet file per run.
 
 Float columns use the BYTE_STREAM_SPLIT encoding (read by pyarrow, pandas and DuckDB).
+Page checksums (CRC-32) are on, and :func:`write_trace` returns the SHA-256 of the
+file's bytes for the run's record; :func:`read_trace` and :func:`read_columns` verify
+both (``fddflight.store.integrity``), so a corrupted trace is refused, never read.
 
 Columns: ``run_id`` (dictionary-encoded string, the same value on every row) followed
 by the plant's columns in the plant's order, with the plant's dtypes. The run's inputs
@@ -19,13 +22,14 @@ import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._atomic import atomic_write_with
+from fddflight.store._atomic import atomic_write_bytes
+from fddflight.store.integrity import TraceCorrupt, digest, verified_bytes
 
 TRACES_DIR = "traces"
 META_PREFIX = "fddflight."
@@ -105,41 +109,107 @@ def trace_table(
     return table.replace_schema_metadata(kv)
 
 
+class WrittenTrace(NamedTuple):
+    """What :func:`write_trace` wrote: the record's ``trace_*`` fields."""
+
+    path: Path
+    rows: int
+    nbytes: int
+    sha256: str | None
+
+
+def trace_bytes(table: pa.Table, *, page_checksums: bool = True) -> pa.Buffer:
+    """The Parquet file of one run's table, in memory (zstd, BYTE_STREAM_SPLIT floats)."""
+    # floats: BYTE_STREAM_SPLIT before zstd (about 20 % smaller than plain, and faster)
+    floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+    sink = pa.BufferOutputStream()
+    pq.write_table(
+        table,
+        sink,
+        compression=COMPRESSION,
+        compression_level=COMPRESSION_LEVEL,
+        use_dictionary=["run_id"],
+        use_byte_stream_split=floats or False,
+        write_page_checksum=page_checksums,
+    )
+    return sink.getvalue()
+
+
 def write_trace(
     store_dir: Path | str,
     run_id: str,
     columns: Mapping[str, Any],
     metadata: Mapping[str, Any] | None = None,
-) -> tuple[Path, int, int]:
-    """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes).
+    *,
+    checksums: bool = True,
+) -> WrittenTrace:
+    """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes, sha256).
 
-    ``metadata`` values are stored as JSON under ``fddflight.<key>``; keep them
-    deterministic (no wall times) so the same run gives a byte-identical file.
+    The file is built in memory and its SHA-256 taken over exactly the bytes then
+    written (not re-read). ``metadata`` values are stored as JSON under
+    ``fddflight.<key>``; keep them deterministic (no wall times) so the same run
+    gives a byte-identical file. ``checksums=False`` (page checksums off, no hash)
+    exists only so ``benchmarks/bench_checksums.py`` can measure what they cost.
     """
     table = trace_table(run_id, columns, metadata)
     path = trace_path(store_dir, run_id)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = trace_bytes(table, page_checksums=checksums)
+    sha = digest(data) if checksums else None
+    atomic_write_bytes(path, data)
+    return WrittenTrace(path, table.num_rows, data.size, sha)
 
-    # floats: BYTE_STREAM_SPLIT before zstd (about 20 % smaller than plain, and faster)
-    floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
 
-    def write(tmp: Path) -> None:
-        pq.write_table(
-            table,
-            tmp,
-            compression=COMPRESSION,
-            compression_level=COMPRESSION_LEVEL,
-            use_dictionary=["run_id"],
-            use_byte_stream_split=floats or False,
-        )
+def _record_of(store_dir: Path | str, run_id: str) -> dict[str, Any] | None:
+    from fddflight.store.records import parse_record, record_path
 
-    atomic_write_with(path, write)
-    return path, table.num_rows, path.stat().st_size
+    return parse_record(record_path(store_dir, run_id))
+
+
+def _parse(data: bytes, columns: Sequence[str] | None = None) -> pa.Table:
+    return pq.read_table(
+        pa.BufferReader(data),
+        columns=None if columns is None else list(columns),
+        page_checksum_verification=True,
+    )
+
+
+def read_verified(
+    store_dir: Path | str,
+    run_id: str,
+    columns: Sequence[str] | None = None,
+    *,
+    record: Mapping[str, Any] | None = None,
+) -> pa.Table:
+    """One run's trace, verified against its record, as an Arrow table.
+
+    The one reader every stage goes through: the file is read once, its size and
+    SHA-256 compared with the record's (``record``, default ``runs/<run_id>.json``;
+    a trace without a record is checked by its page checksums only), then parsed
+    with page-checksum verification.
+
+    Raises
+    ------
+    TraceCorrupt
+        One line naming the run and its flight condition: the file is missing, has
+        another size or checksum, or does not parse.
+    """
+    if record is None:
+        record = _record_of(store_dir, run_id)
+    data = verified_bytes(trace_path(store_dir, run_id), run_id, record)
+    try:
+        return _parse(data, columns)
+    except (OSError, pa.ArrowException) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise TraceCorrupt(run_id, record, f"does not parse ({first})") from None
 
 
 def read_trace(store_dir: Path | str, run_id: str) -> pa.Table:
-    """One run's trace as an Arrow table (its metadata in ``table.schema.metadata``)."""
-    return pq.read_table(trace_path(store_dir, run_id))
+    """One run's trace as an Arrow table (its metadata in ``table.schema.metadata``).
+
+    Verified as :func:`read_verified` does (raises :class:`TraceCorrupt`).
+    """
+    return read_verified(store_dir, run_id)
 
 
 def read_columns(
@@ -148,18 +218,24 @@ def read_columns(
     columns: Sequence[str],
     *,
     threads: int = 8,
+    records: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> list[dict[str, np.ndarray] | str]:
-    """Read ``columns`` of each run's trace, ``threads`` files at a time.
+    """Read ``columns`` of each run's trace, ``threads`` files at a time, verified.
 
     Returns, in the order of ``run_ids``, ``{column: array}`` for each run, or a
-    one-line string (the error) where a trace is missing or unreadable.
+    one-line string (the error) where a trace is missing, unreadable or does not
+    match its record (the :class:`TraceCorrupt` message: run id and flight
+    condition). ``records`` (by run id) saves reading ``runs/<id>.json`` again.
     """
 
     def one(run_id: str) -> dict[str, np.ndarray] | str:
         try:
-            table = pq.read_table(trace_path(store_dir, run_id), columns=list(columns))
+            rec = None if records is None else records.get(run_id)
+            table = read_verified(store_dir, run_id, columns, record=rec)
             return {c: table.column(c).to_numpy() for c in columns}
         except Exception as exc:  # noqa: BLE001 - reported per run by the caller
+            if isinstance(exc, TraceCorrupt):
+                return str(exc)
             return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
     if not run_ids:
