@@ -48,6 +48,9 @@ STAGES: dict[str, str] = {
     "report": "fddflight.report.stage:run_stage",
 }
 
+#: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
+STAGE_EXCLUDED = "EXCLUDED"
+
 #: imported once by the forkserver, so every local worker starts with them loaded
 PRELOAD = ("fddflight.campaign.runner", "fddflight.fdd.detector", "fddflight.plant.sim")
 
@@ -254,7 +257,9 @@ class CampaignSummary:
         """0: every run ok; 1: a run failed, diverged, is missing or a stage failed; 130: Ctrl-C."""
         if self.interrupted:
             return 130
-        if not self.all_ok or any(v.startswith("failed") for v in self.stages.values()):
+        if not self.all_ok or any(
+            v.startswith("failed") or STAGE_EXCLUDED in v for v in self.stages.values()
+        ):
             return 1
         return 0
 

@@ -1491,6 +1491,7 @@ def run_worstcase(
                 all_etas.append(spec)
             selected.append(spec.label)
     grid = list(iter_runs(scenario))
+    Store(root, {}).require_intact(r.run_id for r in grid)  # a damaged trace: refuse, named
     done = finished_records(root, (r.run_id for r in grid))
     if not done:
         raise WorstCaseError(f"{root}: no finished campaign runs: run the campaign first")

@@ -3,13 +3,16 @@
 Writes ``DIR/report.html`` (or ``--out``) with tables 1 and 2, the detection-time
 maps, theta plots, the Pareto front, the scenario and the versions, and the figure
 files under ``DIR/report/`` (maps as PNG and SVG). Exit codes: 0 written (parts
-whose stage has not run say "not run"); 2 bad input (not a results folder, an
+whose stage has not run say "not run"); 1 written, but runs were left out of the
+criteria (not ok, or a trace that does not match its checksum: each is named on
+stderr; ``--allow-excluded`` exits 0 then); 2 bad input (not a results folder, an
 unknown ``--problem``, a malformed ``--eta``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from fddflight.cli import UserError
@@ -30,6 +33,11 @@ def register(subparsers: Any) -> None:
         "--problem", metavar="NAME", help="eta whose requirement verdict heads the report"
     )
     which.add_argument("--eta", metavar="ALPHA,BETA,GAMMA[,A]", help="that eta given directly")
+    parser.add_argument(
+        "--allow-excluded",
+        action="store_true",
+        help="exit 0 even when runs were left out of the criteria (they are still listed)",
+    )
     parser.set_defaults(handler=_report)
 
 
@@ -44,4 +52,9 @@ def _report(args: argparse.Namespace) -> int:
     print(f"{out.html}: {out.summary()}")
     for note in out.notes:
         print(f"  not drawn: {note}")
+    if out.excluded:
+        lines = [f"fddflight: report: {len(out.excluded)} run(s) left out of the criteria:"]
+        lines += [f"  {e}" for e in out.excluded[:20]]
+        print("\n".join(lines), file=sys.stderr)
+        return 0 if args.allow_excluded else 1
     return 0

@@ -9,13 +9,16 @@ not take the store's lock: it only reads the campaign's files, and what it write
 search or a report on the same folder.
 
 Exit codes: 0 done (also when a constrained problem has no feasible point: that is
-a result, reported in the table); 2 bad input (not a results folder, no tuning
+a result, reported in the table); 1 done, but runs were excluded from the grid (not
+ok, missing, or a trace that does not match its checksum: each is named; with
+``--allow-excluded`` this exits 0); 2 bad input (not a results folder, no tuning
 section, unknown problem, no usable fault-free or fault runs); 130 Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from fddflight.cli import UserError, positive_int
@@ -85,6 +88,11 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="worker processes for C_LF simulations (default: all cores)",
     )
+    parser.add_argument(
+        "--allow-excluded",
+        action="store_true",
+        help="exit 0 even when runs were excluded from the grid (they are still listed)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress, no table")
     parser.set_defaults(handler=_tune)
 
@@ -133,4 +141,16 @@ def _tune(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if not args.quiet:
         print(report.format())
-    return 0
+    return excluded_exit(report.loaded.excluded, allow=args.allow_excluded)
+
+
+def excluded_exit(excluded: Any, *, allow: bool, what: str = "tune") -> int:
+    """1 (and one line per excluded run on stderr) when runs were left out, else 0."""
+    if not excluded:
+        return 0
+    lines = [f"fddflight: {what}: {len(excluded)} run(s) excluded from the grid:"]
+    lines += [f"  {e.run_id}: {e.status}: {e.reason}" for e in list(excluded)[:20]]
+    if len(excluded) > 20:
+        lines.append(f"  ... {len(excluded) - 20} more (tuning/*.json lists them)")
+    print("\n".join(lines), file=sys.stderr)
+    return 0 if allow else 1

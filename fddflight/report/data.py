@@ -26,10 +26,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 from fddflight.fdd import Criteria, Eta, LinearResidual, TraceSet, evaluate
-from fddflight.store import Store, StoreError, iter_records
+from fddflight.store import Store, StoreError, TraceCorrupt, iter_records, read_verified
 
 __all__ = [
     "EtaChoice",
@@ -426,13 +425,10 @@ def load_trace_set(root: str | Path, runs: pd.DataFrame, scenario: Any) -> Loade
         if status not in TRACE_STATUSES:
             skipped.append(f"{rid}: {status}")
             continue
-        name = rec.get("trace_file")
-        path = root / name if isinstance(name, str) and name else root / "traces" / f"{rid}.parquet"
-        try:
-            cols = [c for c in TRACE_COLUMNS if c in pq.read_schema(path).names]
-            tab = pq.read_table(path, columns=cols)
-        except (OSError, ValueError) as exc:
-            skipped.append(f"{rid}: trace unreadable ({type(exc).__name__})")
+        try:  # verified against the run's record: size, SHA-256, page checksums
+            tab = read_verified(root, rid, TRACE_COLUMNS)
+        except TraceCorrupt as exc:
+            skipped.append(f"{rid}: {exc}")
             continue
         if not {"t_s", "y_deg", "u_deg"} <= set(tab.column_names) or tab.num_rows < 2:
             skipped.append(f"{rid}: trace lacks t_s/y_deg/u_deg rows")

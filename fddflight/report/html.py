@@ -54,6 +54,7 @@ class ReportOutput:
     html: Path
     figures: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # parts not drawn, and why
+    excluded: list[str] = field(default_factory=list)  # runs left out of the criteria, why
 
     def summary(self) -> str:
         extra = f", {len(self.notes)} part(s) not drawn" if self.notes else ""
@@ -385,6 +386,7 @@ def build_report(
     output = ReportOutput(Path(out) if out is not None else root / REPORT_FILE)
     sc = results.scenario
     traces = results.traces()
+    output.excluded = list(traces.skipped)
     sections: list[tuple[str, str, str]] = []  # (anchor, title, html)
 
     # verdict

@@ -14,4 +14,7 @@ def run_stage(ctx: Any) -> str:
     """Build the report of ``ctx.store``; return a one-line summary for the campaign."""
     from fddflight.report.html import build_report
 
-    return build_report(ctx.store.root).summary()
+    out = build_report(ctx.store.root)
+    if out.excluded:  # the campaign exits non-zero (runner.STAGE_EXCLUDED)
+        return f"{out.summary()}; EXCLUDED {len(out.excluded)} run(s) from the criteria"
+    return out.summary()

@@ -167,11 +167,12 @@ def _record_of(store_dir: Path | str, run_id: str) -> dict[str, Any] | None:
 
 
 def _parse(data: bytes, columns: Sequence[str] | None = None) -> pa.Table:
-    return pq.read_table(
-        pa.BufferReader(data),
-        columns=None if columns is None else list(columns),
-        page_checksum_verification=True,
-    )
+    """The table in ``data`` (page checksums verified); ``columns`` it lacks are left out."""
+    pf = pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True)
+    if columns is not None:
+        names = set(pf.schema_arrow.names)
+        columns = [c for c in columns if c in names]
+    return pf.read(columns=None if columns is None else list(columns))
 
 
 def read_verified(
@@ -186,7 +187,8 @@ def read_verified(
     The one reader every stage goes through: the file is read once, its size and
     SHA-256 compared with the record's (``record``, default ``runs/<run_id>.json``;
     a trace without a record is checked by its page checksums only), then parsed
-    with page-checksum verification.
+    with page-checksum verification. ``columns`` the file lacks are left out of
+    the table.
 
     Raises
     ------

@@ -39,4 +39,7 @@ def run_stage(ctx: Any) -> str:
         )
     if not quiet:
         print(report.format(), flush=True)
+    excluded = report.loaded.excluded
+    if excluded:  # the campaign exits non-zero (see CampaignSummary.exit_code)
+        return f"{report.summary()}; EXCLUDED {len(excluded)} run(s): {excluded[0].run_id}, ..."
     return report.summary()

@@ -229,7 +229,7 @@ def load_trace_set(
     else:
         k0 = getattr(fdd.residual, "k0_1ps", None) if fdd is not None else None
 
-    data = read_columns(root, usable, TRACE_COLUMNS, threads=threads)
+    data = read_columns(root, usable, TRACE_COLUMNS, threads=threads, records=records)
     ys: list[np.ndarray] = []
     us: list[np.ndarray] = []
     onsets: list[int | None] = []
