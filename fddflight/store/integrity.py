@@ -207,7 +207,9 @@ class DiskFull(OSError):
                 "make it writable (or choose another folder) and rerun to resume"
             )
         need = f"needs about {_mb(self.needed)} free" if self.needed else "needs more free space"
-        have = "" if self.free is None else f", {_mb(self.free)} free now"
+        # measured when the message is made: after the failed write's temporary is gone
+        free = free_bytes(self.folder) if self.free is None else self.free
+        have = "" if free is None else f", {_mb(free)} free now"
         kind = "disk quota exceeded" if self.errno == errno.EDQUOT else "no space left on device"
         return (
             f"{self.folder}: {kind}{self.what} ({need}{have}); finished work is kept: "
@@ -226,7 +228,7 @@ def as_disk_full(
     name = getattr(exc, "filename", None)
     where = Path(folder) if folder is not None else Path(name).parent if name else Path(".")
     what = f" writing {Path(name).name}" if name else ""
-    return DiskFull(str(where), exc.errno, needed, free_bytes(where), what)
+    return DiskFull(str(where), exc.errno, needed, None, what)
 
 
 @contextlib.contextmanager
@@ -240,7 +242,7 @@ def disk_errors(folder: Path | str, needed: int | None = None, what: str = "") -
         if exc.errno not in DISK_ERRNOS:
             raise
         raise DiskFull(
-            str(folder), exc.errno, needed, free_bytes(folder), f" writing {what}" if what else ""
+            str(folder), exc.errno, needed, None, f" writing {what}" if what else ""
         ) from None
 
 
