@@ -25,8 +25,7 @@ from _campaign_common import temp_files, trace_bytes, write_scenario
 
 from fddflight.campaign import runner
 from fddflight.cli import EXIT_DISK, main
-from fddflight.store import DiskFull, Store, StoreError, StoreInUse, atomic_write_bytes
-from fddflight.store import _atomic
+from fddflight.store import DiskFull, Store, StoreError, StoreInUse, _atomic, atomic_write_bytes
 
 CLI = [sys.executable, "-m", "fddflight"]
 FAKE_ENV = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}"}
@@ -314,22 +313,24 @@ def test_ctrl_c_at_start_up_one_line_exit_130(tmp_path):
 
 def test_two_campaigns_starting_at_once_loser_gets_the_in_use_message(tmp_path):
     """As run_campaign does: open_for, then hold the lock while running."""
+
+    def campaign(root: Path, barrier: threading.Barrier, outcomes: list[object]) -> None:
+        barrier.wait()
+        try:
+            store = Store.open_for(root, name="race", scenario={"n": 1}, scenario_hash="h")
+            with store.locked():
+                time.sleep(0.05)
+            outcomes.append("ran")
+        except StoreError as exc:
+            outcomes.append(exc)
+
     for trial in range(12):
         root = tmp_path / f"race{trial}" / "store"
         barrier = threading.Barrier(2)
         outcomes: list[object] = []
-
-        def campaign() -> None:
-            barrier.wait()
-            try:
-                store = Store.open_for(root, name="race", scenario={"n": 1}, scenario_hash="h")
-                with store.locked():
-                    time.sleep(0.05)
-                outcomes.append("ran")
-            except StoreError as exc:
-                outcomes.append(exc)
-
-        threads = [threading.Thread(target=campaign) for _ in range(2)]
+        threads = [
+            threading.Thread(target=campaign, args=(root, barrier, outcomes)) for _ in range(2)
+        ]
         for t in threads:
             t.start()
         for t in threads:
