@@ -8,12 +8,12 @@ to the undamaged one (nothing lost, nothing half-written).
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import xxhash
 from _campaign_common import temp_files, trace_bytes, write_scenario
 
 from fddflight.campaign.fake import FakePlant
@@ -89,16 +89,17 @@ def test_record_holds_the_checksum_of_the_written_bytes(pristine):
     for path in sorted((pristine / "runs").glob("*.json")):
         rec = parse_record(path)
         trace = pristine / rec["trace_file"]
-        assert rec[CHECKSUM_KEY] == hashlib.sha256(trace.read_bytes()).hexdigest()
+        expected = xxhash.xxh3_128(trace.read_bytes()).hexdigest()
+        assert rec[CHECKSUM_KEY] == f"xxh3_128:{expected}"
         assert rec["trace_bytes"] == trace.stat().st_size
 
 
 def test_page_checksums_alone_catch_a_damaged_page(tmp_path):
-    """A trace without a record (no SHA-256 to compare) is still refused: page CRCs."""
+    """A trace without a record (no checksum to compare) is still refused: page CRCs."""
     n = 2000
     cols = {"t_s": np.arange(n) / 120.0, "y_deg": np.random.default_rng(1).standard_normal(n)}
     written = write_trace(tmp_path, "r1", cols)
-    assert written.sha256 == hashlib.sha256(written.path.read_bytes()).hexdigest()
+    assert written.checksum == f"xxh3_128:{xxhash.xxh3_128(written.path.read_bytes()).hexdigest()}"
     _scribble(written.path, _data_page_offset(written.path, "y_deg"))
     with pytest.raises(TraceCorrupt, match=r"run r1 .*does not parse.*(CRC|checksum)"):
         read_trace(tmp_path, "r1")

@@ -228,7 +228,7 @@ def test_consolidate_types_order_and_prefix_drop(tmp_path):
         "trace_file",
         "trace_rows",
         "trace_bytes",
-        "trace_sha256",
+        "trace_checksum",
     ]
     assert "fault" not in names and "fault.kind" in names  # null prefix column dropped
     schema = table.schema

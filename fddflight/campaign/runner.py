@@ -178,7 +178,7 @@ def execute_run(
         trace_file=trace[0],
         trace_rows=trace[1],
         trace_bytes=trace[2],
-        trace_sha256=trace[3],
+        trace_checksum=trace[3],
     )
     write_record(store_dir, record)
     return record
@@ -302,7 +302,7 @@ def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
             trace_file=None,
             trace_rows=0,
             trace_bytes=None,
-            trace_sha256=None,
+            trace_checksum=None,
         )
         write_record(store_dir, record)
         return record

@@ -9,7 +9,7 @@ store of another scenario without ``--restart``, a folder in use); 130 Ctrl-C
 ``error``, and every trace matches its record's checksum), 1 it is not (damaged runs
 are named: run id and flight condition), 2 it is not a results folder.
 
-``verify``: checks every record and trace of a store (size, SHA-256, Parquet page
+``verify``: checks every record and trace of a store (size, XXH3 checksum, Parquet page
 checksums); 0 all intact, 1 some damaged (each named), 2 not a results folder.
 
 A full disk (or a read-only filesystem) stops any command at once with one line
@@ -75,7 +75,7 @@ def register(subparsers: Any) -> None:
         "verify",
         help="check every trace of a results folder against its record's checksum",
         description="Read every record and trace of DIR and check the trace's size, "
-        "SHA-256 and Parquet page checksums; name each damaged run (id and flight "
+        "checksum and Parquet page checksums; name each damaged run (id and flight "
         "condition). A damaged run is re-simulated by the next `campaign run`.",
     )
     verify.add_argument("dir", metavar="DIR", help="results folder (or a worstcase/ or clf/ store)")

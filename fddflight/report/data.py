@@ -425,7 +425,7 @@ def load_trace_set(root: str | Path, runs: pd.DataFrame, scenario: Any) -> Loade
         if status not in TRACE_STATUSES:
             skipped.append(f"{rid}: {status}")
             continue
-        try:  # verified against the run's record: size, SHA-256, page checksums
+        try:  # verified against the run's record: size, checksum, page checksums
             tab = read_verified(root, rid, TRACE_COLUMNS)
         except TraceCorrupt as exc:
             skipped.append(f"{rid}: {exc}")

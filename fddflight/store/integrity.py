@@ -1,7 +1,7 @@
 """What keeps a store honest: trace checksums, a full disk, and paths checked up front.
 
 - **Checksums.** :func:`write_trace <fddflight.store.traces.write_trace>` hashes the
-  bytes it writes (SHA-256, :data:`CHECKSUM_KEY` in the run's record) and turns
+  bytes it writes (XXH3-128, :data:`CHECKSUM_KEY` in the run's record) and turns
   Parquet page checksums on. Every reader goes through :func:`verified_bytes`, which
   reads the file once, checks its size and hash against the record and raises
   :class:`TraceCorrupt` (naming the run and its flight condition) on a mismatch; the
@@ -22,12 +22,22 @@ import errno
 import hashlib
 import os
 import shutil
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-#: the record key holding the SHA-256 (hex) of the trace file's bytes
-CHECKSUM_KEY = "trace_sha256"
+import xxhash
+
+#: the record key holding ``<algorithm>:<hex digest>`` of the trace file's bytes
+CHECKSUM_KEY = "trace_checksum"
+#: the algorithm new traces get: XXH3-128 (about 35 GB/s here, against 1.5 GB/s for
+#: SHA-256 with SHA-NI; corruption, not tampering, is what it guards against)
+ALGORITHM = "xxh3_128"
+#: every algorithm a record may name (``sha256`` for whoever wants a cryptographic one)
+ALGORITHMS: dict[str, Callable[[bytes | memoryview], str]] = {
+    "xxh3_128": lambda data: xxhash.xxh3_128(data).hexdigest(),
+    "sha256": lambda data: hashlib.sha256(data).hexdigest(),
+}
 #: errno values that mean "this folder cannot take more data"
 DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 #: record keys that say which flight a run is (in this order)
@@ -48,6 +58,7 @@ __all__ = [
     "TraceCorrupt",
     "as_disk_full",
     "check_out_dir",
+    "checksum_matches",
     "digest",
     "disk_errors",
     "flight_condition",
@@ -60,9 +71,17 @@ __all__ = [
 # --------------------------------------------------------------------------- checksums
 
 
-def digest(data: bytes | memoryview) -> str:
-    """SHA-256 (hex) of ``data`` (hashlib releases the GIL: threads hash in parallel)."""
-    return hashlib.sha256(data).hexdigest()
+def digest(data: bytes | memoryview, algorithm: str = ALGORITHM) -> str:
+    """``<algorithm>:<hex digest>`` of ``data``, as a record stores it."""
+    return f"{algorithm}:{ALGORITHMS[algorithm](data)}"
+
+
+def checksum_matches(data: bytes | memoryview, expected: str) -> bool:
+    """Whether ``data`` has the checksum ``expected`` (``<algorithm>:<hex>``)."""
+    algorithm, _, _ = expected.partition(":")
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown checksum algorithm {algorithm!r}")
+    return digest(data, algorithm) == expected
 
 
 def _fmt(value: Any) -> str:
@@ -121,8 +140,11 @@ def trace_problem(data: bytes | None, record: Mapping[str, Any] | None) -> str |
     if size is not None and int(size) != len(data):
         return f"has {len(data)} bytes, its record says {int(size)} (truncated or replaced)"
     expected = record.get(CHECKSUM_KEY)
-    if expected and digest(data) != expected:
-        return "does not match its checksum (corrupted on disk)"
+    try:
+        if expected and not checksum_matches(data, str(expected)):
+            return "does not match its checksum (corrupted on disk)"
+    except ValueError as exc:
+        return f"cannot be checked: {exc}"
     return None
 
 

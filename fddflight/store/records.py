@@ -39,7 +39,7 @@ TAIL_COLUMNS: dict[str, pa.DataType] = {
     "trace_file": pa.string(),
     "trace_rows": pa.int64(),
     "trace_bytes": pa.int64(),
-    "trace_sha256": pa.string(),
+    "trace_checksum": pa.string(),
 }
 #: columns that differ between two executions of the same run
 NONDETERMINISTIC_COLUMNS = ("wall_time_s", "worker", "finished_at")

@@ -437,7 +437,7 @@ class Store:
 
         ``record`` is None when the file does not parse as a record. ``problem`` is
         None when the record and the trace it names are intact: the trace exists with
-        the size and SHA-256 the record noted (``fddflight.store.integrity``), else
+        the size and checksum the record noted (``fddflight.store.integrity``), else
         one line saying what is wrong with it.
         """
         record = parse_record(path)
@@ -462,7 +462,7 @@ class Store:
     def verify(self, run_ids: Iterable[str] | None = None, *, threads: int = 8) -> Verification:
         """Check every record (of ``run_ids``, default all) and its trace's checksum.
 
-        Files are read and hashed ``threads`` at a time (hashing releases the GIL).
+        Files are read and hashed ``threads`` at a time (reading and hashing release the GIL).
         """
         files = record_files(self.root)
         if run_ids is not None:

@@ -1,7 +1,7 @@
 """Per-run traces: ``traces/<run_id>.parquet``, one zstd Parquet file per run.
 
 Float columns use the BYTE_STREAM_SPLIT encoding (read by pyarrow, pandas and DuckDB).
-Page checksums (CRC-32) are on, and :func:`write_trace` returns the SHA-256 of the
+Page checksums (CRC-32) are on, and :func:`write_trace` returns the checksum of the
 file's bytes for the run's record; :func:`read_trace` and :func:`read_columns` verify
 both (``fddflight.store.integrity``), so a corrupted trace is refused, never read.
 
@@ -115,7 +115,7 @@ class WrittenTrace(NamedTuple):
     path: Path
     rows: int
     nbytes: int
-    sha256: str | None
+    checksum: str | None
 
 
 def trace_bytes(table: pa.Table, *, page_checksums: bool = True) -> pa.Buffer:
@@ -143,9 +143,9 @@ def write_trace(
     *,
     checksums: bool = True,
 ) -> WrittenTrace:
-    """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes, sha256).
+    """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes, checksum).
 
-    The file is built in memory and its SHA-256 taken over exactly the bytes then
+    The file is built in memory and its checksum (XXH3-128) taken over exactly the bytes then
     written (not re-read). ``metadata`` values are stored as JSON under
     ``fddflight.<key>``; keep them deterministic (no wall times) so the same run
     gives a byte-identical file. ``checksums=False`` (page checksums off, no hash)
@@ -155,9 +155,9 @@ def write_trace(
     path = trace_path(store_dir, run_id)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = trace_bytes(table, page_checksums=checksums)
-    sha = digest(data) if checksums else None
+    checksum = digest(data) if checksums else None
     atomic_write_bytes(path, data)
-    return WrittenTrace(path, table.num_rows, data.size, sha)
+    return WrittenTrace(path, table.num_rows, data.size, checksum)
 
 
 def _record_of(store_dir: Path | str, run_id: str) -> dict[str, Any] | None:
@@ -185,7 +185,7 @@ def read_verified(
     """One run's trace, verified against its record, as an Arrow table.
 
     The one reader every stage goes through: the file is read once, its size and
-    SHA-256 compared with the record's (``record``, default ``runs/<run_id>.json``;
+    checksum compared with the record's (``record``, default ``runs/<run_id>.json``;
     a trace without a record is checked by its page checksums only), then parsed
     with page-checksum verification. ``columns`` the file lacks are left out of
     the table.
