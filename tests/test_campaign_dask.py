@@ -86,3 +86,21 @@ def test_scheduler_local_starts_and_stops_its_own_cluster(tmp_path, scenario_fil
     )
     assert summary.exit_code() == 0
     assert_same_store(reference, out)
+
+
+def test_dask_worker_on_a_full_disk_stops_the_campaign(tmp_path, cluster, tmpfs):
+    """A Dask worker's ENOSPC reaches the parent as the store's DiskFull: no run is
+    recorded as failed, the finished ones are intact, the rest is not attempted."""
+    from fddflight.store import DiskFull, Store
+
+    scenario = write_scenario(tmp_path, sim={"duration_s": 30.0, "dt_s": 1 / 120})
+    out = tmpfs("disk", "1200k") / "store"  # room for about 3 of the 10 traces
+    with pytest.raises(DiskFull) as err:
+        run_campaign(
+            scenario, out, scheduler=cluster.scheduler_address, quiet=True, simulate=FakePlant()
+        )
+    assert str(err.value).startswith((f"{out / 'traces'}: ", f"{out / 'runs'}: "))
+    assert "no space left on device" in str(err.value)
+    ver = Store(out, {}).verify()
+    assert not ver.bad and 0 < len(ver.records) < N_RUNS
+    assert {r["status"] for r in ver.records.values()} == {"ok"}

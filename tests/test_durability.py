@@ -174,3 +174,47 @@ def test_unparsable_record_is_named_by_its_traces_condition(tmp_path, pristine, 
     out = capsys.readouterr().out
     assert f"run {rid} (" in out and "maneuver turn_left_30" in out and "fault jam" in out
     assert "record does not parse" in out
+
+
+def test_tune_and_report_exit_1_naming_a_damaged_run(tmp_path, capsys):
+    from test_tune_support import synthetic_store
+
+    root = tmp_path / "syn"
+    synthetic_store(root)
+    rid, rec = _fault_run(root)
+    path = trace_path(root, rid)
+    _scribble(path, _data_page_offset(path, "y_deg"))
+    tune = ["tune", str(root), "--problem", "min_crb", "--maxiter", "3", "--popsize", "4"]
+    assert main([*tune, "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "1 run(s) excluded" in err and f"{rid}: unreadable: trace of run {rid} (" in err
+    assert f"maneuver {rec['maneuver_id']}" in err and "checksum" in err
+    assert main([*tune, "--quiet", "--allow-excluded"]) == 0
+    assert rid in capsys.readouterr().err  # still listed
+    assert main(["report", str(root)]) == 1
+    err = capsys.readouterr().err
+    assert "1 run(s) left out of the criteria" in err and rid in err and "checksum" in err
+    assert main(["report", str(root), "--allow-excluded"]) == 0
+
+
+def test_report_stops_on_a_full_disk(tmp_path, monkeypatch, capsys):
+    """A figure that cannot be written stops the report (exit 3), not a 'not drawn' note."""
+    import errno
+    import os
+
+    from test_tune_support import synthetic_store
+
+    import fddflight.store._atomic as atomic
+
+    root = tmp_path / "syn"
+    synthetic_store(root)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(atomic, "open", full, raising=False)
+    monkeypatch.setattr(atomic.os, "replace", full)
+    assert main(["report", str(root)]) == 3
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"fddflight: error: {root}") and "no space left on device" in line
+    assert not list(root.rglob(".*.tmp"))

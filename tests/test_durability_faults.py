@@ -59,28 +59,6 @@ def _all_intact(store_dir: Path) -> dict[str, dict]:
     return ver.records
 
 
-@pytest.fixture
-def tmpfs(tmp_path):
-    """``mount(name, size, ro=False) -> Path``: a small tmpfs (skips where one cannot)."""
-    mounted: list[Path] = []
-
-    def mount(name: str, size: str, ro: bool = False) -> Path:
-        point = tmp_path / name
-        point.mkdir()
-        opts = f"size={size}" + (",ro" if ro else "")
-        res = subprocess.run(
-            ["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(point)], capture_output=True
-        )
-        if res.returncode != 0:
-            pytest.skip(f"cannot mount a tmpfs here: {res.stderr.decode().strip()}")
-        mounted.append(point)
-        return point
-
-    yield mount
-    for point in reversed(mounted):
-        subprocess.run(["umount", "-l", str(point)], capture_output=True)
-
-
 # --------------------------------------------------------------------------- full disk
 
 
@@ -92,7 +70,11 @@ def test_full_disk_mid_campaign_stops_at_once_then_resumes(tmp_path, tmpfs):
     assert res.returncode == EXIT_DISK, res.stderr
     assert res.stdout == ""  # --quiet: nothing on stdout, the one line on stderr
     line = _one_line(res.stderr)
-    assert line.startswith(f"fddflight: error: {out / 'traces'}: no space left on device")
+    # the trace that does not fit, or (rarely) the record after the last trace that did
+    assert line.startswith(
+        (f"fddflight: error: {out / 'traces'}:", f"fddflight: error: {out / 'runs'}:")
+    )
+    assert "no space left on device writing " in line
     assert "needs about" in line and "MB free" in line and "rerun" in line
     kept = _all_intact(out)
     assert 0 < len(kept) < 10

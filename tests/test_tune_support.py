@@ -175,7 +175,7 @@ def write_run(
     amplitude: float | None = None,
 ) -> dict[str, Any]:
     """A trace (when ``y`` is given) and then the record, as the campaign writes them."""
-    trace = (None, 0, None)
+    trace = (None, 0, None, None)
     if y is not None:
         n = len(y)
         cols = {
@@ -184,8 +184,8 @@ def write_run(
             "x_deg": np.asarray(y),
             "y_deg": np.asarray(y),
         }
-        path, rows, nbytes, _ = write_trace(root, run_id, cols, {"run": {"run_id": run_id}})
-        trace = (f"traces/{path.name}", rows, nbytes)
+        path, rows, nbytes, checksum = write_trace(root, run_id, cols, {"run": {"run_id": run_id}})
+        trace = (f"traces/{path.name}", rows, nbytes, checksum)
     point = point or {"altitude_ft": 17750.0, "cas_kt": 275.0, "mass_t": 62.0, "cg_mac": 25.0}
     record = {
         "run_id": run_id,
@@ -203,6 +203,7 @@ def write_run(
         "trace_file": trace[0],
         "trace_rows": trace[1],
         "trace_bytes": trace[2],
+        "trace_checksum": trace[3],
     }
     write_record(root, record)
     return record

@@ -196,23 +196,25 @@ def sigint_deferred() -> Iterator[None]:
 
 
 def _start_forkserver(ctx: mp.context.BaseContext) -> None:
-    """Start the forkserver (and resource tracker) with SIGINT blocked and ignored.
+    """Start the resource tracker, then the forkserver with SIGINT blocked.
 
-    Both are inherited across fork and exec: the forkserver's preload and every worker
-    it forks then ignore the terminal's Ctrl-C (the parent decides). A Ctrl-C that
-    arrives meanwhile stays pending (Linux keeps a blocked signal even when ignored)
-    and reaches the parent once its handler is back.
+    The blocked mask is inherited across fork and exec: the forkserver's start-up and
+    preload, and every worker it forks, never see the terminal's Ctrl-C (the parent
+    decides; the forkserver then ignores SIGINT itself, the workers' initializer too).
+    In the parent a Ctrl-C meanwhile stays pending and is raised once it is unblocked:
+    nothing is lost (SIGINT is never set to SIG_IGN here). The resource tracker is
+    started first because starting it unblocks SIGINT (CPython blocks it around that
+    spawn itself).
     """
     if ctx.get_start_method() != "forkserver" or not _in_main_thread():
         return
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
+    resource_tracker.ensure_running()
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         forkserver.ensure_running()
     finally:
-        signal.signal(signal.SIGINT, old)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 

@@ -55,6 +55,23 @@ EXIT_DISK = 3
 _DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
 
+def _forget_caught_interrupt() -> None:
+    """Let a caught Ctrl-C end in exit status 130, not in death by SIGINT.
+
+    CPython 3.11 notes a KeyboardInterrupt that escapes code run by ``exec()`` of a
+    string (a dataclass being built while a module is imported, say) as *unhandled*,
+    even once it is caught further up, and then ends the process with SIGINT after
+    the normal clean-up (measured: 2 of 36 Ctrl-Cs during start-up). The note is a C
+    global: clear it where it exists, do nothing where it does not.
+    """
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (ImportError, ValueError, AttributeError, OSError):  # pragma: no cover
+        pass
+
+
 def disk_message(exc: OSError) -> str:
     """One line for a full-disk error: its own text when it is the store's ``DiskFull``."""
     if getattr(exc, "stop_execution", False):
@@ -72,18 +89,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
     except UserError as exc:
         print(f"fddflight: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fddflight: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
-        return 130
+        code = 130
     except OSError as exc:
         if exc.errno not in _DISK_ERRNOS:
             raise
         print(f"fddflight: error: {disk_message(exc)}", file=sys.stderr)
         return EXIT_DISK
+    if code == 130:
+        _forget_caught_interrupt()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -40,6 +40,7 @@ from fddflight.report.data import (
     evaluate_eta,
     load_results,
 )
+from fddflight.store import as_disk_full
 
 __all__ = ["ReportOutput", "build_report", "markdown_to_html", "render_html", "report_etas"]
 
@@ -62,6 +63,13 @@ class ReportOutput:
 
 
 # --------------------------------------------------------------------------- pieces
+
+
+def _raise_if_disk_full(exc: BaseException) -> None:
+    """A full disk stops the report (one line, exit 3) instead of becoming a note."""
+    full = as_disk_full(exc)
+    if full is not None:
+        raise full from None
 
 
 def _esc(x: Any) -> str:
@@ -459,6 +467,7 @@ def build_report(
             all_pts = detection_time_map_data(pd.concat(pts, ignore_index=True))
             all_pts["fault_kind"] = all_pts["fault_id"].map(kind_of) if len(all_pts) else []
         except Exception as exc:  # noqa: BLE001 - one figure must not sink the report
+            _raise_if_disk_full(exc)
             output.notes.append(f"map {label}: {exc}")
             map_parts.append(_error(f"The map for {label}", exc))
             continue
@@ -486,6 +495,7 @@ def build_report(
                     + f"; {n_search} search points. Files: {_esc(names)}</figcaption></figure>"
                 )
             except Exception as exc:  # noqa: BLE001
+                _raise_if_disk_full(exc)
                 output.notes.append(f"map {label} {what}: {exc}")
                 map_parts.append(_error(f"The map for {label} ({what})", exc))
     if not evals:
@@ -514,6 +524,7 @@ def build_report(
                 f"J_f {ev.J_f:.4g}, J_d {ev.J_d:.4g}, J_th {ev.J_th:.4g}</figcaption></figure>"
             )
         except Exception as exc:  # noqa: BLE001
+            _raise_if_disk_full(exc)
             output.notes.append(f"theta plot {label}: {exc}")
             theta_parts.append(_error(f"The theta plot for {label}", exc))
     if not evals:
@@ -543,6 +554,7 @@ def build_report(
                 "<details><summary>front points</summary>" + _table(front) + "</details>"
             )
         except Exception as exc:  # noqa: BLE001
+            _raise_if_disk_full(exc)
             output.notes.append(f"pareto: {exc}")
             pareto_html = _error("The Pareto front", exc)
     else:
