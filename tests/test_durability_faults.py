@@ -255,7 +255,7 @@ def test_ctrl_c_at_start_up_one_line_exit_130(tmp_path):
     the first seconds: imports, store creation, forkserver preload, worker spawn, runs."""
     scenario = write_scenario(tmp_path)
     env = {**os.environ, "FDDFLIGHT_FAKE_PLANT": json.dumps({"delay_s": 1.0})}
-    delays = (0.25, 0.5, 0.8, 1.2, 1.7, 2.5)
+    delays = (0.2, 0.35, 0.5, 0.65, 0.8, 1.0, 1.2, 1.7, 2.5)
     procs = []
     for i, delay in enumerate(delays):
         out = tmp_path / f"store{i}"
@@ -288,6 +288,39 @@ def test_ctrl_c_at_start_up_one_line_exit_130(tmp_path):
             pytest.fail(f"processes of the campaign interrupted at {delay} s still run")
         if (out / "runs").is_dir():
             _all_intact(out)
+
+
+def test_ctrl_c_inside_an_import_is_raised_after_it(tmp_path, monkeypatch):
+    """The module finishes importing (a library may swallow or mangle an exception raised
+    inside its import); the Ctrl-C is raised right after, not lost."""
+    from fddflight.cli import InterruptOutsideImports
+
+    (tmp_path / "slow_module_for_sigint.py").write_text(
+        "import os, signal, time\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "time.sleep(0.2)  # the handler runs here, inside the import\n"
+        "FINISHED = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    handler = InterruptOutsideImports()
+    old = signal.signal(signal.SIGINT, handler)
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            import slow_module_for_sigint  # noqa: F401
+
+            time.sleep(5)  # the Ctrl-C, sent again, lands here
+        assert sys.modules["slow_module_for_sigint"].FINISHED  # the import was not broken
+        assert time.perf_counter() - t0 < 2
+        # a plain KeyboardInterrupt handler breaks the import instead
+        sys.modules.pop("slow_module_for_sigint")
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        with pytest.raises(KeyboardInterrupt):
+            import slow_module_for_sigint  # noqa: F401, F811
+        assert "slow_module_for_sigint" not in sys.modules
+    finally:
+        signal.signal(signal.SIGINT, old)
+        sys.modules.pop("slow_module_for_sigint", None)
 
 
 # --------------------------------------------------------------------------- racing start

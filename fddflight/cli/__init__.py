@@ -10,8 +10,12 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
+from types import FrameType
 
 from fddflight import __version__
 
@@ -80,12 +84,65 @@ def disk_message(exc: OSError) -> str:
     return f"{where}: {exc.strerror}; finished work is kept: free space and rerun to resume"
 
 
+def _in_import(frame: FrameType | None) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+class InterruptOutsideImports:
+    """SIGINT handler: raise KeyboardInterrupt, but never in the middle of an import.
+
+    Not every library survives an exception raised while one of its modules is being
+    imported (measured here: a Cython module's init swallowed it, so the Ctrl-C was
+    lost and the campaign ran on; a pydantic model under construction turned it into
+    another error, with a traceback). A Ctrl-C that lands inside an import is sent
+    again to this process every ``retry_s`` until it lands outside one.
+    """
+
+    def __init__(self, retry_s: float = 0.02):
+        self.retry_s = retry_s
+        self._retrying = False
+
+    def _again(self) -> None:
+        self._retrying = False
+        if signal.getsignal(signal.SIGINT) is self:  # still in charge: main() not over
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        if frame is not None and _in_import(frame):
+            if not self._retrying:
+                self._retrying = True
+                timer = threading.Timer(self.retry_s, self._again)
+                timer.daemon = True
+                timer.start()
+            return
+        raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; the exit code (0 ok, 1 not all ok, 2 bad input, 3 disk, 130 Ctrl-C).
 
     Whatever goes wrong in the environment ends in one line on stderr, also with
-    ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130).
+    ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130, also
+    during imports: :class:`InterruptOutsideImports`).
     """
+    installed = (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    )
+    if installed:
+        signal.signal(signal.SIGINT, InterruptOutsideImports())
+    try:
+        return _main(argv)
+    finally:
+        if installed:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
