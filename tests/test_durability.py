@@ -176,14 +176,26 @@ def test_unparsable_record_is_named_by_its_traces_condition(tmp_path, pristine, 
     assert "record does not parse" in out
 
 
-def test_tune_and_report_exit_1_naming_a_damaged_run(tmp_path, capsys):
+def test_tune_and_report_exit_1_naming_a_damaged_run(tmp_path, capsys, monkeypatch):
     from test_tune_support import synthetic_store
+
+    import fddflight.report.html as report_html
 
     root = tmp_path / "syn"
     synthetic_store(root)
     rid, rec = _fault_run(root)
     path = trace_path(root, rid)
     _scribble(path, _data_page_offset(path, "y_deg"))
+    # the report (built once, before tuning: fewer etas to draw), then its exit codes
+    out = report_html.build_report(root)
+    (excluded,) = out.excluded
+    assert rid in excluded and "checksum" in excluded
+    monkeypatch.setattr(report_html, "build_report", lambda *a, **k: out)
+    assert main(["report", str(root)]) == 1
+    err = capsys.readouterr().err
+    assert "1 run(s) left out of the criteria" in err and rid in err and "checksum" in err
+    assert main(["report", str(root), "--allow-excluded"]) == 0
+    capsys.readouterr()
     tune = ["tune", str(root), "--problem", "min_crb", "--maxiter", "3", "--popsize", "4"]
     assert main([*tune, "--quiet"]) == 1
     err = capsys.readouterr().err
@@ -191,10 +203,6 @@ def test_tune_and_report_exit_1_naming_a_damaged_run(tmp_path, capsys):
     assert f"maneuver {rec['maneuver_id']}" in err and "checksum" in err
     assert main([*tune, "--quiet", "--allow-excluded"]) == 0
     assert rid in capsys.readouterr().err  # still listed
-    assert main(["report", str(root)]) == 1
-    err = capsys.readouterr().err
-    assert "1 run(s) left out of the criteria" in err and rid in err and "checksum" in err
-    assert main(["report", str(root), "--allow-excluded"]) == 0
 
 
 def test_report_stops_on_a_full_disk(tmp_path, monkeypatch, capsys):

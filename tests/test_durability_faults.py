@@ -29,8 +29,8 @@ from fddflight.store import DiskFull, Store, StoreError, StoreInUse, _atomic, at
 
 CLI = [sys.executable, "-m", "fddflight"]
 FAKE_ENV = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}"}
-#: the mini scenario with 30 s runs at 120 Hz: about 0.34 MB per trace, 10 runs
-LONG_SIM = {"duration_s": 30.0, "dt_s": 1 / 120}
+#: the mini scenario with 15 s runs at 120 Hz: about 0.17 MB per trace, 10 runs
+LONG_SIM = {"duration_s": 15.0, "dt_s": 1 / 120}
 
 
 def _cli(args, cwd, env=FAKE_ENV, timeout=120):
@@ -64,7 +64,7 @@ def _all_intact(store_dir: Path) -> dict[str, dict]:
 
 def test_full_disk_mid_campaign_stops_at_once_then_resumes(tmp_path, tmpfs):
     scenario = write_scenario(tmp_path, sim=LONG_SIM)
-    disk = tmpfs("disk", "1200k")  # room for about 3 of the 10 traces
+    disk = tmpfs("disk", "600k")  # room for about 3 of the 10 traces
     out = disk / "store"
     res = _cli(["campaign", "run", scenario, "--out", out, "--jobs", 2, "--quiet"], tmp_path)
     assert res.returncode == EXIT_DISK, res.stderr

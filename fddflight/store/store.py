@@ -221,6 +221,10 @@ class Store:
         if root.exists():
             manifest = _read_manifest(root)
             if manifest is None and not _only_skeleton(root):
+                # a campaign started at this same instant may have just renamed its
+                # manifest into place: read it again before calling the folder foreign
+                manifest = _read_manifest(root)
+            if manifest is None and not _only_skeleton(root):
                 raise StoreError(
                     f"{root}: exists, is not empty and is not a fddflight results folder; "
                     "choose another --out"
