@@ -77,7 +77,7 @@ def _store(root, ks):
         rid = f"f-{k}"
         n = k + 50
         t = np.arange(n) * DT
-        path, rows, nbytes = write_trace(
+        path, rows, nbytes, _ = write_trace(
             root, rid, {"t_s": t, "u_deg": np.zeros(n), "y_deg": np.zeros(n)}, {"run": rid}
         )
         write_record(

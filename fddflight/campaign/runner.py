@@ -29,7 +29,7 @@ from fddflight.execution.expand import (
     iter_runs,
 )
 from fddflight.execution.worker import PRELOAD, RunTask, execute_task, lost_record
-from fddflight.store import Store
+from fddflight.store import RETRY_STATUSES, DiskFull, Store, as_disk_full
 
 Simulate = Callable[..., Any]
 
@@ -37,6 +37,9 @@ Simulate = Callable[..., Any]
 #: returns a one-line outcome (or None). The stages are composed by
 #: :mod:`fddflight.pipeline` (this stage imports no other stage).
 StageFn = Callable[["StageContext"], Any]
+
+#: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
+STAGE_EXCLUDED = "EXCLUDED"
 
 # --------------------------------------------------------------------------- parent side
 
@@ -68,6 +71,7 @@ class CampaignSummary:
     missing: int = 0
     stages: dict[str, str] = field(default_factory=dict)  # stage -> done/skipped (why)/failed
     failures: list[str] = field(default_factory=list)  # "id: status: reason" (capped)
+    redone: list[str] = field(default_factory=list)  # damaged runs simulated again
     moved_aside: Path | None = None
 
     @property
@@ -86,7 +90,9 @@ class CampaignSummary:
         """0: every run ok; 1: a run failed, diverged, is missing or a stage failed; 130: Ctrl-C."""
         if self.interrupted:
             return 130
-        if not self.all_ok or any(v.startswith("failed") for v in self.stages.values()):
+        if not self.all_ok or any(
+            v.startswith("failed") or STAGE_EXCLUDED in v for v in self.stages.values()
+        ):
             return 1
         return 0
 
@@ -102,6 +108,9 @@ class CampaignSummary:
         ]
         if ex.crashes:
             lines.append(f"  worker crashes: {ex.crashes}")
+        if self.redone:
+            lines.append(f"  damaged runs simulated again ({len(self.redone)}):")
+            lines += [f"    {r}" for r in self.redone[:20]]
         if self.failures:
             lines.append(f"  not ok ({self.failed}):")
             lines += [f"    {f}" for f in self.failures[:20]]
@@ -127,6 +136,9 @@ def run_stages(
         try:
             result = stages[name](ctx)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
+            full = as_disk_full(exc)
+            if full is not None:
+                raise full from None  # a full disk stops the campaign, one line
             out[name] = f"failed ({one_line(exc)})"
             continue
         out[name] = "done" if result is None else f"done ({result})"
@@ -165,6 +177,7 @@ def run_campaign(
     run`` passes); a requested stage without one is a ``ValueError`` before anything is
     simulated.
     """
+    from fddflight.execution.preflight import check_scheduler
     from fddflight.scenario.loader import load_scenario
 
     scenario = load_scenario(scenario_path)
@@ -177,6 +190,7 @@ def run_campaign(
         )
     root = Path(out_dir) if out_dir is not None else Path("results") / scenario.name
     name, data, digest = campaign_identity(scenario)
+    check_scheduler(scheduler)  # before anything is created
     store = Store.open_for(
         root,
         name=name,
@@ -194,7 +208,13 @@ def run_campaign(
         store.write_run_ids(ids)
         summary.expected = len(ids)
         if "simulate" in scenario.stages:
-            finished = {k: v for k, v in store.finished().items() if k in ids}
+            check = store.verify(ids)  # sizes and checksums: a damaged run is redone
+            finished = {
+                k: r["status"]
+                for k, r in check.records.items()
+                if r["status"] not in RETRY_STATUSES
+            }
+            summary.redone = [b.describe() for b in check.bad]
             summary.skipped = len(finished)
             store_dir = str(root)
             t_d_s = float(scenario.requirements.t_d_s)
@@ -203,18 +223,21 @@ def run_campaign(
                 for run in iter_runs(scenario)
                 if run.run_id not in finished
             )
-            summary.execution = execute(
-                tasks,
-                execute_task,
-                jobs=jobs,
-                scheduler=scheduler,
-                max_in_flight=max_in_flight,
-                total=len(ids) - summary.skipped,
-                quiet=quiet,
-                desc=name,
-                on_lost=lost_record(store_dir),
-                preload=PRELOAD,
-            )
+            try:
+                summary.execution = execute(
+                    tasks,
+                    execute_task,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    max_in_flight=max_in_flight,
+                    total=len(ids) - summary.skipped,
+                    quiet=quiet,
+                    desc=name,
+                    on_lost=lost_record(store_dir),
+                    preload=PRELOAD,
+                )
+            except DiskFull as exc:
+                raise exc.needing(_space_needed(store, ids)) from None
             summary.stages["simulate"] = "interrupted" if summary.interrupted else "done"
         else:
             summary.stages["simulate"] = "skipped (not in the scenario's stages)"
@@ -252,3 +275,9 @@ __all__ = [
     "run_campaign",
     "run_stages",
 ]
+
+
+def _space_needed(store: Store, ids: list[str]) -> int:
+    """Bytes the runs not finished yet will take, from the mean of those finished."""
+    done = sum(1 for p in store.runs_dir.glob("*.json"))
+    return store.bytes_per_run() * max(1, len(ids) - done)

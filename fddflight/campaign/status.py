@@ -44,6 +44,7 @@ class CampaignStatus:
             "counts": st.counts,
             "missing": st.missing,
             "invalid": st.invalid,
+            "damaged": [b.describe() for b in st.bad],
             "complete": st.complete,
             "failed": st.failed_ids,
             "runs_parquet_rebuilt": self.rebuilt,
@@ -62,10 +63,14 @@ class CampaignStatus:
             f"{self.dir}: scenario {st.name} (store key {st.scenario_hash[:12]})",
             f"  runs: {expected} expected, {st.done} done ({counts}), {missing} missing",
         ]
-        if st.invalid:
+        if st.bad:
             lines.append(
-                f"  {st.invalid} unreadable record(s) or trace(s): those runs will be redone"
+                f"  {len(st.bad)} damaged run(s) (counted as missing; `fddflight campaign run` "
+                "re-simulates them):"
             )
+            lines += [f"    {b.describe()}" for b in st.bad[:20]]
+            if len(st.bad) > 20:
+                lines.append(f"    ... {len(st.bad) - 20} more: fddflight campaign verify DIR")
         if st.failed_ids:
             lines.append(f"  not ok ({st.done - st.counts.get('ok', 0)}):")
             lines += [f"    {f}" for f in st.failed_ids[:20]]

@@ -8,9 +8,15 @@ stays fast. A handler returns the process exit code.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import re
+import signal
 import sys
+import threading
+from pathlib import Path
+from types import FrameType
 
 from fddflight import __version__
 
@@ -75,17 +81,114 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+#: exit code of a command stopped by a full disk, a quota or a read-only filesystem
+EXIT_DISK = 3
+#: errno values of :data:`EXIT_DISK` (ENOSPC, EDQUOT, EROFS)
+_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+
+def _forget_caught_interrupt() -> None:
+    """Let a caught Ctrl-C end in exit status 130, not in death by SIGINT.
+
+    CPython 3.11 notes a KeyboardInterrupt that escapes code run by ``exec()`` of a
+    string (a dataclass being built while a module is imported, say) as *unhandled*,
+    even once it is caught further up, and then ends the process with SIGINT after
+    the normal clean-up (measured: 2 of 36 Ctrl-Cs during start-up). The note is a C
+    global: clear it where it exists, do nothing where it does not.
+    """
     try:
-        return int(args.handler(args) or 0)
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (ImportError, ValueError, AttributeError, OSError):  # pragma: no cover
+        pass
+
+
+def disk_message(exc: OSError) -> str:
+    """One line for a full-disk error: its own text when it is the store's ``DiskFull``."""
+    if getattr(exc, "stop_execution", False):
+        return str(exc)
+    where = Path(exc.filename).parent if exc.filename else Path(".")
+    return f"{where}: {exc.strerror}; finished work is kept: free space and rerun to resume"
+
+
+def _in_import(frame: FrameType | None) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+class InterruptOutsideImports:
+    """SIGINT handler: raise KeyboardInterrupt, but never in the middle of an import.
+
+    Not every library survives an exception raised while one of its modules is being
+    imported (measured here: a Cython module's init swallowed it, so the Ctrl-C was
+    lost and the campaign ran on; a pydantic model under construction turned it into
+    another error, with a traceback). A Ctrl-C that lands inside an import is sent
+    again to this process every ``retry_s`` until it lands outside one.
+    """
+
+    def __init__(self, retry_s: float = 0.02):
+        self.retry_s = retry_s
+        self._retrying = False
+
+    def _again(self) -> None:
+        self._retrying = False
+        if signal.getsignal(signal.SIGINT) is self:  # still in charge: main() not over
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        if frame is not None and _in_import(frame):
+            if not self._retrying:
+                self._retrying = True
+                timer = threading.Timer(self.retry_s, self._again)
+                timer.daemon = True
+                timer.start()
+            return
+        raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; the exit code (0 ok, 1 not all ok, 2 bad input, 3 disk, 130 Ctrl-C).
+
+    Whatever goes wrong in the environment ends in one line on stderr, also with
+    ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130, also
+    during imports: :class:`InterruptOutsideImports`).
+    """
+    installed = (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    )
+    if installed:
+        signal.signal(signal.SIGINT, InterruptOutsideImports())
+    try:
+        return _main(argv)
+    finally:
+        if installed:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _main(argv: list[str] | None) -> int:
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        code = int(args.handler(args) or 0)
     except UserError as exc:
         print(f"fddflight: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fddflight: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
-        return 130
+        code = 130
+    except OSError as exc:
+        if exc.errno not in _DISK_ERRNOS:
+            raise
+        print(f"fddflight: error: {disk_message(exc)}", file=sys.stderr)
+        return EXIT_DISK
+    if code == 130:
+        _forget_caught_interrupt()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,7 +6,14 @@ store of another scenario without ``--restart``, a folder in use); 130 Ctrl-C
 (finished runs are kept: rerun the same command to resume).
 
 ``status``: 0 the store is complete (every expected run has a record and none is an
-``error``), 1 it is not, 2 it is not a results folder.
+``error``, and every trace matches its record's checksum), 1 it is not (damaged runs
+are named: run id and flight condition), 2 it is not a results folder.
+
+``verify``: checks every record and trace of a store (size, XXH3 checksum, Parquet page
+checksums); 0 all intact, 1 some damaged (each named), 2 not a results folder.
+
+A full disk (or a read-only filesystem) stops any command at once with one line
+naming the folder and the space needed, exit code 3 (see ``fddflight.cli.main``).
 
 Testing hook: with ``FDDFLIGHT_FAKE_PLANT`` set (JSON options of
 :class:`fddflight.execution.fake.FakePlant`, or ``1``), ``run`` flies the fake plant
@@ -64,6 +71,17 @@ def register(subparsers: Any) -> None:
     status.add_argument("--json", action="store_true", help="machine-readable output")
     status.set_defaults(handler=_status)
 
+    verify = sub.add_parser(
+        "verify",
+        help="check every trace of a results folder against its record's checksum",
+        description="Read every record and trace of DIR and check the trace's size, "
+        "checksum and Parquet page checksums; name each damaged run (id and flight "
+        "condition). A damaged run is re-simulated by the next `campaign run`.",
+    )
+    verify.add_argument("dir", metavar="DIR", help="results folder (or a worstcase/ or clf/ store)")
+    verify.add_argument("--json", action="store_true", help="machine-readable output")
+    verify.set_defaults(handler=_verify)
+
 
 def _run(args: argparse.Namespace) -> int:
     from fddflight.execution.executor import ExecutorError
@@ -110,3 +128,37 @@ def _status(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     print(json.dumps(status.as_dict(), indent=2) if args.json else status.format())
     return 0 if status.complete else 1
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fddflight.store import Store, StoreError
+    from fddflight.store.records import record_files
+
+    root = Path(args.dir)
+    try:
+        store = Store.open(root)
+    except StoreError as exc:
+        if not (root / "runs").is_dir():
+            raise UserError(str(exc)) from None
+        store = Store(root, {})  # a search store (worstcase/, clf/) may have no manifest
+    n = len(record_files(root))
+    ver = store.verify()
+    if args.json:
+        out = {
+            "dir": str(root),
+            "records": n,
+            "intact": len(ver.records),
+            "damaged": [
+                {"run_id": b.run_id, "reason": b.reason, "label": b.describe()} for b in ver.bad
+            ],
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{root}: {n} record(s), {len(ver.records)} intact, {len(ver.bad)} damaged")
+        for b in ver.bad:
+            print(f"  {b.describe()}")
+        if ver.bad:
+            print("  rerun `fddflight campaign run` to re-simulate them")
+    return 1 if ver.bad else 0

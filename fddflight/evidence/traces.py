@@ -240,7 +240,7 @@ def load_traces(
             usable.append(rid)
 
     extra_cols = tuple(c for c in columns if c not in SIGNALS)
-    data = read_columns(root, usable, SIGNALS, threads=threads)
+    data = read_columns(root, usable, SIGNALS, threads=threads, records=records)
     firsts = _first_values(root, usable, extra_cols, threads) if extra_cols else {}
     free: list[tuple[str, np.ndarray, np.ndarray, int]] = []
     fault: list[tuple[str, np.ndarray, np.ndarray, int]] = []

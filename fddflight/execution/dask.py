@@ -19,6 +19,7 @@ from fddflight.execution.executor import (
     Task,
     _run_task,
     one_line,
+    stops_execution,
 )
 
 __all__ = ["execute_dask"]
@@ -122,6 +123,8 @@ def execute_dask(
                     record = None
                     suspects.append(task)
             except Exception as exc:  # noqa: BLE001 - e.g. a payload the cluster cannot load
+                if stops_execution(exc):
+                    raise
                 record = on_lost(task[0], task[1], one_line(exc))
             fut.release()
             if record is not None:

@@ -106,7 +106,7 @@ def execute_run(
     t0 = time.perf_counter()
     record = base_record(run)
     metrics: dict[str, Any] = dict.fromkeys(METRICS)
-    trace: tuple[str | None, int, int | None] = (None, 0, None)
+    trace: tuple[str | None, int, int | None, str | None] = (None, 0, None, None)
     try:
         monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
         result = (simulate or _real_simulate())(run, monitor=monitor)
@@ -120,11 +120,13 @@ def execute_run(
                 if trace_columns is None
                 else {k: v for k, v in columns.items() if k in trace_columns}
             )
-            path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
-            trace = (f"traces/{path.name}", rows, nbytes)
+            written = write_trace(store_dir, run.run_id, kept, meta)
+            trace = (f"traces/{written.path.name}", *written[1:])
         onset = None if run.fault is None else float(run.fault.onset_s)
         metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
     except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
+        if getattr(exc, "stop_execution", False):
+            raise  # a full disk: no run can finish, stop them all (see the executor)
         status, reason = "error", one_line(exc)
     record.update(status=status, reason=reason, **metrics)
     record.update(
@@ -134,6 +136,7 @@ def execute_run(
         trace_file=trace[0],
         trace_rows=trace[1],
         trace_bytes=trace[2],
+        trace_checksum=trace[3],
     )
     write_record(store_dir, record)
     return record
@@ -176,6 +179,7 @@ def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
             trace_file=None,
             trace_rows=0,
             trace_bytes=None,
+            trace_checksum=None,
         )
         write_record(store_dir, record)
         return record
