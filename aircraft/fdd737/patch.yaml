@@ -35,5 +35,17 @@ payload:
 # evenly between the wing tanks, centre tank empty.
 fuel_lbs: [2000.0, 2000.0, 0.0]
 
+# Cruise configuration, held from the initial condition through trim and every run.
+# JSBSim's initial condition leaves the gear extended (gear-pos-norm 1: about 40 % of
+# the cruise drag at 275 KCAS); command and position are both set to `value` before
+# the trim, the trim checks them, every trace logs the three positions
+# (gear_pos_norm, flap_pos_norm, speedbrake_pos_norm) and the health check ends a run
+# whose configuration departs from them. Property names: the stock 737.xml kinematic
+# components "Gear Control", "Flaps Control" and "Flight Spoilers Control".
+configuration:
+  gear:       {command: gear/gear-cmd-norm, position: gear/gear-pos-norm, value: 0.0}
+  flaps:      {command: fcs/flap-cmd-norm, position: fcs/flap-pos-norm, value: 0.0}
+  speedbrake: {command: fcs/speedbrake-cmd-norm, position: fcs/speedbrake-pos-norm, value: 0.0}
+
 # Elements stripped from the stock file: its telnet/UDP sockets (ports 5137/5139).
 strip: [input, output]

@@ -45,6 +45,25 @@ class PayloadStation:
     z_in: float
 
 
+#: the configuration items every aircraft holds fixed, and their trace columns
+CONFIGURATION_ITEMS: tuple[tuple[str, str], ...] = (
+    ("gear", "gear_pos_norm"),
+    ("flaps", "flap_pos_norm"),
+    ("speedbrake", "speedbrake_pos_norm"),
+)
+
+
+@dataclass(frozen=True)
+class ConfigurationItem:
+    """A retractable device held at ``value``: JSBSim command and position properties."""
+
+    name: str
+    column: str
+    command: str
+    position: str
+    value: float
+
+
 @dataclass(frozen=True)
 class AircraftPatch:
     """The validated content of ``aircraft/<name>/patch.yaml``."""
@@ -61,6 +80,7 @@ class AircraftPatch:
     aft: PayloadStation
     fuel_lbs: tuple[float, ...]
     strip: tuple[str, ...]
+    configuration: tuple[ConfigurationItem, ...]
     digest: str
 
     def cg_station_in(self, cg_mac: float) -> float:
@@ -96,7 +116,16 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
         raise AircraftDataError(f"{path}: no such aircraft patch")
     raw_bytes = path.read_bytes()
     data = yaml.safe_load(raw_bytes)
-    known = {"base_model", "name", "elevator", "mac", "payload", "fuel_lbs", "strip"}
+    known = {
+        "base_model",
+        "name",
+        "elevator",
+        "mac",
+        "payload",
+        "fuel_lbs",
+        "strip",
+        "configuration",
+    }
     unknown = set(data) - known
     if unknown:
         raise AircraftDataError(f"{path}: {sorted(unknown)[0]}: unknown key")
@@ -108,6 +137,27 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
         s = _require(payload, key, path, "payload.")
         return PayloadStation(
             *(float(_require(s, k, path, f"payload.{key}.")) for k in ("x_in", "y_in", "z_in"))
+        )
+
+    config = _require(data, "configuration", path)
+    if not isinstance(config, dict):
+        raise AircraftDataError(f"{path}: configuration: expected a mapping")
+    for key in config:
+        if key not in dict(CONFIGURATION_ITEMS):
+            raise AircraftDataError(f"{path}: configuration.{key}: unknown key")
+
+    def item(key: str, column: str) -> ConfigurationItem:
+        c = _require(config, key, path, "configuration.")
+        pre = f"configuration.{key}."
+        unknown = set(c) - {"command", "position", "value"} if isinstance(c, dict) else ()
+        if unknown:
+            raise AircraftDataError(f"{path}: {pre}{sorted(unknown)[0]}: unknown key")
+        return ConfigurationItem(
+            key,
+            column,
+            str(_require(c, "command", path, pre)),
+            str(_require(c, "position", path, pre)),
+            float(_require(c, "value", path, pre)),
         )
 
     source = Path(__file__).read_bytes()
@@ -124,6 +174,7 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
         aft=station("aft"),
         fuel_lbs=tuple(float(v) for v in _require(data, "fuel_lbs", path)),
         strip=tuple(str(v) for v in data.get("strip", ())),
+        configuration=tuple(item(k, col) for k, col in CONFIGURATION_ITEMS),
         digest=hashlib.sha256(raw_bytes + source).hexdigest()[:16],
     )
 
@@ -223,4 +274,15 @@ def create_fdm(
     fdm.set_dt(dt)
     if not fdm.load_model(name):
         raise RuntimeError(f"JSBSim could not load the patched model {name} from {root}")
+    # Writing an unknown property silently creates it: check the data's names once.
+    patch = load_patch(name)
+    pm = fdm.get_property_manager()
+    names = [patch.external_input, patch.select]
+    names += [p for c in patch.configuration for p in (c.command, c.position)]
+    missing = [n for n in names if not pm.hasNode(n)]
+    if missing:
+        raise AircraftDataError(
+            f"{AIRCRAFT_DATA_DIR / name / 'patch.yaml'}: property {missing[0]!r} does not "
+            f"exist in the model {patch.base_model}"
+        )
     return fdm

@@ -98,6 +98,10 @@ PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
     ("aileron_norm", 1.0),
     ("rudder_norm", 1.0),
     ("throttle_norm", 1.0),
+    # the configuration, held fixed (gear, flaps, speedbrake; see patch.yaml)
+    ("gear_pos_norm", 1.0),
+    ("flap_pos_norm", 1.0),
+    ("speedbrake_pos_norm", 1.0),
 )
 MONITOR_COLUMNS = ("r_deg", "theta", "alarm")
 BOOL_COLUMNS = ("pos_limited", "rate_limited", "alarm")
@@ -166,7 +170,9 @@ def _divergence_reason(
     r: float,
     x: float,
     t: float,
+    configuration: tuple[tuple[str, float, float], ...] = (),
 ) -> str:
+    changed = [(col, v, ref) for col, v, ref in configuration if v != ref]
     checks = (
         ("non-finite state", not all(math.isfinite(v) for v in (h, alpha, nz, q, p, r, x))),
         (f"altitude {h:.0f} ft below {h_min:.0f} ft", h <= h_min),
@@ -181,6 +187,11 @@ def _divergence_reason(
         (
             f"body rate beyond {limits.max_rate_dps:g} deg/s",
             max(abs(q), abs(p), abs(r)) >= limits.max_rate_dps * DEG,
+        ),
+        (
+            "configuration changed: "
+            + ", ".join(f"{col} {v:g} (held at {ref:g})" for col, v, ref in changed),
+            bool(changed),
         ),
     )
     what = next((msg for msg, failed in checks if failed), "health check failed")
@@ -340,6 +351,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     get_p = getter("velocities/p-rad_sec")
     get_q = getter("velocities/q-rad_sec")
     get_r = getter("velocities/r-rad_sec")
+    (gear_c, get_gear, gear_v), (flap_c, get_flap, flap_v), (sb_c, get_sb, sb_v) = (
+        (c.column, getter(c.position), c.value) for c in patch.configuration
+    )
     set_elevator = setter(patch.external_input)
     set_aileron = setter("fcs/aileron-cmd-norm")
     set_rudder = setter("fcs/rudder-cmd-norm")
@@ -387,6 +401,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         q = get_q()
         p = get_p()
         r = get_r()
+        gear = get_gear()
+        flap = get_flap()
+        sb = get_sb()
         # Health: chained comparisons are False for NaN, so this also catches NaN (a NaN
         # rod position, clamped to its limits otherwise, makes the state NaN a step on).
         if not (
@@ -396,9 +413,13 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             and -w_max < q < w_max
             and -w_max < p < w_max
             and -w_max < r < w_max
+            and gear == gear_v
+            and flap == flap_v
+            and sb == sb_v
         ):
             status = RunStatus.DIVERGED
-            reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt)
+            config = ((gear_c, gear, gear_v), (flap_c, flap, flap_v), (sb_c, sb, sb_v))
+            reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt, config)
             break
         theta = get_theta()
         phi = get_phi()
@@ -466,6 +487,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
                 aileron,
                 rudder,
                 throttle,
+                gear,
+                flap,
+                sb,
                 r_fdd,
                 theta_fdd,
                 alarm_fdd,

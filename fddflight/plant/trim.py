@@ -56,6 +56,9 @@ class TrimResult:
     qbar_psf: float
     payload_forward_lbs: float
     payload_aft_lbs: float
+    gear_pos_norm: float
+    flap_pos_norm: float
+    speedbrake_pos_norm: float
 
 
 def describe(point: PointLike) -> str:
@@ -92,6 +95,14 @@ def payload_weights(
     if fwd < -1e-6 or aft < -1e-6:
         raise TrimError(f"CG {point.cg_mac:g} % MAC is out of reach at {point.mass_t:g} t")
     return max(fwd, 0.0), max(aft, 0.0)
+
+
+def set_configuration(fdm: jsbsim.FGFDMExec, patch: AircraftPatch) -> None:
+    """Hold the patch's cruise configuration: gear, flaps and speedbrake command and
+    position at their values (JSBSim's initial condition leaves the gear down)."""
+    for c in patch.configuration:
+        fdm[c.command] = c.value
+        fdm[c.position] = c.value
 
 
 def _base_mass_properties(fdm: jsbsim.FGFDMExec) -> tuple[float, float]:
@@ -133,6 +144,7 @@ def trim(
     fdm["ic/phi-deg"] = 0.0
     fdm["ic/beta-deg"] = 0.0
     fdm["ic/psi-true-deg"] = heading_deg
+    set_configuration(fdm, patch)
     try:
         base_w, base_x = _base_mass_properties(fdm)
         fwd, aft = payload_weights(point, base_w, base_x, patch)
@@ -159,11 +171,18 @@ def trim(
         qbar_psf=fdm["aero/qbar-psf"],
         payload_forward_lbs=fwd,
         payload_aft_lbs=aft,
+        **{c.column: fdm[c.position] for c in patch.configuration},
     )
     if not all(
         math.isfinite(v) for v in (result.elevator_rad, result.pitch_rad, result.throttle_norm)
     ):
         raise TrimError(f"trim failed at {describe(point)}: non-finite trimmed state")
+    for c in patch.configuration:
+        if fdm[c.position] != c.value:
+            raise TrimError(
+                f"trim failed at {describe(point)}: {c.column} is {fdm[c.position]:g}, "
+                f"not {c.value:g} ({c.name} not held)"
+            )
     if abs(result.elevator_rad) >= patch.elevator_limit_rad - 1e-9:
         raise TrimError(f"trim failed at {describe(point)}: elevator at its stop")
     return result
