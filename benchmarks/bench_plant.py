@@ -56,8 +56,8 @@ def bare_rate(steps: int, dt: float) -> tuple[float, float]:
     The whole run adds model creation, trim and hand-over.
     """
     t0 = time.process_time()
-    patch = load_patch()
-    fdm = create_fdm(dt=dt)
+    patch = load_patch("fdd737")
+    fdm = create_fdm("fdd737", dt=dt)
     trim(fdm, POINT)
     fdm[patch.external_input] = fdm["fcs/elevator-pos-rad"]
     fdm[patch.select] = 1.0
@@ -80,6 +80,7 @@ def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, fl
     """
     turn = Turn(id="turn", bank_deg=30.0, direction="left", start_s=12.0)
     run = RunSpec(
+        aircraft="fdd737",
         run_id="bench",
         seed=1,
         point=POINT,

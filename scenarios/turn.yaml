@@ -27,7 +27,7 @@ description: >-
   N = 16 envelope corners, ten validation maneuvers, three disturbance levels, jam
   before a left and a right turn, a bias fault class for C_LF.
 seed: 20240101              # master seed: run seeds (turbulence, noise) derive from it
-aircraft: fdd737            # the project's patched JSBSim 737 (the only one for now)
+aircraft: fdd737            # a folder of aircraft/ (see docs/aircraft.md): the patched JSBSim 737
 
 # Reference flight condition: the trim point at which the actuator's linear gain
 # k0 (fdd.residual.k0_1ps) holds; must lie inside the envelope.
@@ -39,7 +39,8 @@ reference:
 
 # The envelope Pi: [lo, hi] per axis (lo == hi fixes an axis). The paper's ranges:
 # altitude 5500 ft, airspeed 30 kt, mass 40 t, CG 10 % MAC. Physical limits of
-# the fdd737: altitude 1000-41000 ft, CAS 150-340 kt, mass 42-82 t, CG 10-35 % MAC.
+# the fdd737 (aircraft/fdd737/limits.yaml, enforced): altitude 1000-41000 ft, CAS
+# 150-340 kt, mass 42-82 t, CG 10-35 % MAC.
 envelope:
   altitude_ft: [15000, 20500]
   cas_kt: [260, 290]

@@ -11,16 +11,18 @@ import numpy as np
 import pytest
 
 from fddflight.plant.actuator import (
-    DEFAULT_DATA_PATH,
     ActuatorDataError,
     HydraulicActuator,
     LinearActuator,
     load_actuator_params,
     make_actuator,
 )
+from fddflight.scenario.aircraft import aircraft_dir
 
 DT = 1.0 / 120.0  # the default simulation step
-P = load_actuator_params()
+
+DEFAULT_DATA_PATH = aircraft_dir("fdd737") / "actuator.yaml"
+P = load_actuator_params(DEFAULT_DATA_PATH)
 
 
 def step_response(act, u: float, n: int, load: float = 0.0, dt: float = DT) -> np.ndarray:

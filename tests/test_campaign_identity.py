@@ -37,6 +37,6 @@ def test_post_simulation_sections_keep_the_store_and_simulated_ones_change_it(tm
 def test_a_changed_plant_changes_the_store_key(monkeypatch):
     scenario = load_scenario(TURN)
     base = expand.campaign_identity(scenario)[2]
-    monkeypatch.setattr("fddflight.plant.model_fingerprint", lambda: "another plant")
+    monkeypatch.setattr("fddflight.plant.model_fingerprint", lambda aircraft: "another plant")
     assert expand.campaign_identity(scenario)[2] != base
-    assert len(model_fingerprint()) == 64
+    assert len(model_fingerprint("fdd737")) == 64

@@ -11,9 +11,12 @@ import pytest
 
 from fddflight.plant.actuator import HydraulicActuator, LinearActuator, load_actuator_params
 from fddflight.plant.faults import FAULT_KINDS, NEVER_ROW, NO_FAULT, make_fault, onset_row
+from fddflight.scenario.aircraft import aircraft_dir
 
 DT = 1.0 / 120.0
-P = load_actuator_params()
+
+DEFAULT_DATA_PATH = aircraft_dir("fdd737") / "actuator.yaml"
+P = load_actuator_params(DEFAULT_DATA_PATH)
 
 
 def run(act, u_of_t, n: int, load: float = 0.0):

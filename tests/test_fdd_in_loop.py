@@ -9,6 +9,7 @@ from fddflight.fdd.detector import OnlineDetector
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
 from fddflight.plant.actuator import LinearActuator
+from fddflight.plant.aircraft import load_aircraft
 from fddflight.plant.sim import RunStatus, simulate
 from fddflight.scenario import EnvelopePoint, FDDConfig, RunSpec, SimOptions
 from fddflight.scenario.models import (
@@ -37,6 +38,7 @@ FDD = FDDConfig(
 
 def _run(fault=None, disturbance=ROUGH, actuator=None, seed=5, duration=30.0):
     run = RunSpec(
+        aircraft="fdd737",
         run_id="t",
         seed=seed,
         point=CENTRE,
@@ -79,7 +81,7 @@ def test_recomputed_residual_for_another_pole_matches_a_new_online_detector():
 def test_linear_actuator_in_the_loop_decouples_the_command_exactly():
     """With the actuator the residual was designed for, and no noise, r is round-off."""
     calm = Disturbance(id="calm")
-    c, _ = _run(disturbance=calm, actuator=LinearActuator())
+    c, _ = _run(disturbance=calm, actuator=LinearActuator(load_aircraft("fdd737").actuator))
     assert np.max(np.abs(c["u_deg"] - c["u_deg"][0])) > 0.5  # the turn moves the elevator
     # Row 0 starts the filter in the steady state of (y_0, u_0); the first command differs
     # from the trimmed rod position by the trim's residual, a transient that dies with a.

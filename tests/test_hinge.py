@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from fddflight.plant.actuator import (
-    DEFAULT_DATA_PATH,
     ActuatorDataError,
     HydraulicActuator,
     load_actuator_params,
@@ -22,9 +21,11 @@ from fddflight.plant.hinge import (
     load_hinge_model,
     load_hinge_params,
 )
+from fddflight.scenario.aircraft import aircraft_dir
 
-P = load_actuator_params()
-H = load_hinge_model()
+DEFAULT_DATA_PATH = aircraft_dir("fdd737") / "actuator.yaml"
+P = load_actuator_params(DEFAULT_DATA_PATH)
+H = load_hinge_model(DEFAULT_DATA_PATH)
 HP = H.params
 
 

@@ -17,6 +17,7 @@ def _run(point=CENTRE, maneuver=None, disturbance=CALM, fault=None, duration=45.
     maneuver = maneuver or Level(id="level")
     return simulate(
         RunSpec(
+            aircraft="fdd737",
             run_id="test",
             seed=seed,
             point=point,

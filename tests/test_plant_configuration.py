@@ -16,7 +16,7 @@ COLUMNS = ("gear_pos_norm", "flap_pos_norm", "speedbrake_pos_norm")
 
 
 def test_trim_is_clean_and_matches_the_measured_clean_737():
-    fdm = create_fdm()
+    fdm = create_fdm("fdd737")
     assert fdm["gear/gear-pos-norm"] == 1.0  # JSBSim's initial condition: gear down
     tr = trim(fdm, CENTRE)
     assert fdm["gear/gear-pos-norm"] == 0.0 and fdm["gear/gear-cmd-norm"] == 0.0
@@ -30,6 +30,7 @@ def test_trim_is_clean_and_matches_the_measured_clean_737():
 def test_every_run_flies_gear_up_and_logs_its_configuration():
     turn = Turn(id="turn", bank_deg=30.0, direction="left", start_s=1.0)
     run = RunSpec(
+        aircraft="fdd737",
         run_id="cfg",
         seed=1,
         point=CENTRE,
@@ -50,7 +51,7 @@ def test_a_configuration_change_ends_the_run(monkeypatch):
     import fddflight.plant.sim as sim
 
     real_create = sim.create_fdm
-    patch = load_patch()
+    patch = load_patch("fdd737")
 
     def create(name, dt):
         fdm = real_create(name, dt)
@@ -77,6 +78,7 @@ def test_a_configuration_change_ends_the_run(monkeypatch):
 
     monkeypatch.setattr(sim, "create_fdm", create)
     run = RunSpec(
+        aircraft="fdd737",
         run_id="gear-down",
         seed=1,
         point=CENTRE,

@@ -1,6 +1,7 @@
 """Trim over the default envelope and the bumpless elevator hand-over."""
 
 import itertools
+import math
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -22,7 +23,7 @@ def _point_id(p):
 
 @pytest.mark.parametrize("point", [*CORNERS, CENTRE], ids=_point_id)
 def test_trim_converges_with_small_residuals(point):
-    fdm = create_fdm()
+    fdm = create_fdm("fdd737")
     result = trim(fdm, point)
     # The point is reached exactly: mass, CG, altitude and speed.
     assert result.weight_lbs == pytest.approx(point.mass_t * KG_PER_T * LBS_PER_KG, rel=1e-9)
@@ -33,18 +34,19 @@ def test_trim_converges_with_small_residuals(point):
     assert abs(fdm["accelerations/udot-ft_sec2"]) < 1e-2
     assert abs(fdm["accelerations/wdot-ft_sec2"]) < 1e-2
     assert abs(fdm["accelerations/qdot-rad_sec2"]) < 1e-6
-    assert abs(result.elevator_rad) < load_patch().elevator_limit_rad
+    lo, hi = load_patch("fdd737").elevator_limits_deg
+    assert lo < math.degrees(result.elevator_rad) < hi
 
 
 def test_payload_raises_pitch_inertia():
-    light, heavy = create_fdm(), create_fdm()
+    light, heavy = create_fdm("fdd737"), create_fdm("fdd737")
     trim(light, CORNERS[0])  # 42 t
     trim(heavy, CORNERS[2])  # 82 t
     assert heavy["inertia/iyy-slugs_ft2"] > 1.5 * light["inertia/iyy-slugs_ft2"]
 
 
 def test_unreachable_point_is_a_trim_error_naming_the_point():
-    fdm = create_fdm()
+    fdm = create_fdm("fdd737")
     point = EnvelopePoint.model_construct(
         altitude_ft=17750.0, cas_kt=275.0, mass_t=30.0, cg_mac=25.0
     )
@@ -54,21 +56,21 @@ def test_unreachable_point_is_a_trim_error_naming_the_point():
         altitude_ft=float("nan"), cas_kt=275.0, mass_t=62.0, cg_mac=25.0
     )
     with pytest.raises(TrimError, match="non-finite"):
-        trim(create_fdm(), nan_point)
+        trim(create_fdm("fdd737"), nan_point)
 
 
 def test_patched_model_has_no_sockets_and_a_fresh_cache(tmp_path):
-    root = build_aircraft(cache_dir=tmp_path)
+    root = build_aircraft("fdd737", cache_dir=tmp_path)
     model = ET.parse(root / "aircraft" / "fdd737" / "fdd737.xml").getroot()
     assert model.findall("input") == [] and model.findall("output") == []
     assert "port=" not in ET.tostring(model, encoding="unicode")
     assert any(s.get("name") == "Elevator Source" for s in model.iter("switch"))
-    assert build_aircraft(cache_dir=tmp_path) == root  # cached, not rebuilt
+    assert build_aircraft("fdd737", cache_dir=tmp_path) == root  # cached, not rebuilt
 
 
 def _fly_held(external: bool, seconds: float = 10.0):
-    patch = load_patch()
-    fdm = create_fdm()
+    patch = load_patch("fdd737")
+    fdm = create_fdm("fdd737")
     tr = trim(fdm, CENTRE)
     if external:
         fdm[patch.external_input] = fdm["fcs/elevator-pos-rad"]

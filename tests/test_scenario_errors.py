@@ -80,14 +80,19 @@ CASES: dict[str, tuple[Callable[[dict], None] | str, str, str]] = {
     "mass_below_aircraft_range": (
         _set("envelope.mass_t", [40, 82]),
         "envelope.mass_t[0]",
-        "greater than or equal to 42",
+        "40 is below the fdd737's 42 t",
     ),
     "reference_mass_above_aircraft_range": (
         _set("reference.mass_t", 90),
         "reference.mass_t",
-        "less than or equal to 82",
+        "90 is above the fdd737's 82 t",
     ),
-    "unknown_aircraft": (_set("aircraft", "a320"), "aircraft", "unknown value 'a320'"),
+    "unknown_aircraft": (_set("aircraft", "a320"), "aircraft", "unknown aircraft 'a320'"),
+    "cas_above_aircraft_limit": (
+        _set("envelope.cas_kt", [260, 390]),
+        "envelope.cas_kt[1]",
+        "390 is above the fdd737's 340 kt",
+    ),
     "unknown_maneuver_kind": (
         _set(f"maneuvers.{TL}.kind", "barrel_roll"),
         f"maneuvers[{TL}].kind",

@@ -251,7 +251,15 @@ def test_runspec_round_trip_and_flat_dict() -> None:
         sensor_noise_deg=0.02,
     )
     fault = Bias(id="bias", onset_s=10, maneuver="turn_left_30", amplitude_deg=0.5)
-    run = RunSpec(run_id="r1", point=point, maneuver=turn, disturbance=dist, fault=fault, seed=5)
+    run = RunSpec(
+        aircraft="fdd737",
+        run_id="r1",
+        point=point,
+        maneuver=turn,
+        disturbance=dist,
+        fault=fault,
+        seed=5,
+    )
     assert RunSpec.model_validate_json(run.model_dump_json()) == run
     assert pickle.loads(pickle.dumps(run)) == run
     flat = run.to_dict()
@@ -259,7 +267,14 @@ def test_runspec_round_trip_and_flat_dict() -> None:
     assert all(not isinstance(v, dict | list | tuple) for v in flat.values())
     assert flat["maneuver_bank_deg"] == 30 and flat["disturbance_gust_amplitude_fps"] == 15
     assert flat["fault_kind"] == "bias" and flat["fault_amplitude"] == 0.5
-    free = RunSpec(run_id="r0", point=point, maneuver=Level(id="level"), disturbance=dist, seed=1)
+    free = RunSpec(
+        aircraft="fdd737",
+        run_id="r0",
+        point=point,
+        maneuver=Level(id="level"),
+        disturbance=dist,
+        seed=1,
+    )
     free_flat = free.to_dict()
     assert free_flat["fault_id"] is None and free_flat["fault_amplitude"] is None
     calm = free.model_copy(update={"disturbance": Disturbance(id="calm")}).to_dict()

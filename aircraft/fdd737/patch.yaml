@@ -2,18 +2,28 @@
 # fddflight.plant.aircraft applies it at run time to the installed jsbsim package's
 # aircraft/737/737.xml (no JSBSim file is committed here) and caches the result,
 # keyed by the jsbsim version and the hash of this file and of the builder.
+# docs/aircraft.md describes every key.
 
 base_model: 737          # folder under jsbsim.get_default_root_dir()/aircraft
-name: fdd737
+name: fdd737             # must equal this folder's name
 
 elevator:
-  # The stock pitch channel writes fcs/elevator-pos-rad; we rename that output and
+  # The stock pitch channel (737.xml <channel name="Pitch">) ends in the component
+  # "Elevator Control", which writes fcs/elevator-pos-rad; we rename that output and
   # put a switch in front of the aerodynamics: FCS path during trim, Python's
-  # actuator position after the hand-over (fcs/elevator-external = 1).
+  # actuator position after the hand-over (fcs/elevator-external = 1). The surface
+  # limits Python applies after the hand-over are actuator.yaml's x_min_deg/x_max_deg.
+  channel: Pitch
+  component: Elevator Control
   fcs_output: fcs/elevator-fcs-rad
   external_input: fcs/elevator-ext-rad
   select: fcs/elevator-external
-  limit_rad: 0.3         # the stock aerosurface_scale range, applied in Python after hand-over
+
+aileron:
+  # Aileron surface travel per unit normalised command: the stock "Left Aileron
+  # Control" range +/-0.35 rad (737.xml) = 20.05 deg; converts a roll doublet's
+  # amplitude in degrees to the normalised command.
+  deg_per_norm: 20.053523
 
 # Mean aerodynamic chord: the stock file gives chord 12.31 ft (147.72 in) and the
 # aerodynamic reference point AERORP at x = 625 in. AERORP is at the quarter chord of

@@ -61,7 +61,11 @@ def campaign_identity(scenario: Scenario) -> tuple[str, dict[str, Any], str]:
     data = json.loads(canonical_json(scenario))
     simulated = {k: v for k, v in data.items() if k not in POST_SIMULATION_KEYS}
     text = _canonical(
-        {"scenario": simulated, "plant": model_fingerprint(), "expand_version": EXPAND_VERSION}
+        {
+            "scenario": simulated,
+            "plant": model_fingerprint(scenario.aircraft),
+            "expand_version": EXPAND_VERSION,
+        }
     )
     return scenario.name, data, hashlib.sha256(text.encode()).hexdigest()
 
@@ -72,6 +76,7 @@ def run_inputs(run: RunSpec) -> dict[str, Any]:
     if run.fault is not None:
         fault = run.fault.model_dump(mode="json", exclude={"maneuver", "disturbances"})
     return {
+        "aircraft": run.aircraft,
         "point": run.point.model_dump(mode="json"),
         "maneuver": run.maneuver.model_dump(mode="json"),
         "disturbance": run.disturbance.model_dump(mode="json"),
@@ -116,6 +121,7 @@ def make_run(
         prefix = f"f-{fault.id}-{disturbance.id}"
     draft = RunSpec(
         run_id="draft",
+        aircraft=scenario.aircraft,
         seed=0,
         sim=scenario.sim,
         point=point,

@@ -43,10 +43,11 @@ def register(subparsers) -> None:
     run.set_defaults(handler=_run)
 
 
-def _parse_point(text: str, reference):
+def _parse_point(text: str, reference, aircraft: str):
     from pydantic import ValidationError
 
     from fddflight.scenario import ENVELOPE_AXES, EnvelopePoint
+    from fddflight.scenario.aircraft import load_limits
 
     values = reference.model_dump()
     for item in filter(None, (s.strip() for s in text.split(","))):
@@ -60,6 +61,10 @@ def _parse_point(text: str, reference):
             values[key] = float(value)
         except ValueError:
             raise UserError(f"--point: {key}: {value!r} is not a number") from None
+    limits = load_limits(aircraft)
+    for key in ENVELOPE_AXES:
+        if (msg := limits.violation(key, values[key])) is not None:
+            raise UserError(f"--point: {key}: {msg}")
     try:
         return EnvelopePoint(**values)
     except ValidationError as exc:
@@ -90,7 +95,7 @@ def _run(args) -> int:
         scenario = load_scenario(args.scenario)
     except ScenarioError as exc:
         raise UserError(str(exc)) from None
-    point = _parse_point(args.point, scenario.reference)
+    point = _parse_point(args.point, scenario.reference, scenario.aircraft)
     fault = None if args.fault in (None, "none") else _pick(scenario.faults, args.fault, "--fault")
     maneuver_id = args.maneuver or (fault.maneuver if fault is not None else None)
     maneuver = _pick(scenario.maneuvers, maneuver_id, "--maneuver")

@@ -1,7 +1,7 @@
-"""The closed-loop plant: the patched JSBSim 737, control law, actuator, faults.
+"""The closed-loop plant: a patched JSBSim aircraft, control law, actuator, faults.
 
-:func:`model_fingerprint` identifies the plant's behaviour (its code, the project's
-aircraft data and the jsbsim version) so that stored results of another plant are
+:func:`model_fingerprint` identifies the plant's behaviour (its code, one aircraft's
+data folder and the jsbsim version) so that stored results of another plant are
 never mixed with new ones.
 """
 
@@ -12,26 +12,29 @@ from functools import lru_cache
 from pathlib import Path
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
-_AIRCRAFT_DIR = _PACKAGE_DIR.parents[1] / "aircraft"
 
 
-@lru_cache(maxsize=1)
-def model_fingerprint() -> str:
-    """sha256 of the plant's source files, ``aircraft/`` data and the jsbsim version.
+@lru_cache(maxsize=16)
+def model_fingerprint(aircraft: str) -> str:
+    """sha256 of the plant's source files, the aircraft's data folder and the jsbsim
+    version (another aircraft's folder does not change it).
 
     Examples
     --------
-    >>> len(model_fingerprint())
+    >>> len(model_fingerprint("fdd737"))
     64
     """
     from importlib.metadata import version
 
-    digest = hashlib.sha256(f"jsbsim {version('jsbsim')}\n".encode())
+    from fddflight.scenario.aircraft import aircraft_dir
+
+    folder = aircraft_dir(aircraft)
+    digest = hashlib.sha256(f"jsbsim {version('jsbsim')}\naircraft {aircraft}\n".encode())
     files = sorted(_PACKAGE_DIR.glob("*.py")) + sorted(
-        p for p in _AIRCRAFT_DIR.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"}
+        p for p in folder.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"}
     )
     for path in files:
-        rel = path.name if path.parent == _PACKAGE_DIR else path.relative_to(_AIRCRAFT_DIR)
+        rel = path.name if path.parent == _PACKAGE_DIR else path.relative_to(folder)
         digest.update(f"{rel}\n".encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()

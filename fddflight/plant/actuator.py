@@ -61,9 +61,6 @@ import yaml
 
 from fddflight.plant.faults import NEVER_ROW, onset_row
 
-#: the project's actuator and hinge-moment data
-DEFAULT_DATA_PATH = Path(__file__).resolve().parents[2] / "aircraft" / "fdd737" / "actuator.yaml"
-
 _DEG = math.pi / 180.0
 _exp = math.exp
 _sqrt = math.sqrt
@@ -74,7 +71,7 @@ class ActuatorDataError(ValueError):
 
 
 def load_data_section(
-    path: str | Path | None,
+    path: str | Path,
     section: str,
     names: tuple[str, ...],
     known_sections: tuple[str, ...] = ("actuator", "hinge"),
@@ -85,7 +82,7 @@ def load_data_section(
     section and an unknown top-level section raise :class:`ActuatorDataError` naming
     the file and the key.
     """
-    p = Path(path) if path is not None else DEFAULT_DATA_PATH
+    p = Path(path)
     try:
         with open(p, encoding="utf-8") as fh:
             doc = yaml.safe_load(fh)
@@ -117,7 +114,7 @@ def load_data_section(
 
 @dataclass(frozen=True, slots=True)
 class ActuatorParams:
-    """Servo-control data (paper eq. 21-24); see ``aircraft/fdd737/actuator.yaml``."""
+    """Servo-control data (paper eq. 21-24); see an aircraft's ``actuator.yaml``."""
 
     k0_1ps: float  #: linear gain at dP0, no load (eq. 24)
     dP0_Pa: float  #: nominal differential supply pressure
@@ -186,8 +183,8 @@ class ActuatorParams:
         return self.k0_1ps * math.sqrt(ratio) if ratio > 0.0 else 0.0
 
 
-def load_actuator_params(path: str | Path | None = None) -> ActuatorParams:
-    """Load the ``actuator`` section of ``path`` (default ``aircraft/fdd737/actuator.yaml``).
+def load_actuator_params(path: str | Path) -> ActuatorParams:
+    """Load the ``actuator`` section of ``path`` (an aircraft's ``actuator.yaml``).
 
     Unknown or missing keys raise :class:`ActuatorDataError` (a ``ValueError``) whose
     message names the file and the key.
@@ -197,8 +194,7 @@ def load_actuator_params(path: str | Path | None = None) -> ActuatorParams:
     try:
         return ActuatorParams(**{k: float(v) for k, v in data.items()})
     except ValueError as exc:
-        p = Path(path) if path is not None else DEFAULT_DATA_PATH
-        raise ActuatorDataError(f"{p}: actuator: {exc}") from exc
+        raise ActuatorDataError(f"{Path(path)}: actuator: {exc}") from exc
 
 
 class HydraulicActuator:
@@ -219,7 +215,8 @@ class HydraulicActuator:
 
     Examples
     --------
-    >>> act = HydraulicActuator(load_actuator_params(), x0_deg=0.0)
+    >>> from fddflight.scenario.aircraft import aircraft_dir
+    >>> act = HydraulicActuator(load_actuator_params(aircraft_dir("fdd737") / "actuator.yaml"))
     >>> round(act.step(1.0, 0.0, 1 / 120), 6), act.gain_1ps   # no load: k = k0
     (0.122636, 15.7)
     """
@@ -229,13 +226,13 @@ class HydraulicActuator:
 
     def __init__(
         self,
-        params: ActuatorParams | None = None,
+        params: ActuatorParams,
         *,
         pressure_Pa: float | None = None,
         fault: Any = None,
         x0_deg: float = 0.0,
     ) -> None:
-        p = params if params is not None else load_actuator_params()
+        p = params
         self.params = p
         self.fault = fault
         pressure = p.dP0_Pa if pressure_Pa is None else float(pressure_Pa)

@@ -1,15 +1,19 @@
-"""The project's JSBSim 737, patched at run time from the installed jsbsim package.
+"""An aircraft as data: a JSBSim model of the installed jsbsim package, patched at run time.
 
-JSBSim's bundled 737 is copied and patched (never committed here): its elevator is
-driven from Python after trim through a switch, its sockets are removed and two
-payload point masses are added. The patch lives in ``aircraft/fdd737/patch.yaml``;
-the built model is cached under a key made of the jsbsim version and the hash of
-the patch file and of this module, so a change to either rebuilds it.
+A folder ``aircraft/<name>/`` (or one on ``$FDDFLIGHT_AIRCRAFT_PATH``, see
+:mod:`fddflight.scenario.aircraft`) names the bundled JSBSim model it patches (never
+committed here) and holds everything that differs per aircraft: ``patch.yaml`` (which
+FCS output to redirect, MAC, payload stations, fuel, configuration), ``actuator.yaml``
+(surface limits, servo-control and hinge-moment data), ``control.yaml`` (control-law
+gains) and ``limits.yaml`` (physical limits for scenario validation). The patch
+drives the elevator from Python after trim through a switch, removes sockets and adds
+two payload point masses. The built model is cached under a key made of the jsbsim
+version and the hash of the patch file and of this module, so a change rebuilds it.
 
 Examples
 --------
 >>> from fddflight.plant.aircraft import build_aircraft, load_patch
->>> root = build_aircraft()                      # doctest: +SKIP
+>>> root = build_aircraft("fdd737")              # doctest: +SKIP
 >>> (root / "aircraft" / "fdd737" / "fdd737.xml").exists()   # doctest: +SKIP
 True
 """
@@ -27,11 +31,14 @@ from pathlib import Path
 
 import yaml
 
+from fddflight.plant.actuator import ActuatorParams, load_actuator_params
+from fddflight.plant.control import ControlGains, load_gains
+from fddflight.plant.hinge import HingeModel, load_hinge_model
+from fddflight.scenario.aircraft import aircraft_dir
+
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # else JSBSim prints its banner per FGFDMExec
 import jsbsim  # noqa: E402
 
-#: the project's aircraft data folder (patch, actuator and hinge data)
-AIRCRAFT_DATA_DIR = Path(__file__).resolve().parents[2] / "aircraft"
 LBS_PER_KG = 2.2046226218
 KG_PER_T = 1000.0
 
@@ -70,10 +77,13 @@ class AircraftPatch:
 
     name: str
     base_model: str
+    pitch_channel: str
+    elevator_component: str
     fcs_output: str
     external_input: str
     select: str
-    elevator_limit_rad: float
+    elevator_limits_deg: tuple[float, float]
+    aileron_deg_per_norm: float
     mac_chord_in: float
     lemac_in: float
     forward: PayloadStation
@@ -102,24 +112,29 @@ def _require(mapping: dict, key: str, path: Path, prefix: str = ""):
     return mapping[key]
 
 
-@lru_cache(maxsize=4)
-def load_patch(name: str = "fdd737") -> AircraftPatch:
-    """Load and check ``aircraft/<name>/patch.yaml``.
+@lru_cache(maxsize=16)
+def load_patch(name: str) -> AircraftPatch:
+    """Load and check ``<aircraft folder>/patch.yaml`` (and its actuator's surface limits).
 
     Raises
     ------
     AircraftDataError
         One line naming the file and the key when the file is malformed.
     """
-    path = AIRCRAFT_DATA_DIR / name / "patch.yaml"
-    if not path.is_file():
-        raise AircraftDataError(f"{path}: no such aircraft patch")
+    folder = aircraft_dir(name)
+    path = folder / "patch.yaml"
     raw_bytes = path.read_bytes()
-    data = yaml.safe_load(raw_bytes)
+    try:
+        data = yaml.safe_load(raw_bytes)
+    except yaml.YAMLError as exc:
+        raise AircraftDataError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise AircraftDataError(f"{path}: expected a mapping")
     known = {
         "base_model",
         "name",
         "elevator",
+        "aileron",
         "mac",
         "payload",
         "fuel_lbs",
@@ -130,6 +145,10 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
     if unknown:
         raise AircraftDataError(f"{path}: {sorted(unknown)[0]}: unknown key")
     elev = _require(data, "elevator", path)
+    if str(_require(data, "name", path)) != name:
+        raise AircraftDataError(f"{path}: name: {data['name']!r} is not the folder's name {name!r}")
+    aileron = _require(data, "aileron", path)
+    actuator = load_actuator_params(folder / "actuator.yaml")
     mac = _require(data, "mac", path)
     payload = _require(data, "payload", path)
 
@@ -164,10 +183,13 @@ def load_patch(name: str = "fdd737") -> AircraftPatch:
     return AircraftPatch(
         name=str(_require(data, "name", path)),
         base_model=str(_require(data, "base_model", path)),
+        pitch_channel=str(_require(elev, "channel", path, "elevator.")),
+        elevator_component=str(_require(elev, "component", path, "elevator.")),
         fcs_output=str(_require(elev, "fcs_output", path, "elevator.")),
         external_input=str(_require(elev, "external_input", path, "elevator.")),
         select=str(_require(elev, "select", path, "elevator.")),
-        elevator_limit_rad=float(_require(elev, "limit_rad", path, "elevator.")),
+        elevator_limits_deg=(actuator.x_min_deg, actuator.x_max_deg),
+        aileron_deg_per_norm=float(_require(aileron, "deg_per_norm", path, "aileron.")),
         mac_chord_in=float(_require(mac, "chord_in", path, "mac.")),
         lemac_in=float(_require(mac, "lemac_in", path, "mac.")),
         forward=station("forward"),
@@ -188,10 +210,21 @@ def _patch_xml(tree: ET.ElementTree, patch: AircraftPatch) -> None:
 
     # Pitch channel: rename the FCS output and put the source switch after it.
     fcs = root.find("flight_control")
-    pitch = next(c for c in fcs.findall("channel") if c.get("name") == "Pitch")
+    pitch = next((c for c in fcs.findall("channel") if c.get("name") == patch.pitch_channel), None)
+    if pitch is None:
+        raise AircraftDataError(
+            f"elevator.channel: the base model {patch.base_model} has no FCS channel "
+            f"{patch.pitch_channel!r}"
+        )
     components = list(pitch)
-    control = next(c for c in components if c.get("name") == "Elevator Control")
-    control.find("output").text = patch.fcs_output
+    control = next((c for c in components if c.get("name") == patch.elevator_component), None)
+    output = control.find("output") if control is not None else None
+    if output is None or output.text.strip() != "fcs/elevator-pos-rad":
+        raise AircraftDataError(
+            f"elevator.component: no component {patch.elevator_component!r} writing "
+            f"fcs/elevator-pos-rad in channel {patch.pitch_channel!r} of {patch.base_model}"
+        )
+    output.text = patch.fcs_output
     switch = ET.Element("switch", name="Elevator Source")
     ET.SubElement(switch, "default", value=patch.fcs_output)
     test = ET.SubElement(switch, "test", logic="AND", value=patch.external_input)
@@ -230,7 +263,7 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "fddflight"
 
 
-def build_aircraft(name: str = "fdd737", cache_dir: Path | None = None) -> Path:
+def build_aircraft(name: str, cache_dir: Path | None = None) -> Path:
     """Build (once) and return a JSBSim root directory holding the patched aircraft.
 
     The root holds ``aircraft/<name>/<name>.xml`` and links to the installed jsbsim
@@ -245,7 +278,10 @@ def build_aircraft(name: str = "fdd737", cache_dir: Path | None = None) -> Path:
     jsb_root = Path(jsbsim.get_default_root_dir())
     source = jsb_root / "aircraft" / patch.base_model / f"{patch.base_model}.xml"
     tree = ET.parse(source)
-    _patch_xml(tree, patch)
+    try:
+        _patch_xml(tree, patch)
+    except AircraftDataError as exc:
+        raise AircraftDataError(f"{aircraft_dir(name) / 'patch.yaml'}: {exc}") from None
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=root.parent))
     try:
@@ -265,7 +301,7 @@ def build_aircraft(name: str = "fdd737", cache_dir: Path | None = None) -> Path:
 
 
 def create_fdm(
-    name: str = "fdd737", dt: float = 1.0 / 120.0, cache_dir: Path | None = None
+    name: str, dt: float = 1.0 / 120.0, cache_dir: Path | None = None
 ) -> jsbsim.FGFDMExec:
     """A fresh, silent FGFDMExec with the patched aircraft loaded."""
     root = build_aircraft(name, cache_dir)
@@ -282,7 +318,31 @@ def create_fdm(
     missing = [n for n in names if not pm.hasNode(n)]
     if missing:
         raise AircraftDataError(
-            f"{AIRCRAFT_DATA_DIR / name / 'patch.yaml'}: property {missing[0]!r} does not "
+            f"{aircraft_dir(name) / 'patch.yaml'}: property {missing[0]!r} does not "
             f"exist in the model {patch.base_model}"
         )
     return fdm
+
+
+@dataclass(frozen=True)
+class Aircraft:
+    """Everything the plant needs of one aircraft folder, loaded and checked."""
+
+    name: str
+    patch: AircraftPatch
+    actuator: ActuatorParams
+    hinge: HingeModel
+    gains: ControlGains
+
+
+@lru_cache(maxsize=16)
+def load_aircraft(name: str) -> Aircraft:
+    """Load aircraft ``name``: patch, actuator and hinge data, control-law gains."""
+    folder = aircraft_dir(name)
+    return Aircraft(
+        name=name,
+        patch=load_patch(name),
+        actuator=load_actuator_params(folder / "actuator.yaml"),
+        hinge=load_hinge_model(folder / "actuator.yaml"),
+        gains=load_gains(folder / "control.yaml"),
+    )

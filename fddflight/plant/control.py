@@ -1,4 +1,4 @@
-"""The flight-control law that flies the patched 737 in the loop.
+"""The flight-control law that flies the patched aircraft in the loop.
 
 A classical transport autopilot, written for speed (it runs every simulation step
 inside the Python loop, so it works on plain floats and keeps its state in slots):
@@ -6,24 +6,31 @@ inside the Python loop, so it works on plain floats and keeps its state in slots
 - pitch: altitude -> vertical-speed command (limited) -> flight-path error ->
   pitch-attitude command (PI, with a bank feed-forward for the extra lift a turn
   needs, rate-limited as autopilots limit pitch rate for comfort) -> elevator
-  command with pitch-rate damping;
-- roll: bank-angle command -> aileron (PI on bank, roll-rate damping); a heading
+  command with pitch-rate damping, turn-compensated: it damps ``q - q_turn``, the
+  departure from a coordinated level turn's steady pitch rate
+  ``q_turn = psi_dot sin(phi) cos(theta)``, ``psi_dot = g tan(phi) / V``;
+- roll: bank-angle command -> aileron (PI on bank, bank-rate-error damping); a heading
   mode turns a heading error into a rate-limited bank command;
 - yaw: sideslip to zero on the rudder (PI); the stock FCS yaw damper stays in;
 - speed: an autothrottle holding calibrated airspeed (PI).
 
-The elevator and rate gains are scheduled on dynamic pressure (elevator
-effectiveness grows with qbar); the other loops need no schedule over the
-paper's envelope (see ``tests/test_plant_closed_loop.py``).
+The gains are aircraft data (``aircraft/<name>/control.yaml``). The elevator and
+rate gains are scheduled on dynamic pressure (elevator effectiveness grows with
+qbar); the other loops need no schedule over the paper's envelope (see
+``tests/test_plant_closed_loop.py``).
 
 Examples
 --------
->>> law = ControlLaw(ControlGains(), pitch_trim_rad=0.05, elevator_trim_deg=-1.5,
-...                  throttle_trim=0.8, qbar_ref_psf=250.0, dt=1 / 120)
+>>> from fddflight.scenario.aircraft import aircraft_dir
+>>> gains = load_gains(aircraft_dir("fdd737") / "control.yaml")
+>>> law = ControlLaw(gains, pitch_trim_rad=0.05, elevator_trim_deg=-1.5,
+...                  throttle_trim=0.8, qbar_ref_psf=250.0, alpha_trim_rad=0.05,
+...                  elevator_limits_deg=(-17.0, 17.0), dt=1 / 120)
 >>> rudder, throttle = law.outer(h_err_ft=0.0, hdot_fps=0.0, hdot_ref_fps=0.0,
 ...                              vt_fps=600.0, beta_rad=0.0, cas_err_kt=0.0)
 >>> u_deg, aileron = law.inner(pitch_rad=0.05, q_rps=0.0, bank_err_rad=0.0,
-...                            bank_rate_rps=0.0, bank_rad=0.0, qbar_psf=250.0)
+...                            bank_rate_rps=0.0, bank_rad=0.0, qbar_psf=250.0,
+...                            vt_fps=600.0)
 >>> round(u_deg, 12), aileron, abs(rudder), round(throttle, 12), law.outer_every
 (-1.5, 0.0, 0.0, 0.8, 4)
 """
@@ -31,37 +38,75 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 RAD2DEG = 180.0 / math.pi
+#: standard gravity [ft/s^2] (the turn compensation's g)
+G_FPS2 = 32.174
 
 
 @dataclass(frozen=True)
 class ControlGains:
-    """Gains of :class:`ControlLaw` (units in each name; defaults tuned on the 737).
+    """Gains of :class:`ControlLaw` (units in each name), per aircraft in its
+    ``control.yaml`` (:func:`load_gains`).
 
     Elevator gains are in degrees of elevator per unit of error at ``qbar_ref``.
     """
 
-    altitude_to_vs_1ps: float = 0.12
-    max_vs_fps: float = 25.0
-    gamma_to_pitch: float = 1.6
-    gamma_to_pitch_int_1ps: float = 0.5
-    max_pitch_offset_rad: float = 0.17
-    max_pitch_cmd_rate_rps: float = math.radians(0.5)  # ~0.1 g at these speeds
-    pitch_to_elevator_deg_per_rad: float = 130.0
-    q_to_elevator_deg_per_rps: float = 110.0
-    bank_to_aileron_per_rad: float = 3.0
-    bank_to_aileron_int_per_rad_s: float = 1.0
-    p_to_aileron_per_rps: float = 1.5
-    beta_to_rudder_per_rad: float = 4.0
-    beta_to_rudder_int_per_rad_s: float = 2.0
-    cas_to_throttle_per_kt: float = 0.03
-    cas_to_throttle_int_per_kt_s: float = 0.006
-    elevator_limit_deg: float = 17.0
-    heading_to_bank: float = 1.2
-    outer_rate_hz: float = 30.0
-    max_roll_rate_rps: float = math.radians(5.0)
+    altitude_to_vs_1ps: float
+    max_vs_fps: float
+    gamma_to_pitch: float
+    gamma_to_pitch_int_1ps: float
+    max_pitch_offset_rad: float
+    max_pitch_cmd_rate_rps: float
+    pitch_to_elevator_deg_per_rad: float
+    q_to_elevator_deg_per_rps: float
+    bank_to_aileron_per_rad: float
+    bank_to_aileron_int_per_rad_s: float
+    p_to_aileron_per_rps: float
+    beta_to_rudder_per_rad: float
+    beta_to_rudder_int_per_rad_s: float
+    cas_to_throttle_per_kt: float
+    cas_to_throttle_int_per_kt_s: float
+    heading_to_bank: float
+    outer_rate_hz: float
+    max_roll_rate_rps: float
+
+
+class ControlDataError(ValueError):
+    """A malformed ``control.yaml``; ``str()`` is ``FILE: key: message``."""
+
+
+def load_gains(path: str | Path) -> ControlGains:
+    """The gains in ``path`` (an aircraft's ``control.yaml``): every key required,
+    unknown keys refused, values finite numbers."""
+    import yaml
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ControlDataError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise ControlDataError(f"{p}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ControlDataError(f"{p}: expected a mapping of gain: value")
+    names = [f.name for f in fields(ControlGains)]
+    for key in data:
+        if key not in names:
+            raise ControlDataError(f"{p}: {key}: unknown key")
+    values = {}
+    for name in names:
+        if name not in data:
+            raise ControlDataError(f"{p}: {name}: missing key")
+        v = data[name]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ControlDataError(f"{p}: {name}: expected a finite number, got {v!r}")
+        values[name] = float(v)
+    if values["outer_rate_hz"] <= 0:
+        raise ControlDataError(f"{p}: outer_rate_hz: must be > 0")
+    return ControlGains(**values)
 
 
 class ControlLaw:
@@ -77,6 +122,8 @@ class ControlLaw:
     alpha_trim_rad : float
         Trimmed angle of attack; the turn feed-forward adds
         ``alpha_trim * (1/cos(bank) - 1)`` to the pitch command.
+    elevator_limits_deg : tuple of float
+        The surface travel (the aircraft's actuator stops) the command is clipped to.
     dt : float
         The step, for the integrators.
     """
@@ -90,8 +137,9 @@ class ControlLaw:
         elevator_trim_deg: float,
         throttle_trim: float,
         qbar_ref_psf: float,
-        alpha_trim_rad: float = 0.0,
-        dt: float = 1.0 / 120.0,
+        alpha_trim_rad: float,
+        elevator_limits_deg: tuple[float, float],
+        dt: float,
     ) -> None:
         self.gains = g = gains
         # The loops are closures over plain float constants and nonlocal integrator
@@ -106,7 +154,7 @@ class ControlLaw:
         pitch_lim = g.max_pitch_offset_rad
         k_pitch = g.pitch_to_elevator_deg_per_rad * qbar_ref_psf
         k_q = g.q_to_elevator_deg_per_rps * qbar_ref_psf
-        elim = g.elevator_limit_deg
+        elim_lo, elim_hi = elevator_limits_deg
         k_bank, ki_bank_dt = g.bank_to_aileron_per_rad, g.bank_to_aileron_int_per_rad_s * dt
         k_bank_rate = g.p_to_aileron_per_rps
         k_beta = g.beta_to_rudder_per_rad
@@ -116,7 +164,8 @@ class ControlLaw:
         pitch_step = g.max_pitch_cmd_rate_rps * dt_outer
         pitch_cmd = 0.0  # the rate-limited flight-path offset from the trim attitude
         alpha_trim = alpha_trim_rad
-        cos = math.cos
+        cos, sin = math.cos, math.sin
+        g0 = G_FPS2
         i_gamma = i_bank = i_beta = i_cas = 0.0
 
         def outer(
@@ -181,21 +230,30 @@ class ControlLaw:
             bank_rate_rps: float,
             bank_rad: float,
             qbar_psf: float,
+            vt_fps: float,
         ) -> tuple[float, float]:
             """Inner loops, every step: (elevator command deg, aileron norm).
 
-            ``bank_err_rad`` is bank command minus bank. Roll damping acts on the Euler
-            bank rate, not the body rate ``p``: in a steady turn ``p`` is
-            ``-psi_dot sin(theta)``, which body-rate damping would fight with a bank error.
+            ``bank_err_rad`` is bank command minus bank; ``bank_rate_rps`` the Euler bank
+            rate minus the bank command's rate (the damping then does not lag a ramped
+            command). Roll damping acts on the Euler bank rate, not the body rate ``p``:
+            in a steady turn ``p`` is ``-psi_dot sin(theta)``, which body-rate damping
+            would fight with a bank error.
             """
             nonlocal i_bank
-            turn_ff = alpha_trim * (1.0 / cos(bank_rad) - 1.0)
+            cos_bank = cos(bank_rad)
+            turn_ff = alpha_trim * (1.0 / cos_bank - 1.0)
             pitch_err = pitch_rad - pitch_trim - pitch_cmd - turn_ff
-            elevator = elev_trim + (k_pitch * pitch_err + k_q * q_rps) / qbar_psf
-            if elevator > elim:
-                elevator = elim
-            elif elevator < -elim:
-                elevator = -elim
+            # Turn compensation: a level coordinated turn at bank phi turns at
+            # psi_dot = g tan(phi) / V, which the body sees as a steady pitch rate
+            # q_turn = psi_dot sin(phi) cos(theta); the damping acts on q - q_turn
+            # so that it does not fight the turn (it would command nose down).
+            q_turn = g0 * sin(bank_rad) ** 2 / cos_bank * cos(pitch_rad) / vt_fps
+            elevator = elev_trim + (k_pitch * pitch_err + k_q * (q_rps - q_turn)) / qbar_psf
+            if elevator > elim_hi:
+                elevator = elim_hi
+            elif elevator < elim_lo:
+                elevator = elim_lo
             # Roll: bank PI with bank-rate damping.
             i_bank += ki_bank_dt * bank_err_rad
             aileron = k_bank * bank_err_rad + i_bank - k_bank_rate * bank_rate_rps

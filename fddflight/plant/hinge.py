@@ -21,7 +21,7 @@ Inputs are in the units JSBSim gives (``aero/qbar-psf``, ``aero/alpha-rad``,
 ``velocities/q-rad_sec``, ``velocities/vt-fps``) except the elevator, which is the
 actuator's rod position in degrees (the project's elevator unit). The pitch-rate term is
 dropped below 1 ft/s of airspeed (no division by zero). Mach effects on the
-coefficients are neglected. Data and sources: ``aircraft/fdd737/actuator.yaml``
+coefficients are neglected. Data and sources: each aircraft's ``actuator.yaml``
 (``hinge`` section, and ``actuator.lever_arm_m``).
 """
 
@@ -33,7 +33,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from fddflight.plant.actuator import (
-    DEFAULT_DATA_PATH,
     ActuatorDataError,
     load_actuator_params,
     load_data_section,
@@ -165,8 +164,8 @@ class HingeModel:
         )
 
 
-def load_hinge_params(path: str | Path | None = None) -> HingeParams:
-    """The ``hinge`` section of ``path`` (default ``aircraft/fdd737/actuator.yaml``)."""
+def load_hinge_params(path: str | Path) -> HingeParams:
+    """The ``hinge`` section of ``path`` (an aircraft's ``actuator.yaml``)."""
     names = tuple(f.name for f in fields(HingeParams))
     data = load_data_section(path, "hinge", names)
     try:
@@ -176,10 +175,9 @@ def load_hinge_params(path: str | Path | None = None) -> HingeParams:
                 raise ValueError(f"HingeParams.{k}: must be a positive integer, got {data[k]!r}")
         return HingeParams(**values)
     except ValueError as exc:
-        p = Path(path) if path is not None else DEFAULT_DATA_PATH
-        raise ActuatorDataError(f"{p}: hinge: {exc}") from exc
+        raise ActuatorDataError(f"{Path(path)}: hinge: {exc}") from exc
 
 
-def load_hinge_model(path: str | Path | None = None) -> HingeModel:
+def load_hinge_model(path: str | Path) -> HingeModel:
     """Hinge data plus the actuator's lever arm from the same file, ready to step."""
     return HingeModel.from_params(load_hinge_params(path), load_actuator_params(path).lever_arm_m)

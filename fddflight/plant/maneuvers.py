@@ -13,7 +13,7 @@ Examples
 >>> turn = SimpleNamespace(kind="turn", bank_deg=30.0, direction="left", start_s=1.0,
 ...                        duration_s=None, roll_rate_dps=5.0)
 >>> prof = reference_profiles(turn, n_steps=1200, dt=0.01, altitude_ft=17750.0,
-...                           cas_kt=275.0, heading_rad=0.0)
+...                           cas_kt=275.0, heading_rad=0.0, aileron_deg_per_norm=20.0)
 >>> round(math.degrees(prof.bank_rad[-1]), 9)
 -30.0
 """
@@ -27,8 +27,6 @@ import numpy as np
 
 #: vertical acceleration of an altitude change's reference profile: 0.1 g
 VERTICAL_ACCEL_FPS2 = 0.1 * 32.174
-#: aileron surface travel at full normalised command (stock 737: 0.35 rad)
-AILERON_DEG_PER_NORM = math.degrees(0.35)
 
 
 @dataclass(frozen=True)
@@ -75,7 +73,13 @@ def _doublet(
 
 
 def reference_profiles(
-    maneuver, n_steps: int, dt: float, altitude_ft: float, cas_kt: float, heading_rad: float
+    maneuver,
+    n_steps: int,
+    dt: float,
+    altitude_ft: float,
+    cas_kt: float,
+    heading_rad: float,
+    aileron_deg_per_norm: float,
 ) -> Profiles:
     """Sample a maneuver into :class:`Profiles` for ``n_steps`` steps of ``dt``.
 
@@ -85,6 +89,8 @@ def reference_profiles(
         A maneuver model of :mod:`fddflight.scenario` (``kind`` selects the shape).
     altitude_ft, cas_kt, heading_rad
         The trimmed reference the maneuver departs from.
+    aileron_deg_per_norm
+        The aircraft's aileron travel per unit command (a roll doublet is in degrees).
     """
     t = np.arange(n_steps) * dt
     zeros = np.zeros(n_steps)
@@ -111,7 +117,7 @@ def reference_profiles(
             t,
             start,
             maneuver.half_period_s,
-            maneuver.amplitude_deg / AILERON_DEG_PER_NORM,
+            maneuver.amplitude_deg / aileron_deg_per_norm,
             maneuver.rise_s,
         )
     elif kind == "altitude_change":

@@ -1,4 +1,4 @@
-"""One closed-loop flight: JSBSim 737 + Python control law + hydraulic actuator.
+"""One closed-loop flight: patched JSBSim aircraft + Python control law + hydraulic actuator.
 
 Every step ``dt`` the loop reads the flight state, checks its health, runs the
 control law, superimposes the piloted inputs, measures the rod position (with
@@ -17,7 +17,7 @@ Examples
 --------
 >>> from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions
 >>> from fddflight.scenario.models import Level, Disturbance
->>> run = RunSpec(run_id="demo", seed=1, maneuver=Level(id="level"),
+>>> run = RunSpec(run_id="demo", aircraft="fdd737", seed=1, maneuver=Level(id="level"),
 ...               point=EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25),
 ...               disturbance=Disturbance(id="calm"), sim=SimOptions(duration_s=2.0))
 >>> result = simulate(run)                                  # doctest: +SKIP
@@ -33,18 +33,16 @@ import time
 import traceback
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
-from functools import lru_cache
 from itertools import chain
 from typing import Any, Protocol
 
 import numpy as np
 
 from fddflight.plant import disturbances as dist
-from fddflight.plant.actuator import HydraulicActuator, load_actuator_params
-from fddflight.plant.aircraft import create_fdm, load_patch
+from fddflight.plant.actuator import HydraulicActuator
+from fddflight.plant.aircraft import create_fdm, load_aircraft
 from fddflight.plant.control import ControlGains, ControlLaw
 from fddflight.plant.faults import make_fault
-from fddflight.plant.hinge import load_hinge_model
 from fddflight.plant.maneuvers import reference_profiles
 from fddflight.plant.trim import TrimError, TrimResult, trim
 
@@ -198,16 +196,6 @@ def _divergence_reason(
     return f"{what} at t = {t:.3f} s"
 
 
-@lru_cache(maxsize=1)
-def _default_actuator_params():
-    return load_actuator_params()
-
-
-@lru_cache(maxsize=1)
-def _default_hinge_model():
-    return load_hinge_model()
-
-
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -227,10 +215,10 @@ def simulate(
     monitor : Monitor, optional
         The online FDD system; adds the ``r_deg``, ``theta`` and ``alarm`` columns.
     gains : ControlGains, optional
-        Control-law gains (default: :class:`ControlGains`).
+        Control-law gains (default: the aircraft's ``control.yaml``).
     actuator : HydraulicActuator, optional
-        The actuator model (default: the nonlinear eq. 21-22 actuator from
-        ``aircraft/fdd737/actuator.yaml``); the run's fault is installed in it.
+        The actuator model (default: the nonlinear eq. 21-22 actuator from the
+        aircraft's ``actuator.yaml``); the run's fault is installed in it.
 
     Returns
     -------
@@ -246,7 +234,7 @@ def simulate(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(run, monitor, gains or ControlGains(), actuator, meta, start)
+        return _simulate(run, monitor, gains, actuator, meta, start)
     except Exception as exc:  # recorded, never fatal to the caller
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
         meta["traceback"] = traceback.format_exc(limit=5)
@@ -269,7 +257,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     dt = sim.dt_s
     n_steps = int(round(sim.duration_s / dt))
     with_monitor = monitor is not None
-    patch = load_patch()
+    aircraft = load_aircraft(run.aircraft)
+    patch = aircraft.patch
+    gains = gains or aircraft.gains
     fdm = create_fdm(patch.name, dt)
     try:
         tr = trim(fdm, run.point, heading_deg=0.0, patch=patch)
@@ -297,7 +287,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     else:
         gust_first = gust_last = -1
 
-    prof = reference_profiles(run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0)
+    prof = reference_profiles(
+        run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0, patch.aileron_deg_per_norm
+    )
     law = ControlLaw(
         gains,
         tr.pitch_rad,
@@ -305,9 +297,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         tr.throttle_norm,
         tr.qbar_psf,
         tr.alpha_rad,
+        patch.elevator_limits_deg,
         dt,
     )
-    act = actuator or HydraulicActuator(_default_actuator_params())
+    act = actuator or HydraulicActuator(aircraft.actuator)
     fault = run.fault
     act.set_fault(
         None
@@ -319,7 +312,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             frequency_hz=getattr(fault, "frequency_hz", None),
         )
     )
-    hinge_load = _default_hinge_model().rod_load_function()
+    hinge_load = aircraft.hinge.rod_load_function()
     x = tr.elevator_rad * RAD2DEG
     act.reset(x)
     if with_monitor:
@@ -382,6 +375,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     alarm_fdd = False
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
+    inv_dt = 1.0 / dt
     loop_start = time.process_time()
     refs = zip(
         range(n_steps),
@@ -429,6 +423,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         cas = get_cas()
         qbar = get_qbar()
         hdot = get_hdot()
+        bank_prev = bank_cmd
         if n >= heading_start:  # heading mode: heading error -> rate-limited bank command
             target = heading_gain * _wrap(heading_ref - psi)
             if target > max_bank:
@@ -449,7 +444,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             set_rudder(rudder)
             set_thr0(throttle)
             set_thr1(throttle)
-        u, aileron = law_inner(theta, q, bank_cmd - phi, get_phidot(), phi, qbar)
+        # The roll damping acts on the bank-rate error: a ramped bank command is
+        # followed without the overshoot that damping the bare rate builds up.
+        bank_rate_err = get_phidot() - (bank_cmd - bank_prev) * inv_dt
+        u, aileron = law_inner(theta, q, bank_cmd - phi, bank_rate_err, phi, qbar, vt)
         u += elev_p
         aileron += ail_p
         y = x + noise_n

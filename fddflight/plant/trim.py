@@ -10,7 +10,7 @@ Examples
 >>> from fddflight.plant.aircraft import create_fdm
 >>> from fddflight.plant.trim import trim
 >>> from types import SimpleNamespace
->>> fdm = create_fdm()                                          # doctest: +SKIP
+>>> fdm = create_fdm("fdd737")                                  # doctest: +SKIP
 >>> point = SimpleNamespace(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
 >>> result = trim(fdm, point)                                   # doctest: +SKIP
 >>> abs(result.cg_mac - 25) < 1e-6                              # doctest: +SKIP
@@ -20,6 +20,10 @@ True
 from __future__ import annotations
 
 import math
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -129,7 +133,7 @@ def trim(
         Naming the point, when the mass/CG is unreachable, the input is not finite,
         or JSBSim's trim fails.
     """
-    patch = patch or load_patch()
+    patch = patch or load_patch(fdm.get_model_name())
     values = (point.altitude_ft, point.cas_kt, point.mass_t, point.cg_mac)
     if not all(math.isfinite(v) for v in values):
         raise TrimError(f"trim failed at {describe(point)}: non-finite input")
@@ -183,6 +187,79 @@ def trim(
                 f"trim failed at {describe(point)}: {c.column} is {fdm[c.position]:g}, "
                 f"not {c.value:g} ({c.name} not held)"
             )
-    if abs(result.elevator_rad) >= patch.elevator_limit_rad - 1e-9:
+    lo, hi = patch.elevator_limits_deg
+    if not lo + 1e-9 < math.degrees(result.elevator_rad) < hi - 1e-9:
         raise TrimError(f"trim failed at {describe(point)}: elevator at its stop")
     return result
+
+
+@contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Send the process's file descriptor 1 to /dev/null (C++ output included)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@dataclass(frozen=True)
+class TurnTrim:
+    """JSBSim's own steady-turn trim (``simulation/do_simple_trim = 5``) at a point."""
+
+    bank_deg: float
+    heading_deg: float
+    load_factor: float  #: magnitude of the specific force over g, as the trace's column
+    elevator_deg: float
+    alpha_deg: float
+    beta_deg: float
+    throttle_norm: float
+
+
+def turn_trim(
+    fdm: jsbsim.FGFDMExec,
+    point: PointLike,
+    bank_deg: float,
+    heading_deg: float = 0.0,
+    patch: AircraftPatch | None = None,
+) -> TurnTrim:
+    """Trim ``fdm`` in a steady level turn at ``bank_deg`` (+ right) with JSBSim's trim.
+
+    An independent peer of the closed loop's steady turn: JSBSim's turn trim sets the
+    body rates of a coordinated turn (``psi_dot = g tan(phi) / u``) from ``ic/phi-deg``
+    and trims alpha, throttle, pitch trim, sideslip, aileron and rudder. Mass, CG and
+    the configuration are set as by :func:`trim` (which runs first, level). The heading
+    matters at the 0.1 % level: JSBSim's Earth rotates (Coriolis, Eotvos).
+
+    Raises
+    ------
+    TrimError
+        When either trim fails.
+    """
+    patch = patch or load_patch(fdm.get_model_name())
+    trim(fdm, point, heading_deg=heading_deg, patch=patch)
+    fdm["ic/phi-deg"] = bank_deg
+    try:
+        fdm.run_ic()
+        with _quiet_stdout():  # JSBSim's turn trim prints its target (cout, no debug level)
+            fdm["simulation/do_simple_trim"] = 5
+    except jsbsim.TrimFailureError as exc:
+        raise TrimError(
+            f"turn trim failed at {describe(point)}, bank {bank_deg:g} deg: {exc}"
+        ) from None
+    n = math.sqrt(
+        fdm["accelerations/Nx"] ** 2 + fdm["accelerations/Ny"] ** 2 + fdm["accelerations/Nz"] ** 2
+    )
+    return TurnTrim(
+        bank_deg=fdm["attitude/phi-deg"],
+        heading_deg=heading_deg,
+        load_factor=n,
+        elevator_deg=math.degrees(fdm["fcs/elevator-pos-rad"]),
+        alpha_deg=math.degrees(fdm["aero/alpha-rad"]),
+        beta_deg=math.degrees(fdm["aero/beta-rad"]),
+        throttle_norm=fdm["fcs/throttle-cmd-norm[0]"],
+    )

@@ -69,13 +69,14 @@ __all__ = [
 #: the four envelope axes, in the order used everywhere (sampling, tables, maps)
 ENVELOPE_AXES: tuple[str, ...] = ("altitude_ft", "cas_kt", "mass_t", "cg_mac")
 
-#: physical bounds of each axis for the supported aircraft (fdd737); values
-#: outside are refused: altitude in ft, calibrated airspeed in kt, mass in t, CG in % MAC
+#: sanity bounds of each axis for any aircraft; each aircraft's own physical limits
+#: (``aircraft/<name>/limits.yaml``) are checked by :class:`Scenario`: altitude in ft,
+#: calibrated airspeed in kt, mass in t, CG in % MAC
 PHYSICAL_BOUNDS: dict[str, tuple[float, float]] = {
-    "altitude_ft": (1000.0, 41000.0),
-    "cas_kt": (150.0, 340.0),
-    "mass_t": (42.0, 82.0),
-    "cg_mac": (10.0, 35.0),
+    "altitude_ft": (-1000.0, 100000.0),
+    "cas_kt": (10.0, 1000.0),
+    "mass_t": (0.1, 1000.0),
+    "cg_mac": (-100.0, 200.0),
 }
 
 #: ids of maneuvers, disturbances, faults and the scenario name
@@ -171,13 +172,16 @@ class EnvelopePoint(_Frozen):
     Parameters
     ----------
     altitude_ft : float
-        Pressure altitude in ft (1000-41000).
+        Pressure altitude in ft.
     cas_kt : float
-        Calibrated airspeed in kt (150-340).
+        Calibrated airspeed in kt.
     mass_t : float
-        Aircraft mass in metric tonnes (42-82, the fdd737's range).
+        Aircraft mass in metric tonnes.
     cg_mac : float
-        Centre of gravity in % of the mean aerodynamic chord (10-35).
+        Centre of gravity in % of the mean aerodynamic chord.
+
+    The aircraft's physical limits are checked where the aircraft is known
+    (:class:`Scenario`, ``aircraft/<name>/limits.yaml``).
     """
 
     altitude_ft: _AltitudeFt = Field(description="pressure altitude [ft]")
@@ -967,7 +971,9 @@ class Scenario(_Frozen):
     name: Identifier = Field(description="scenario name (results/<name>/)")
     description: str = Field("", description="free text")
     seed: Int = Field(ge=0, le=2**63 - 1, description="master seed (LHS, derived run seeds)")
-    aircraft: Literal["fdd737"] = Field(description="aircraft model")
+    aircraft: Identifier = Field(
+        description="aircraft folder name (aircraft/<name>/ or $FDDFLIGHT_AIRCRAFT_PATH)"
+    )
     reference: EnvelopePoint = Field(description="reference flight condition (trim point of k0)")
     envelope: Envelope
     sampling: Sampling
@@ -983,6 +989,18 @@ class Scenario(_Frozen):
 
     @model_validator(mode="after")
     def _cross(self) -> Scenario:
+        from .aircraft import load_limits
+
+        try:
+            limits = load_limits(self.aircraft)
+        except ValueError as exc:
+            raise LocatedError(("aircraft",), str(exc)) from None
+        for axis in ENVELOPE_AXES:
+            for i, v in enumerate(getattr(self.envelope, axis)):
+                if (msg := limits.violation(axis, v)) is not None:
+                    raise LocatedError(("envelope", axis, i), msg)
+            if (msg := limits.violation(axis, getattr(self.reference, axis))) is not None:
+                raise LocatedError(("reference", axis), msg)
         for axis in ENVELOPE_AXES:
             lo, hi = self.envelope.range(axis)
             v = getattr(self.reference, axis)

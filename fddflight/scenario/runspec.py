@@ -12,6 +12,7 @@ from .models import (
     EnvelopePoint,
     Fault,
     Gust,
+    Identifier,
     Int,
     Maneuver,
     SimOptions,
@@ -32,6 +33,8 @@ class RunSpec(_Frozen):
     ----------
     run_id : str
         Stable id derived from the inputs (by the campaign).
+    aircraft : str
+        The aircraft folder flown (the scenario's ``aircraft``).
     point : EnvelopePoint
         Flight condition to trim at.
     maneuver : Maneuver
@@ -47,6 +50,7 @@ class RunSpec(_Frozen):
     """
 
     run_id: str = Field(min_length=1, description="stable run id")
+    aircraft: Identifier = Field(description="aircraft folder name")
     point: EnvelopePoint
     maneuver: Maneuver
     disturbance: Disturbance
@@ -57,7 +61,7 @@ class RunSpec(_Frozen):
     def to_dict(self) -> dict[str, Any]:
         """Flat, JSON-able inputs: one column per leaf (runs table, Parquet metadata).
 
-        Keys: ``run_id``, ``seed``, the four axes, then ``maneuver_*``,
+        Keys: ``run_id``, ``aircraft``, ``seed``, the four axes, then ``maneuver_*``,
         ``disturbance_*`` (``disturbance_turbulence_*``, ``disturbance_gust_*``, None
         when absent),
         ``fault_*`` and ``sim_*`` (``sim_health_*``), nested names joined by
@@ -67,7 +71,7 @@ class RunSpec(_Frozen):
         fault-free run). ``fault.maneuver`` and ``fault.disturbances`` (expansion
         filters, not run inputs) are left out.
         """
-        out: dict[str, Any] = {"run_id": self.run_id, "seed": self.seed}
+        out: dict[str, Any] = {"run_id": self.run_id, "aircraft": self.aircraft, "seed": self.seed}
         out.update(self.point.as_dict())
         out.update(_flatten("maneuver", self.maneuver.model_dump(mode="json")))
         disturbance = self.disturbance.model_dump(mode="json")

@@ -175,6 +175,7 @@ def clf_runs(scenario: Any, fault_id: str, amplitude: float, node_key: str) -> l
             seed = int.from_bytes(hashlib.sha256(seed_text.encode()).digest()[:8], "big")
             seed &= 2**63 - 1
             inputs = {
+                "aircraft": scenario.aircraft,
                 "point": p,
                 "maneuver": maneuver.model_dump(mode="json"),
                 "disturbance": dist.model_dump(mode="json"),
@@ -186,6 +187,7 @@ def clf_runs(scenario: Any, fault_id: str, amplitude: float, node_key: str) -> l
             runs.append(
                 RunSpec(
                     run_id=run_id,
+                    aircraft=scenario.aircraft,
                     point=point,
                     maneuver=maneuver,
                     disturbance=dist,
