@@ -2,7 +2,7 @@
 
 Both are measured in this one process, interleaved, on the same trimmed point:
 
-- bare: the patched 737 trimmed, handed over to the external elevator path, in the
+- bare: the patched aircraft trimmed, handed over to the external elevator path, in the
   same turbulence, then ``fdm.run()`` alone for ``--steps`` steps;
 - closed loop: :func:`fddflight.plant.sim.simulate` of a 30 deg coordinated turn with
   a jam, turbulence and sensor noise: the control law, the actuator with its hinge
@@ -14,7 +14,12 @@ Figures are medians of ``--repeat`` interleaved triples: the stepping loop alone
 hand-over on both sides; the closed loop also builds its profiles and trace arrays),
 in CPU seconds.
 
-    python benchmarks/bench_plant.py [--steps 7200] [--repeat 9] [--min-ratio R]
+    python benchmarks/bench_plant.py [--aircraft fdd737|fdda320|...] [--steps 7200]
+        [--repeat 9] [--min-ratio R]
+
+``--aircraft`` flies that aircraft folder at the reference point of the scenario in
+``scenarios/`` that names it (``turn.yaml`` for the fdd737, ``turn_a320.yaml`` for the
+fdda320).
 
 ``--min-ratio`` exits 1 when the closed loop's stepping-loop ratio is below ``R``
 (CI runs it with a generous bound, to catch a regression of the step, not noise).
@@ -26,13 +31,14 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 
 from fddflight.campaign.runner import build_detector
 from fddflight.plant.aircraft import create_fdm, load_patch
 from fddflight.plant.disturbances import apply_turbulence
 from fddflight.plant.sim import RunStatus, simulate
 from fddflight.plant.trim import trim
-from fddflight.scenario import EnvelopePoint, FDDConfig, RunSpec, SimOptions
+from fddflight.scenario import EnvelopePoint, FDDConfig, RunSpec, SimOptions, load_scenario
 from fddflight.scenario.models import (
     Disturbance,
     FirstOrderResidual,
@@ -42,7 +48,7 @@ from fddflight.scenario.models import (
     Turn,
 )
 
-POINT = EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
+ROOT = Path(__file__).resolve().parents[1]
 ROUGH = Disturbance(
     id="rough",
     sensor_noise_deg=0.02,
@@ -50,15 +56,24 @@ ROUGH = Disturbance(
 )
 
 
-def bare_rate(steps: int, dt: float) -> tuple[float, float]:
+def reference_point(aircraft: str) -> EnvelopePoint:
+    """The reference point of the first scenario in scenarios/ that flies ``aircraft``."""
+    for path in sorted((ROOT / "scenarios").glob("*.yaml")):
+        scenario = load_scenario(path)
+        if scenario.aircraft == aircraft:
+            return scenario.reference
+    raise SystemExit(f"--aircraft: no scenario in {ROOT / 'scenarios'} flies {aircraft!r}")
+
+
+def bare_rate(aircraft: str, point: EnvelopePoint, steps: int, dt: float) -> tuple[float, float]:
     """Steps per second of ``steps`` x ``fdm.run()``: (loop alone, whole run).
 
     The whole run adds model creation, trim and hand-over.
     """
     t0 = time.process_time()
-    patch = load_patch("fdd737")
-    fdm = create_fdm("fdd737", dt=dt)
-    trim(fdm, POINT)
+    patch = load_patch(aircraft)
+    fdm = create_fdm(aircraft, dt=dt)
+    trim(fdm, point)
     fdm[patch.external_input] = fdm["fcs/elevator-pos-rad"]
     fdm[patch.select] = 1.0
     # The same atmosphere as the closed loop: JSBSim's turbulence is part of run()'s
@@ -72,7 +87,9 @@ def bare_rate(steps: int, dt: float) -> tuple[float, float]:
     return steps / (t2 - t1), steps / (t2 - t0)
 
 
-def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, float]:
+def closed_rate(
+    aircraft: str, point: EnvelopePoint, steps: int, dt: float, with_fdd: bool = True
+) -> tuple[float, float]:
     """Steps per second of the closed loop: (stepping loop alone, whole simulate()).
 
     The loop alone is timed by :func:`simulate` itself (CPU time, ``loop_time_s``);
@@ -80,10 +97,10 @@ def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, fl
     """
     turn = Turn(id="turn", bank_deg=30.0, direction="left", start_s=12.0)
     run = RunSpec(
-        aircraft="fdd737",
+        aircraft=aircraft,
         run_id="bench",
         seed=1,
-        point=POINT,
+        point=point,
         maneuver=turn,
         disturbance=ROUGH,
         fault=Jam(id="jam", onset_s=10.0, maneuver="turn"),
@@ -103,6 +120,7 @@ def closed_rate(steps: int, dt: float, with_fdd: bool = True) -> tuple[float, fl
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--aircraft", default="fdd737", help="aircraft folder to fly")
     parser.add_argument("--steps", type=int, default=7200)
     parser.add_argument("--repeat", type=int, default=9)
     parser.add_argument("--dt", type=float, default=1.0 / 120.0)
@@ -113,13 +131,16 @@ def main() -> None:
         help="exit 1 if the closed loop's stepping-loop ratio is below this",
     )
     args = parser.parse_args()
-    bare_rate(1000, args.dt)  # warm-up: model build and caches
-    closed_rate(1000, args.dt)
+    ac = args.aircraft
+    point = reference_point(ac)
+    print(f"aircraft {ac} at {point.as_dict()}")
+    bare_rate(ac, point, 1000, args.dt)  # warm-up: model build and caches
+    closed_rate(ac, point, 1000, args.dt)
     triples = [
         (
-            bare_rate(args.steps, args.dt),
-            closed_rate(args.steps, args.dt, False),
-            closed_rate(args.steps, args.dt, True),
+            bare_rate(ac, point, args.steps, args.dt),
+            closed_rate(ac, point, args.steps, args.dt, False),
+            closed_rate(ac, point, args.steps, args.dt, True),
         )
         for _ in range(args.repeat)
     ]

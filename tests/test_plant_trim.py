@@ -21,10 +21,29 @@ def _point_id(p):
     return f"{p.altitude_ft:g}-{p.cas_kt:g}-{p.mass_t:g}-{p.cg_mac:g}"
 
 
-@pytest.mark.parametrize("point", [*CORNERS, CENTRE], ids=_point_id)
-def test_trim_converges_with_small_residuals(point):
-    fdm = create_fdm("fdd737")
+def _scenario_points(path: str) -> list[tuple[str, EnvelopePoint]]:
+    from pathlib import Path
+
+    from fddflight.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / path)
+    corners = scenario.points()
+    assert len(corners) == 16  # the scenario flies its 16 corners
+    return [(scenario.aircraft, p) for p in (*corners, scenario.reference)]
+
+
+POINTS = _scenario_points("scenarios/turn.yaml") + _scenario_points("scenarios/turn_a320.yaml")
+
+
+@pytest.mark.parametrize(
+    ("aircraft", "point"), POINTS, ids=[f"{a}-{_point_id(p)}" for a, p in POINTS]
+)
+def test_trim_converges_with_small_residuals(aircraft, point):
+    """Both aircraft trim at all 16 corners of their scenario's envelope (and the
+    reference), clean, with small residuals."""
+    fdm = create_fdm(aircraft)
     result = trim(fdm, point)
+    assert fdm["gear/gear-pos-norm"] == 0.0
     # The point is reached exactly: mass, CG, altitude and speed.
     assert result.weight_lbs == pytest.approx(point.mass_t * KG_PER_T * LBS_PER_KG, rel=1e-9)
     assert result.cg_mac == pytest.approx(point.cg_mac, abs=1e-6)
@@ -34,7 +53,7 @@ def test_trim_converges_with_small_residuals(point):
     assert abs(fdm["accelerations/udot-ft_sec2"]) < 1e-2
     assert abs(fdm["accelerations/wdot-ft_sec2"]) < 1e-2
     assert abs(fdm["accelerations/qdot-rad_sec2"]) < 1e-6
-    lo, hi = load_patch("fdd737").elevator_limits_deg
+    lo, hi = load_patch(aircraft).elevator_limits_deg
     assert lo < math.degrees(result.elevator_rad) < hi
 
 

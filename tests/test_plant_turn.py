@@ -15,7 +15,7 @@ from fddflight.plant.check import TURN_TOLERANCES, compare_turn
 from fddflight.scenario import ENVELOPE_AXES, EnvelopePoint, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = {"fdd737": "scenarios/turn.yaml"}
+SCENARIOS = {"fdd737": "scenarios/turn.yaml", "fdda320": "scenarios/turn_a320.yaml"}
 
 
 def _points(aircraft: str) -> list[EnvelopePoint]:

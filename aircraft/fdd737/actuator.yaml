@@ -42,7 +42,8 @@ actuator:
   # For a 1 deg step (initial rate 15.7 deg/s, v_rod 0.033 m/s) it costs 0.25 % of gain.
   k_d_N_s2_per_m2: 280000.0
   # Surface travel +/-0.3 rad (= 17.1887 deg): the JSBSim 737 pitch channel's
-  # aerosurface_scale range (737.xml, "Elevator Control"), also patch.yaml limit_rad.
+  # aerosurface_scale range (737.xml, "Elevator Control"); Python applies it after the
+  # hand-over (the trim refuses a point trimmed at a stop).
   x_min_deg: -17.188733853924695
   x_max_deg: 17.188733853924695
   # Maximum surface rate at nominal pressure and no load, 50 deg/s: the middle of the
