@@ -14,7 +14,16 @@ import sys
 from fddflight import __version__
 
 #: command modules, in the order they appear in ``--help``
-COMMAND_MODULES = ("scenario", "sim", "campaign", "tune", "worstcase", "report", "check")
+COMMAND_MODULES = (
+    "scenario",
+    "aircraft",
+    "sim",
+    "campaign",
+    "tune",
+    "worstcase",
+    "report",
+    "check",
+)
 
 
 class UserError(Exception):

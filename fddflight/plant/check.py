@@ -118,3 +118,107 @@ def compare_turn(
         altitude_drift_ft=float(h[window][-1] - h[window][0]),
         peer=peer,
     )
+
+
+#: the number of checks check_aircraft makes when every step could run
+CHECKS = 6
+#: a 30 deg turn "holds altitude" when its roll-in loses less than this
+MAX_TURN_ALTITUDE_LOSS_FT = 30.0
+
+
+@dataclass(frozen=True)
+class CheckItem:
+    """One line of ``fddflight aircraft check``: what, whether it passed, the numbers."""
+
+    name: str
+    ok: bool
+    detail: str
+
+
+def check_aircraft(aircraft: str, reference, corners) -> list[CheckItem]:
+    """The checks of docs/aircraft.md for one aircraft folder, in order.
+
+    1. the model loads (patched from the installed jsbsim package);
+    2. the pitch channel is redirected: after the hand-over, Python's elevator
+       property drives ``fcs/elevator-pos-rad`` and the FCS no longer does;
+    3. the configuration is clean after trim (gear up, flaps and speedbrake in);
+    4. it trims at every corner (and the reference);
+    5. a 30 deg turn each way holds altitude and agrees with JSBSim's turn trim.
+
+    Parameters
+    ----------
+    aircraft : str
+        Aircraft folder name.
+    reference, corners
+        Envelope points (the scenario's reference and its corners).
+    """
+    from fddflight.plant.trim import TrimError, trim
+
+    items: list[CheckItem] = []
+    try:
+        fdm = create_fdm(aircraft)
+        patch = load_patch(aircraft)
+    except Exception as exc:  # reported, not raised: the check says what failed
+        return [CheckItem("model loads", False, f"{type(exc).__name__}: {exc}")]
+    items.append(CheckItem("model loads", True, f"{patch.base_model} patched as {aircraft}"))
+    try:
+        tr = trim(fdm, reference, patch=patch)
+    except TrimError as exc:
+        return [*items, CheckItem("trims at the reference", False, str(exc))]
+    # Redirected pitch channel: move the pilot's stick and Python's input apart.
+    probe = tr.elevator_rad + math.radians(1.0)
+    fdm[patch.external_input] = probe
+    fdm[patch.select] = 1.0
+    fdm["fcs/elevator-cmd-norm"] = -0.5
+    fdm.run()
+    got = fdm["fcs/elevator-pos-rad"]
+    items.append(
+        CheckItem(
+            "pitch channel redirected",
+            abs(got - probe) < 1e-9,
+            f"fcs/elevator-pos-rad follows {patch.external_input} "
+            f"({math.degrees(got):.3f} deg for {math.degrees(probe):.3f} deg, stick ignored)",
+        )
+    )
+    config = {c.column: getattr(tr, c.column) for c in patch.configuration}
+    items.append(
+        CheckItem(
+            "clean configuration (gear up)",
+            all(config[c.column] == c.value for c in patch.configuration),
+            ", ".join(f"{k} {v:g}" for k, v in config.items()),
+        )
+    )
+    failed = []
+    for point in (*corners, reference):
+        try:
+            trim(create_fdm(aircraft), point, patch=patch)
+        except TrimError as exc:
+            failed.append(str(exc))
+    items.append(
+        CheckItem(
+            f"trims at the {len(corners)} corners and the reference",
+            not failed,
+            failed[0] if failed else f"{len(corners) + 1} points trimmed",
+        )
+    )
+    for direction in ("left", "right"):
+        cmp = compare_turn(aircraft, reference, 30.0, direction)
+        problems = cmp.failures()
+        if not problems and cmp.altitude_loss_ft > MAX_TURN_ALTITUDE_LOSS_FT:
+            problems = [
+                f"loses {cmp.altitude_loss_ft:.1f} ft at roll-in "
+                f"(limit {MAX_TURN_ALTITUDE_LOSS_FT:g} ft)"
+            ]
+        items.append(
+            CheckItem(
+                f"30 deg turn {direction} holds altitude, matches JSBSim's turn trim",
+                not problems,
+                "; ".join(problems)
+                or (
+                    f"roll-in loss {cmp.altitude_loss_ft:.1f} ft; load factor "
+                    f"{100 * cmp.load_factor_error:+.2f} %, elevator "
+                    f"{cmp.elevator_error_deg:+.3f} deg, alpha {cmp.alpha_error_deg:+.3f} deg"
+                ),
+            )
+        )
+    return items
