@@ -350,8 +350,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     set_elevator = setter(patch.external_input)
     set_aileron = setter("fcs/aileron-cmd-norm")
     set_rudder = setter("fcs/rudder-cmd-norm")
-    set_thr0 = setter("fcs/throttle-cmd-norm[0]")
-    set_thr1 = setter("fcs/throttle-cmd-norm[1]")
+    # every engine's throttle (two on the 737 and A320, three on the MD-11)
+    set_throttles = tuple(
+        setter(f"fcs/throttle-cmd-norm[{i}]") for i in range(fdm.get_propulsion().get_num_engines())
+    )
     set_gust = setter(gust_name) if gust is not None else None
     # Hand over to the external elevator path at the trim value (bumpless).
     set_elevator(x * DEG)
@@ -442,8 +444,8 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         if n % outer_every == 0:
             rudder, throttle = law_outer(alt_r - h, hdot, hdot_r, vt, beta, cas_r - cas)
             set_rudder(rudder)
-            set_thr0(throttle)
-            set_thr1(throttle)
+            for set_thr in set_throttles:
+                set_thr(throttle)
         # The roll damping acts on the bank-rate error: a ramped bank command is
         # followed without the overshoot that damping the bare rate builds up.
         bank_rate_err = get_phidot() - (bank_cmd - bank_prev) * inv_dt
