@@ -89,4 +89,4 @@ def test_a_configuration_change_ends_the_run(monkeypatch):
     result = simulate(run)
     assert result.status is RunStatus.DIVERGED
     assert "configuration changed: gear_pos_norm" in result.reason
-    assert 120 <= result.n_rows < 130  # ended within a step or two of the gear moving
+    assert 120 <= result.n_rows < 130  # ended within an outer-loop period (4 steps)

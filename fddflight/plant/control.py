@@ -248,7 +248,7 @@ class ControlLaw:
             # psi_dot = g tan(phi) / V, which the body sees as a steady pitch rate
             # q_turn = psi_dot sin(phi) cos(theta); the damping acts on q - q_turn
             # so that it does not fight the turn (it would command nose down).
-            q_turn = g0 * sin(bank_rad) ** 2 / cos_bank * cos(pitch_rad) / vt_fps
+            q_turn = g0 * sin(bank_rad) * (sin(bank_rad) / cos_bank) * cos(pitch_rad) / vt_fps
             elevator = elev_trim + (k_pitch * pitch_err + k_q * (q_rps - q_turn)) / qbar_psf
             if elevator > elim_hi:
                 elevator = elim_hi

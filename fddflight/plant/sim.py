@@ -96,7 +96,8 @@ PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
     ("aileron_norm", 1.0),
     ("rudder_norm", 1.0),
     ("throttle_norm", 1.0),
-    # the configuration, held fixed (gear, flaps, speedbrake; see patch.yaml)
+    # the configuration, held fixed (gear, flaps, speedbrake; see patch.yaml), sampled
+    # at the outer-loop rate and held between samples
     ("gear_pos_norm", 1.0),
     ("flap_pos_norm", 1.0),
     ("speedbrake_pos_norm", 1.0),
@@ -397,9 +398,11 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         q = get_q()
         p = get_p()
         r = get_r()
-        gear = get_gear()
-        flap = get_flap()
-        sb = get_sb()
+        is_outer = n % outer_every == 0
+        if is_outer:  # the configuration, sampled with the outer loops (30 Hz) and held
+            gear = get_gear()
+            flap = get_flap()
+            sb = get_sb()
         # Health: chained comparisons are False for NaN, so this also catches NaN (a NaN
         # rod position, clamped to its limits otherwise, makes the state NaN a step on).
         if not (
@@ -441,7 +444,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             bank_cmd += step_
         else:
             bank_cmd = bank_r
-        if n % outer_every == 0:
+        if is_outer:
             rudder, throttle = law_outer(alt_r - h, hdot, hdot_r, vt, beta, cas_r - cas)
             set_rudder(rudder)
             for set_thr in set_throttles:
