@@ -22,6 +22,7 @@ from fddflight.plant.faults import make_fault
 from fddflight.plant.faults import onset_row as plant_onset_row
 from fddflight.report.data import load_results
 from fddflight.scenario import canonical_json, parse_scenario, scenario_hash
+from fddflight.scenario.aircraft import aircraft_dir
 from fddflight.scenario.timing import onset_row
 from fddflight.store import Store, consolidate, write_record, write_trace
 
@@ -59,7 +60,7 @@ PLANT_KS = sorted({1, 2, 3, 12000, *KS[::97].tolist(), *BELOW[:: len(BELOW) // 2
 
 @pytest.mark.parametrize("k", PLANT_KS)
 def test_actuator_fault_first_acts_at_row_k(k):
-    act = HydraulicActuator(load_actuator_params())
+    act = HydraulicActuator(load_actuator_params(aircraft_dir("fdd737") / "actuator.yaml"))
     act.set_fault(make_fault("bias", k / 120, amplitude=1.0))
     act.reset(0.0)
     first = next(n for n in range(k + 2) if act.step(0.0, 0.0, DT) != 0.0)

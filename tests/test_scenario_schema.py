@@ -56,7 +56,10 @@ def test_only_standard_keywords() -> None:
     text = json.dumps(export_json_schema())
     for key in ("ge", "le", "gt", "lt", "discriminator"):
         assert f'"{key}":' not in text, key
-    assert re.search(r'"maximum": 340\.0', text)  # cas_kt's upper bound, standard
+    # cas_kt's upper bound, standard: the widest of the bundled aircraft (A320's VMO)
+    assert re.search(r'"maximum": 350\.0', text)
+    text_737 = json.dumps(export_json_schema(aircraft="fdd737"))
+    assert re.search(r'"maximum": 340\.0', text_737)  # the 737's VMO
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
@@ -80,7 +83,7 @@ def _ci() -> dict:
 
 # (where, value, the schema's message): each also fails the loader
 BAD = [
-    (("envelope", "cas_kt"), [260, 390], "390 is greater than the maximum of 340.0"),
+    (("envelope", "cas_kt"), [260, 390], "390 is greater than the maximum of 350.0"),
     (("reference", "mass_t"), 30, "30 is less than the minimum of 42.0"),
     (("requirements", "eps"), 1.0, "1.0 is greater than or equal to the maximum of 1.0"),
     (("fdd", "threshold"), 0, "0 is less than or equal to the minimum of 0.0"),

@@ -23,6 +23,7 @@ from fddflight import __version__
 #: command modules, in the order they appear in ``--help``
 COMMAND_MODULES = (
     "scenario",
+    "aircraft",
     "sim",
     "campaign",
     "tune",

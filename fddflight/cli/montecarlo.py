@@ -17,14 +17,14 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, positive_int
+from fddflight.cli import UserError, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "montecarlo",
         help="false-alarm and missed-detection probabilities with confidence bounds",
-        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        description=plain(__doc__.split("\n\n")[1].replace("\n", " ")),
     )
     parser.add_argument("dir", metavar="DIR", help="a campaign's results folder")
     parser.add_argument(

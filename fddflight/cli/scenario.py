@@ -34,6 +34,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(keys may be left to the base).",
     )
     schema.add_argument("--out", metavar="FILE", help="write to FILE instead of stdout")
+    schema.add_argument(
+        "--aircraft",
+        metavar="NAME",
+        help="bound the envelope by this aircraft's limits.yaml (default: the widest "
+        "limits of every known aircraft)",
+    )
     schema.set_defaults(handler=_schema)
 
 
@@ -72,8 +78,13 @@ def _summary(file: str, scenario, store_key: str) -> str:  # noqa: ANN001
 def _schema(args: argparse.Namespace) -> int:
     from fddflight.cli import UserError
     from fddflight.scenario import export_json_schema
+    from fddflight.scenario.aircraft import AircraftLimitsError, AircraftNotFoundError
 
-    text = json.dumps(export_json_schema(), indent=2, sort_keys=False) + "\n"
+    try:
+        schema = export_json_schema(aircraft=args.aircraft)
+    except (AircraftLimitsError, AircraftNotFoundError) as exc:
+        raise UserError(f"--aircraft: {exc}") from None
+    text = json.dumps(schema, indent=2, sort_keys=False) + "\n"
     if args.out is None:
         sys.stdout.write(text)
         return 0

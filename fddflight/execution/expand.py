@@ -69,7 +69,11 @@ def campaign_identity(scenario: Scenario) -> tuple[str, dict[str, Any], str]:
         if k not in POST_SIMULATION_REQUIREMENTS
     }
     text = _canonical(
-        {"scenario": simulated, "plant": model_fingerprint(), "expand_version": EXPAND_VERSION}
+        {
+            "scenario": simulated,
+            "plant": model_fingerprint(scenario.aircraft),
+            "expand_version": EXPAND_VERSION,
+        }
     )
     return scenario.name, data, hashlib.sha256(text.encode()).hexdigest()
 
@@ -80,6 +84,7 @@ def run_inputs(run: RunSpec) -> dict[str, Any]:
     if run.fault is not None:
         fault = run.fault.model_dump(mode="json", exclude={"maneuver", "disturbances"})
     return {
+        "aircraft": run.aircraft,
         "point": run.point.model_dump(mode="json"),
         "maneuver": run.maneuver.model_dump(mode="json"),
         "disturbance": run.disturbance.model_dump(mode="json"),
@@ -124,6 +129,7 @@ def make_run(
         prefix = f"f-{fault.id}-{disturbance.id}"
     draft = RunSpec(
         run_id="draft",
+        aircraft=scenario.aircraft,
         seed=0,
         sim=scenario.sim,
         point=point,

@@ -192,8 +192,12 @@ def run_montecarlo(
             "rerun the campaign (--restart)"
         )
     if given and lock_main:  # a new montecarlo section: the folder's manifest records it
-        with main.locked():
+        # (open_for refuses a folder whose lock another process holds, and writes the
+        # manifest atomically; it must not run under this process's own lock)
+        try:
             Store.open_for(root, name=name, scenario=data, scenario_hash=digest)
+        except StoreError as exc:
+            raise MonteCarloError(str(exc)) from None
     mc_root = root / MC_DIR
     try:
         mc_store = Store.open_for(

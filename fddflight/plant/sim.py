@@ -1,4 +1,4 @@
-"""One closed-loop flight: JSBSim 737 + Python control law + hydraulic actuator.
+"""One closed-loop flight: patched JSBSim aircraft + Python control law + hydraulic actuator.
 
 Every step ``dt`` the loop reads the flight state, checks its health, runs the
 control law, superimposes the piloted inputs, measures the rod position (with
@@ -17,7 +17,7 @@ Examples
 --------
 >>> from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions
 >>> from fddflight.scenario.models import Level, Disturbance
->>> run = RunSpec(run_id="demo", seed=1, maneuver=Level(id="level"),
+>>> run = RunSpec(run_id="demo", aircraft="fdd737", seed=1, maneuver=Level(id="level"),
 ...               point=EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25),
 ...               disturbance=Disturbance(id="calm"), sim=SimOptions(duration_s=2.0))
 >>> result = simulate(run)                                  # doctest: +SKIP
@@ -33,18 +33,16 @@ import time
 import traceback
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
-from functools import lru_cache
 from itertools import chain
 from typing import Any, Protocol
 
 import numpy as np
 
 from fddflight.plant import disturbances as dist
-from fddflight.plant.actuator import HydraulicActuator, load_actuator_params
-from fddflight.plant.aircraft import create_fdm, load_patch
+from fddflight.plant.actuator import HydraulicActuator
+from fddflight.plant.aircraft import create_fdm, load_aircraft
 from fddflight.plant.control import ControlGains, ControlLaw
 from fddflight.plant.faults import make_fault
-from fddflight.plant.hinge import load_hinge_model
 from fddflight.plant.maneuvers import reference_profiles
 from fddflight.plant.trim import TrimError, TrimResult, trim
 
@@ -98,6 +96,11 @@ PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
     ("aileron_norm", 1.0),
     ("rudder_norm", 1.0),
     ("throttle_norm", 1.0),
+    # the configuration, held fixed (gear, flaps, speedbrake; see patch.yaml), sampled
+    # at the outer-loop rate and held between samples
+    ("gear_pos_norm", 1.0),
+    ("flap_pos_norm", 1.0),
+    ("speedbrake_pos_norm", 1.0),
 )
 MONITOR_COLUMNS = ("r_deg", "theta", "alarm")
 BOOL_COLUMNS = ("pos_limited", "rate_limited", "alarm")
@@ -166,7 +169,9 @@ def _divergence_reason(
     r: float,
     x: float,
     t: float,
+    configuration: tuple[tuple[str, float, float], ...] = (),
 ) -> str:
+    changed = [(col, v, ref) for col, v, ref in configuration if v != ref]
     checks = (
         ("non-finite state", not all(math.isfinite(v) for v in (h, alpha, nz, q, p, r, x))),
         (f"altitude {h:.0f} ft below {h_min:.0f} ft", h <= h_min),
@@ -182,19 +187,14 @@ def _divergence_reason(
             f"body rate beyond {limits.max_rate_dps:g} deg/s",
             max(abs(q), abs(p), abs(r)) >= limits.max_rate_dps * DEG,
         ),
+        (
+            "configuration changed: "
+            + ", ".join(f"{col} {v:g} (held at {ref:g})" for col, v, ref in changed),
+            bool(changed),
+        ),
     )
     what = next((msg for msg, failed in checks if failed), "health check failed")
     return f"{what} at t = {t:.3f} s"
-
-
-@lru_cache(maxsize=1)
-def _default_actuator_params():
-    return load_actuator_params()
-
-
-@lru_cache(maxsize=1)
-def _default_hinge_model():
-    return load_hinge_model()
 
 
 def _wrap(angle: float) -> float:
@@ -216,10 +216,10 @@ def simulate(
     monitor : Monitor, optional
         The online FDD system; adds the ``r_deg``, ``theta`` and ``alarm`` columns.
     gains : ControlGains, optional
-        Control-law gains (default: :class:`ControlGains`).
+        Control-law gains (default: the aircraft's ``control.yaml``).
     actuator : HydraulicActuator, optional
-        The actuator model (default: the nonlinear eq. 21-22 actuator from
-        ``aircraft/fdd737/actuator.yaml``); the run's fault is installed in it.
+        The actuator model (default: the nonlinear eq. 21-22 actuator from the
+        aircraft's ``actuator.yaml``); the run's fault is installed in it.
 
     Returns
     -------
@@ -235,7 +235,7 @@ def simulate(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(run, monitor, gains or ControlGains(), actuator, meta, start)
+        return _simulate(run, monitor, gains, actuator, meta, start)
     except Exception as exc:  # recorded, never fatal to the caller
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
         meta["traceback"] = traceback.format_exc(limit=5)
@@ -258,7 +258,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     dt = sim.dt_s
     n_steps = int(round(sim.duration_s / dt))
     with_monitor = monitor is not None
-    patch = load_patch()
+    aircraft = load_aircraft(run.aircraft)
+    patch = aircraft.patch
+    gains = gains or aircraft.gains
     fdm = create_fdm(patch.name, dt)
     try:
         tr = trim(fdm, run.point, heading_deg=0.0, patch=patch)
@@ -286,7 +288,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     else:
         gust_first = gust_last = -1
 
-    prof = reference_profiles(run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0)
+    prof = reference_profiles(
+        run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0, patch.aileron_deg_per_norm
+    )
     law = ControlLaw(
         gains,
         tr.pitch_rad,
@@ -294,9 +298,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         tr.throttle_norm,
         tr.qbar_psf,
         tr.alpha_rad,
+        patch.elevator_limits_deg,
         dt,
     )
-    act = actuator or HydraulicActuator(_default_actuator_params())
+    act = actuator or HydraulicActuator(aircraft.actuator)
     fault = run.fault
     act.set_fault(
         None
@@ -308,7 +313,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             frequency_hz=getattr(fault, "frequency_hz", None),
         )
     )
-    hinge_load = _default_hinge_model().rod_load_function()
+    hinge_load = aircraft.hinge.rod_load_function()
     x = tr.elevator_rad * RAD2DEG
     act.reset(x)
     if with_monitor:
@@ -340,11 +345,16 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     get_p = getter("velocities/p-rad_sec")
     get_q = getter("velocities/q-rad_sec")
     get_r = getter("velocities/r-rad_sec")
+    (gear_c, get_gear, gear_v), (flap_c, get_flap, flap_v), (sb_c, get_sb, sb_v) = (
+        (c.column, getter(c.position), c.value) for c in patch.configuration
+    )
     set_elevator = setter(patch.external_input)
     set_aileron = setter("fcs/aileron-cmd-norm")
     set_rudder = setter("fcs/rudder-cmd-norm")
-    set_thr0 = setter("fcs/throttle-cmd-norm[0]")
-    set_thr1 = setter("fcs/throttle-cmd-norm[1]")
+    # every engine's throttle (two on the 737 and A320, three on the MD-11)
+    set_throttles = tuple(
+        setter(f"fcs/throttle-cmd-norm[{i}]") for i in range(fdm.get_propulsion().get_num_engines())
+    )
     set_gust = setter(gust_name) if gust is not None else None
     # Hand over to the external elevator path at the trim value (bumpless).
     set_elevator(x * DEG)
@@ -368,6 +378,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     alarm_fdd = False
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
+    inv_dt = 1.0 / dt
     loop_start = time.process_time()
     refs = zip(
         range(n_steps),
@@ -387,6 +398,11 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         q = get_q()
         p = get_p()
         r = get_r()
+        is_outer = n % outer_every == 0
+        if is_outer:  # the configuration, sampled with the outer loops (30 Hz) and held
+            gear = get_gear()
+            flap = get_flap()
+            sb = get_sb()
         # Health: chained comparisons are False for NaN, so this also catches NaN (a NaN
         # rod position, clamped to its limits otherwise, makes the state NaN a step on).
         if not (
@@ -396,9 +412,13 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             and -w_max < q < w_max
             and -w_max < p < w_max
             and -w_max < r < w_max
+            and gear == gear_v
+            and flap == flap_v
+            and sb == sb_v
         ):
             status = RunStatus.DIVERGED
-            reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt)
+            config = ((gear_c, gear, gear_v), (flap_c, flap, flap_v), (sb_c, sb, sb_v))
+            reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt, config)
             break
         theta = get_theta()
         phi = get_phi()
@@ -408,6 +428,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
         cas = get_cas()
         qbar = get_qbar()
         hdot = get_hdot()
+        bank_prev = bank_cmd
         if n >= heading_start:  # heading mode: heading error -> rate-limited bank command
             target = heading_gain * _wrap(heading_ref - psi)
             if target > max_bank:
@@ -423,12 +444,15 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             bank_cmd += step_
         else:
             bank_cmd = bank_r
-        if n % outer_every == 0:
+        if is_outer:
             rudder, throttle = law_outer(alt_r - h, hdot, hdot_r, vt, beta, cas_r - cas)
             set_rudder(rudder)
-            set_thr0(throttle)
-            set_thr1(throttle)
-        u, aileron = law_inner(theta, q, bank_cmd - phi, get_phidot(), phi, qbar)
+            for set_thr in set_throttles:
+                set_thr(throttle)
+        # The roll damping acts on the bank-rate error: a ramped bank command is
+        # followed without the overshoot that damping the bare rate builds up.
+        bank_rate_err = get_phidot() - (bank_cmd - bank_prev) * inv_dt
+        u, aileron = law_inner(theta, q, bank_cmd - phi, bank_rate_err, phi, qbar, vt)
         u += elev_p
         aileron += ail_p
         y = x + noise_n
@@ -466,6 +490,9 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
                 aileron,
                 rudder,
                 throttle,
+                gear,
+                flap,
+                sb,
                 r_fdd,
                 theta_fdd,
                 alarm_fdd,

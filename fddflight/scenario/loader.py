@@ -518,6 +518,8 @@ def apply_axis_limits(
 
 def export_json_schema(
     limits: Mapping[str, tuple[float, float]] | None = None,
+    *,
+    aircraft: str | None = None,
 ) -> dict[str, Any]:
     """JSON Schema (draft 2020-12) of a scenario file, for editors.
 
@@ -531,15 +533,27 @@ def export_json_schema(
     Parameters
     ----------
     limits : mapping, optional
-        Physical limits ``{axis: (lo, hi)}`` of the scenario's aircraft for the
-        envelope axes (see :func:`apply_axis_limits`); default
-        :data:`~fddflight.scenario.models.PHYSICAL_BOUNDS`, which the models enforce.
+        Physical limits ``{axis: (lo, hi)}`` for the envelope axes (see
+        :func:`apply_axis_limits`); default: those of ``aircraft``.
+    aircraft : str, optional
+        An aircraft folder whose ``limits.yaml`` bounds the envelope; default the
+        widest limits of every known aircraft (a schema for any of them).
     """
+    from .aircraft import load_limits, widest_limits
+    from .base import ENVELOPE_AXES
+
+    if limits is None:
+        if aircraft is not None:
+            lim = load_limits(aircraft)
+            limits = {ax: getattr(lim, ax) for ax in ENVELOPE_AXES}
+        else:
+            limits = widest_limits()
     raw = _standard_bounds(Scenario.model_json_schema(mode="validation"))
     defs: dict[str, Any] = raw.pop("$defs", {})
     full = {k: v for k, v in raw.items() if k != "$schema"}
     full["title"] = "fddflight scenario"
     defs["Scenario"] = full
+    apply_axis_limits({"$defs": defs}, limits)  # before the overlays copy the bounds
     todo: list[str] = []
     overlay = _overlay(full, todo)
     overlay["title"] = "fddflight scenario overlay (a file with base)"
@@ -570,6 +584,4 @@ def export_json_schema(
         "else": {"$ref": "#/$defs/Scenario"},
         "$defs": defs,
     }
-    if limits is not None:
-        apply_axis_limits(schema, limits)
     return schema
