@@ -217,7 +217,11 @@ def test_second_order_residual_in_c(tmp_path: Path) -> None:
 def test_bad_input_exit_2_nothing_written(tuned: Path, tmp_path: Path) -> None:
     out = tmp_path / "never"
     code, _, err = _cli("export", str(tuned), "--eta", "min_clf", "--out", str(out))
-    assert code == 2 and "no tuning result 'min_clf'" in err and "have: min_cdt" in err
+    assert (
+        code == 2
+        and "no tuning result 'min_clf'" in err
+        and "have: nominal, min_crb, min_cdt" in err
+    )
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"eta": {"alpha": 1.0, "beta": "x", "gamma": 0.1}}))
     code, _, err = _cli("export", str(tuned), "--eta", str(bad), "--out", str(out))

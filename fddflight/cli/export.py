@@ -6,8 +6,10 @@ struct, ``<prefix>_init(&s, y0, u0)``, ``<prefix>_step(&s, y, u) -> {r, theta,
 alarm}``) into ``--out`` (default ``DIR/export/<NAME>/``). See
 ``fddflight.fdd.export`` for the recursion.
 
-NAME is ``nominal`` (the scenario's ``fdd.evaluation``), a tuning result
-(``min_cdt``: ``DIR/tuning/min_cdt.json``) or a JSON file with an ``eta`` mapping
+NAME is ``nominal`` (the scenario's ``fdd.evaluation``), a tuning result by its eta
+label (``min_cdt``: ``DIR/tuning/min_cdt.json``; ``fast/min_cdt``: the named tuning
+``DIR/tunings/fast/min_cdt.json``; labels as ``fddflight.evidence.discover_etas``) or a
+JSON file with an ``eta`` mapping
 (``alpha, beta, gamma[, a]``). J_th is the tuning stage's, ``(1 + eps) J_f`` on the
 grid (the file's ``criteria.J_th``, or its top-level ``J_th``; for ``nominal``
 without ``tuning/nominal.json`` the scenario's fixed ``fdd.threshold``), or
@@ -28,7 +30,6 @@ from typing import Any
 from fddflight.cli import UserError, plain
 
 #: where the tuning stage writes its per-problem results, relative to the results folder
-TUNING_DIR = "tuning"
 
 
 def register(subparsers: Any) -> None:
@@ -42,8 +43,9 @@ def register(subparsers: Any) -> None:
         "--eta",
         required=True,
         metavar="NAME|FILE",
-        help="'nominal', a tuning result (min_crb, min_cdt, ...: DIR/tuning/NAME.json) or "
-        "a JSON file with an 'eta' mapping",
+        help="'nominal', a tuning result (min_crb, min_cdt, ...: DIR/tuning/NAME.json; "
+        "TUNING/min_cdt: a named tuning's DIR/tunings/TUNING/min_cdt.json) or a JSON file "
+        "with an 'eta' mapping",
     )
     parser.add_argument(
         "--threshold", type=float, metavar="J_TH", help="J_th to use instead of the tuned one"
@@ -101,29 +103,30 @@ def resolve_eta(
 ) -> tuple[str, dict[str, Any], float | None, str]:
     """``(label, eta, J_th, source)`` for ``--eta NAME`` on results folder ``root``.
 
-    The label is the file stem or ``nominal``; ``J_th`` is the tuning stage's
-    (``criteria.J_th`` of the file), the scenario's fixed threshold for ``nominal``
-    without a tuning file, or None; ``source`` says where the eta came from.
+    ``NAME`` is a label of :func:`fddflight.evidence.discover_etas` (``nominal``,
+    ``min_cdt``, ``fast/min_cdt`` of a named tuning) or a JSON file. ``J_th`` is the
+    tuning stage's (``criteria.J_th`` of the file), the scenario's fixed threshold for
+    ``nominal`` without a tuning file, or None; ``source`` says where the eta came from.
     """
-    tuning = root / TUNING_DIR
+    from fddflight.evidence import discover_etas
+
     as_file = Path(name)
     if name.endswith(".json") or (as_file.is_file() and name != "nominal"):
         data = _read_json(as_file)
         return as_file.stem, _eta_of(data, as_file), _threshold_of(data), str(as_file)
-    if not name.replace("_", "").isalnum():
-        raise UserError(f"--eta {name!r}: not a tuning name nor a .json file")
-    path = tuning / f"{name}.json"
-    if path.is_file():
-        data = _read_json(path)
-        return name, _eta_of(data, path), _threshold_of(data), str(path)
-    if name == "nominal":
-        ev = scenario.fdd.evaluation
-        eta = {"alpha": ev.alpha, "beta": ev.beta, "gamma": ev.gamma_1ps, "a": None}
-        return name, eta, scenario.fdd.threshold, "fdd.evaluation of the scenario"
-    have = sorted(p.stem for p in tuning.glob("*.json")) if tuning.is_dir() else []
+    etas = discover_etas(root, scenario)
+    for c in etas:
+        if c.label != name:
+            continue
+        if c.source.endswith(".json"):
+            path = root / c.source
+            data = _read_json(path)
+            return name, _eta_of(data, path), _threshold_of(data), str(path)
+        return name, c.as_dict(), c.threshold, "fdd.evaluation of the scenario"
+    have = [c.label for c in etas]
     raise UserError(
-        f"{root}: no tuning result {name!r} ({path} not found); have: "
-        f"{', '.join(have) or 'none (run fddflight tune first)'}"
+        f"{root}: no tuning result {name!r} (nor a .json file); have: "
+        f"{', '.join(have)}" + ("" if len(have) > 1 else " (run fddflight tune first)")
     )
 
 

@@ -2,7 +2,10 @@
 
 Reads the scenario from the store's manifest, solves ``--problem`` (default the
 scenario's ``tuning.problems``) by differential evolution on the stored traces and
-writes ``DIR/tuning/`` (``docs/tuning.md``); prints Table 1. Options override the
+writes ``DIR/tuning/`` (``docs/tuning.md``), or with ``--name NAME`` its own folder
+``DIR/tunings/NAME/`` whose etas are labelled ``NAME/<problem>``; prints Table 1. The
+folder is replaced whole (no stale file of an earlier tuning of that name survives);
+other tunings are untouched. Options override the
 scenario's tuning settings for this call only (the store is not changed). It does
 not take the store's lock: it only reads the campaign's files, and what it writes
 (``tuning/``, ``clf/``) is written atomically, so it can run beside a worst-case
@@ -42,6 +45,12 @@ def register(subparsers: Any) -> None:
         "Pareto front). Prints Table 1.",
     )
     parser.add_argument("dir", metavar="DIR", help="results folder of a finished campaign")
+    parser.add_argument(
+        "--name",
+        metavar="NAME",
+        help="keep this tuning beside the others as DIR/tunings/NAME/ (etas labelled "
+        "NAME/<problem>); default: the campaign's own tuning, DIR/tuning/",
+    )
     parser.add_argument(
         "--problem",
         action="append",
@@ -103,6 +112,13 @@ def _tune(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if scenario.tuning is None:
         raise UserError(f"{args.dir}: scenario {scenario.name!r} has no tuning section")
+    if args.name is not None:
+        from fddflight.evidence import check_tuning_name
+
+        try:
+            check_tuning_name(args.name)
+        except ValueError as exc:
+            raise UserError(f"--name: {exc}") from None
     try:
         fake = from_env()
     except (ValueError, TypeError) as exc:
@@ -128,6 +144,7 @@ def _tune(args: argparse.Namespace) -> int:
                 clf_bracket=None if args.clf_bracket is None else tuple(args.clf_bracket),
                 pareto_levels=args.pareto_levels,
                 log=default_log(args.quiet),
+                name=args.name,
             )
     except (EvidenceError, StoreError) as exc:
         raise UserError(str(exc)) from None

@@ -21,11 +21,17 @@ Imports: fdd, store, scenario (never plant, execution or a stage).
 
 from fddflight.evidence.detector import build_detector, residual_for
 from fddflight.evidence.etas import (
+    TUNING_DIR,
+    TUNINGS_DIR,
     LabelledEta,
+    check_tuning_name,
     discover_etas,
     eta_from_mapping,
+    eta_label,
     load_eta_file,
+    named_tunings,
     nominal_eta,
+    tuning_dir,
 )
 from fddflight.evidence.metrics import RunMetrics, criteria, evaluate_eta, run_metrics
 from fddflight.evidence.traces import (
@@ -37,20 +43,26 @@ from fddflight.evidence.traces import (
 )
 
 __all__ = [
+    "TUNINGS_DIR",
+    "TUNING_DIR",
     "EvidenceError",
     "ExcludedRun",
     "LabelledEta",
     "RunMetrics",
     "Traces",
     "build_detector",
+    "check_tuning_name",
     "criteria",
     "discover_etas",
     "eta_from_mapping",
+    "eta_label",
     "evaluate_eta",
     "load_eta_file",
     "load_traces",
+    "named_tunings",
     "nominal_eta",
     "residual_for",
     "run_metrics",
     "scenario_of_results",
+    "tuning_dir",
 ]

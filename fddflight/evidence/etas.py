@@ -2,9 +2,16 @@
 
 :func:`discover_etas` lists what every stage verifies and shows: the nominal eta first
 (``tuning/nominal.json`` when the tuning wrote it, else the scenario's
-``fdd.evaluation``), then every tuned eta of ``tuning/<problem>.json`` in the order of
-``scenario.tuning.problems``, then any other tuning file by name. Table 2, the report,
-the per-run results tables and ``fddflight check`` all use this order.
+``fdd.evaluation``), then every tuned eta of the default tuning ``tuning/<problem>.json``
+in the order of ``scenario.tuning.problems`` (then any other file of it by name), then
+every named tuning ``tunings/<name>/<problem>.json`` (``fddflight tune DIR --name
+NAME``), names sorted, each in the same problem order. Table 2, the report, the
+per-run results tables, ``fddflight check``, ``fddflight export`` and ``campaign
+status`` all use this order.
+
+Labels are stable, user-visible names: ``nominal``; ``<problem>`` (``min_cdt``) for the
+default tuning; ``<name>/<problem>`` (``fast/min_cdt``) for a named tuning. A named
+tuning's ``nominal.json`` is the scenario's eta again and is not listed twice.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,16 +30,25 @@ from fddflight.evidence.traces import EvidenceError
 from fddflight.fdd.criteria import Eta
 
 __all__ = [
+    "TUNINGS_DIR",
     "TUNING_DIR",
     "LabelledEta",
+    "check_tuning_name",
     "discover_etas",
+    "eta_label",
+    "tuning_dir",
     "eta_from_mapping",
     "load_eta_file",
+    "named_tunings",
     "nominal_eta",
 ]
 
-#: where the tuning stage writes its etas inside a results folder
+#: where the tuning stage writes its etas inside a results folder (the default tuning)
 TUNING_DIR = "tuning"
+#: where named tunings go: ``tunings/<name>/`` (same files as ``tuning/``)
+TUNINGS_DIR = "tunings"
+#: a tuning name: a letter or digit, then letters, digits, ``_``, ``-``, ``.``
+TUNING_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 def _g(x: float | None) -> str:
@@ -69,6 +86,17 @@ class LabelledEta:
     @property
     def labels(self) -> tuple[str, ...]:
         return (self.label, *self.aliases)
+
+    @property
+    def tuning_name(self) -> str | None:
+        """The named tuning this eta comes from (``fast`` of ``fast/min_cdt``); None for
+        the nominal and the default tuning."""
+        return self.label.split("/", 1)[0] if "/" in self.label else None
+
+    @property
+    def problem(self) -> str:
+        """The problem part of the label (``min_cdt`` of ``fast/min_cdt``)."""
+        return self.label.rsplit("/", 1)[-1]
 
     @property
     def alpha(self) -> float:
@@ -166,29 +194,69 @@ def load_eta_file(
     )
 
 
+def check_tuning_name(name: str) -> str:
+    """``name`` if it is a valid tuning name (:data:`TUNING_NAME_RE`), else ValueError."""
+    if not TUNING_NAME_RE.match(name) or name in (".", ".."):
+        raise ValueError(
+            f"tuning name {name!r}: use letters, digits, '_', '-' and '.' (up to 64), "
+            "starting with a letter or digit"
+        )
+    return name
+
+
+def tuning_dir(root: str | os.PathLike[str], name: str | None = None) -> Path:
+    """The folder of a tuning: ``tuning/`` (default) or ``tunings/<name>/``."""
+    if name is None:
+        return Path(root) / TUNING_DIR
+    return Path(root) / TUNINGS_DIR / check_tuning_name(name)
+
+
+def eta_label(problem: str, name: str | None = None) -> str:
+    """The stable label of a tuned eta: ``problem`` or ``<name>/<problem>``."""
+    return problem if name is None else f"{name}/{problem}"
+
+
+def _tuning_files(folder: Path, scenario: Any) -> list[Path]:
+    files = sorted(p for p in folder.glob("*.json") if not p.name.startswith("."))
+    order = list(scenario.tuning.problems) if scenario.tuning is not None else []
+    files.sort(key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.stem))
+    return files
+
+
+def named_tunings(root: str | os.PathLike[str]) -> list[str]:
+    """Names of the folder's named tunings (``tunings/<name>/``), sorted."""
+    base = Path(root) / TUNINGS_DIR
+    if not base.is_dir():
+        return []
+    return sorted(p.name for p in base.iterdir() if p.is_dir() and TUNING_NAME_RE.match(p.name))
+
+
 def discover_etas(root: str | os.PathLike[str], scenario: Any) -> list[LabelledEta]:
     """The nominal eta, then every tuned one (see the module docstring for the order).
 
-    Files of ``tuning/`` without a valid ``eta`` (tables, the Pareto front) are skipped.
-    The nominal keeps the scenario's fixed threshold when its eta is the scenario's.
+    Files of a tuning folder without a valid ``eta`` (tables, the Pareto front) are
+    skipped. The nominal keeps the scenario's fixed threshold when its eta is the
+    scenario's.
     """
-    tuning = Path(root) / TUNING_DIR
     own = nominal_eta(scenario)
     out = [own]
-    if not tuning.is_dir():
-        return out
-    files = sorted(p for p in tuning.glob("*.json") if not p.name.startswith("."))
-    order = list(scenario.tuning.problems) if scenario.tuning is not None else []
-    files.sort(key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.stem))
-    for path in files:
-        try:
-            spec = load_eta_file(path, scenario)
-        except EvidenceError:
+    folders: list[tuple[str | None, Path]] = [(None, tuning_dir(root))]
+    folders += [(n, tuning_dir(root, n)) for n in named_tunings(root)]
+    for name, folder in folders:
+        if not folder.is_dir():
             continue
-        spec = dataclasses.replace(spec, source=f"{TUNING_DIR}/{path.name}")
-        if path.stem == "nominal":
-            thr = own.threshold if spec.eta == own.eta else None
-            out[0] = LabelledEta("nominal", spec.eta, spec.source, thr, (), spec.tuning)
-        else:
-            out.append(spec)
+        rel = folder.relative_to(Path(root)).as_posix()
+        for path in _tuning_files(folder, scenario):
+            if name is not None and path.stem == "nominal":
+                continue  # the scenario's eta again: listed once, as "nominal"
+            try:
+                spec = load_eta_file(path, scenario, label=eta_label(path.stem, name))
+            except EvidenceError:
+                continue
+            spec = dataclasses.replace(spec, source=f"{rel}/{path.name}")
+            if path.stem == "nominal":
+                thr = own.threshold if spec.eta == own.eta else None
+                out[0] = LabelledEta("nominal", spec.eta, spec.source, thr, (), spec.tuning)
+            else:
+                out.append(spec)
     return out

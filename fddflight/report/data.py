@@ -31,8 +31,11 @@ from fddflight.evidence import (
     RunMetrics,
     Traces,
     discover_etas,
+    eta_label,
     load_traces,
+    named_tunings,
     nominal_eta,
+    tuning_dir,
 )
 from fddflight.evidence import evaluate_eta as evidence_evaluate
 from fddflight.evidence.table import read_results_table, results_rows
@@ -42,6 +45,7 @@ from fddflight.store import Store, StoreError, iter_records
 __all__ = [
     "TUNING_PREFERENCE",
     "EtaEvaluation",
+    "TuningFolder",
     "ReportInputError",
     "Results",
     "all_etas",
@@ -89,6 +93,36 @@ def _read_parquet(path: Path) -> pd.DataFrame | None:
 
 
 @dataclass
+class TuningFolder:
+    """One tuning's folder: the default ``tuning/`` (``name`` None) or a named
+    ``tunings/<name>/``, with its Table 1, Pareto front and per-run table."""
+
+    name: str | None
+    path: Path
+    table1: pd.DataFrame | None = None
+    pareto: pd.DataFrame | None = None
+    runs: pd.DataFrame | None = None
+
+    @property
+    def title(self) -> str:
+        return "default tuning (tuning/)" if self.name is None else f"tuning {self.name!r}"
+
+    @property
+    def rel(self) -> str:
+        return "tuning" if self.name is None else f"tunings/{self.name}"
+
+
+def _tuning_folder(name: str | None, path: Path) -> TuningFolder:
+    return TuningFolder(
+        name,
+        path,
+        _read_csv(path / "table1.csv"),
+        _read_csv(path / "pareto.csv"),
+        read_results_table(path / "per_run.parquet"),
+    )
+
+
+@dataclass
 class Results:
     """A results folder as read by the report (optional parts None when not run).
 
@@ -103,13 +137,17 @@ class Results:
     runs : pandas.DataFrame
         One row per run (``runs.parquet``, or the records when it is missing).
     tuning : dict of str to dict
-        ``tuning/<problem>.json`` by problem name (empty: tuning not run).
+        Every tuning document by eta label: ``tuning/<problem>.json`` as ``<problem>``,
+        ``tunings/<name>/<problem>.json`` as ``<name>/<problem>`` (empty: tuning not run).
+    tunings : list of TuningFolder
+        The default tuning (if any) first, then the named ones by name.
     nominal : dict or None
         ``tuning/nominal.json``.
     table1, table2 : pandas.DataFrame or None
-        ``tuning/table1.csv`` and ``worstcase/table2.csv``.
+        ``tuning/table1.csv`` (the default tuning's; each tuning's in ``tunings``) and
+        ``worstcase/table2.csv``.
     pareto : pandas.DataFrame or None
-        ``tuning/pareto.csv``.
+        ``tuning/pareto.csv`` (the default tuning's).
     worstcase_points : pandas.DataFrame or None
         ``worstcase/points.parquet``.
     tuning_runs, worstcase_runs : pandas.DataFrame or None
@@ -122,6 +160,7 @@ class Results:
     scenario: Any
     runs: pd.DataFrame
     tuning: dict[str, dict[str, Any]] = field(default_factory=dict)
+    tunings: list[TuningFolder] = field(default_factory=list)
     nominal: dict[str, Any] | None = None
     table1: pd.DataFrame | None = None
     table2: pd.DataFrame | None = None
@@ -177,8 +216,10 @@ def load_results(root: str | Path) -> Results:
     except StoreError as exc:
         raise ReportInputError(str(exc)) from None
     res = Results(root=root, manifest=store.manifest, scenario=scenario, runs=_runs_frame(root))
-    tdir = root / "tuning"
-    if tdir.is_dir():
+    folders = [(None, tuning_dir(root))] + [(n, tuning_dir(root, n)) for n in named_tunings(root)]
+    for name, tdir in folders:
+        if not tdir.is_dir():
+            continue
         for path in sorted(tdir.glob("*.json")):
             if path.name.startswith("."):
                 continue
@@ -186,12 +227,14 @@ def load_results(root: str | Path) -> Results:
             if not isinstance(obj, dict):
                 continue
             if path.stem == "nominal":
-                res.nominal = obj
+                if name is None:
+                    res.nominal = obj
             elif isinstance(obj.get("eta"), Mapping):
-                res.tuning[path.stem] = obj
-        res.table1 = _read_csv(tdir / "table1.csv")
-        res.pareto = _read_csv(tdir / "pareto.csv")
-        res.tuning_runs = read_results_table(tdir / "per_run.parquet")
+                res.tuning[eta_label(path.stem, name)] = obj
+        folder = _tuning_folder(name, tdir)
+        res.tunings.append(folder)
+        if name is None:
+            res.table1, res.pareto, res.tuning_runs = folder.table1, folder.pareto, folder.runs
     wdir = root / "worstcase"
     if wdir.is_dir():
         res.table2 = _read_csv(wdir / "table2.csv")
@@ -268,7 +311,11 @@ def choose_eta(results: Results, problem: str | None = None, eta: str | None = N
             f"{results.root}: no tuning result {problem!r}; have: {have} (and 'nominal')"
         )
     order = {p: i for i, p in enumerate(TUNING_PREFERENCE)}
-    tuned = sorted(tuned_etas(results), key=lambda c: order.get(c.label, len(order)))
+    # the default tuning before named ones, then by problem (sorted is stable)
+    tuned = sorted(
+        tuned_etas(results),
+        key=lambda c: (c.tuning_name is not None, order.get(c.problem, len(order))),
+    )
     if tuned:
         return next(c for c in etas if tuned[0].label in c.labels)
     return etas[0]

@@ -385,11 +385,27 @@ def build_report(
         crit_html = "<p class='na'>No fault-free and fault traces to evaluate.</p>"
     sections.append(("criteria", "Criteria on the grid", crit_html))
 
-    # tables 1 and 2
-    t1 = _stage_table(results.table1, TABLE1_SHOWN, "tuning/table1.csv")
-    if t1 is None:
-        t1 = _not_run("Tuning", "stage 'tune'; or fddflight tune DIR")
-    sections.append(("table1", "Table 1: tuning on the grid", t1))
+    # tables 1 (one per tuning), the tunings side by side, table 2
+    t1_parts = []
+    for folder in results.tunings:
+        part = _stage_table(folder.table1, TABLE1_SHOWN, f"{folder.rel}/table1.csv")
+        if part is not None:
+            t1_parts.append(f"<h3>{_esc(folder.title)}</h3>{part}")
+    if not t1_parts:
+        t1_parts.append(_not_run("Tuning", "stage 'tune'; or fddflight tune DIR [--name NAME]"))
+    sections.append(("table1", "Table 1: tuning on the grid", "".join(t1_parts)))
+    if evals:
+        from fddflight.report.tunings import comparison_table
+
+        n_tunings = len(results.tunings)
+        cmp_html = (
+            f"<p>Every eta of the folder side by side ({n_tunings} tuning folder(s): "
+            "<code>tuning/</code> and <code>tunings/NAME/</code> of <code>fddflight tune DIR "
+            "--name NAME</code>); grid criteria recomputed from the stored traces, C_LF from "
+            "the tuning file, continuous values from Table 2 when the worst case ran.</p>"
+            + _table(comparison_table(results, evals))
+        )
+        sections.append(("tunings", "Tunings side by side", cmp_html))
     t2 = _stage_table(results.table2, TABLE2_SHOWN, "worstcase/table2.csv")
     if t2 is None:
         t2 = _not_run("Worst-case search", "stage 'worstcase'; or fddflight worstcase DIR")
@@ -480,34 +496,37 @@ def build_report(
         theta_parts.append("<p class='na'>No criteria evaluated: no theta plots.</p>")
     sections.append(("theta", "theta plots", "".join(theta_parts)))
 
-    # Pareto front
-    if results.pareto is not None:
+    # Pareto front of each tuning
+    pareto_parts = []
+    marked = {ev.choice.label: (ev.C_RB, ev.C_DT) for ev in evals}
+    for folder in results.tunings:
+        if folder.pareto is None:
+            continue
         try:
-            pdata = pareto_data(results.pareto)
-            marked = {}
-            for ev in evals:
-                marked[ev.choice.label] = (ev.C_RB, ev.C_DT)
+            pdata = pareto_data(folder.pareto)
             fig = draw_pareto(
                 pdata,
                 required_cdt_s=float(sc.requirements.detection_time_s),
                 marked=marked,
-                title="Pareto front C_RB against C_DT (grid)",
+                title=f"Pareto front C_RB against C_DT (grid), {folder.title}",
             )
-            files = save_figure(fig, figdir / "pareto", ("png",), dpi=dpi)
+            stem = "pareto" if folder.name is None else f"pareto_{_slug(folder.name)}"
+            files = save_figure(fig, figdir / stem, ("png",), dpi=dpi)
             output.figures += files
             front = pdata[pdata["front"]]
-            pareto_html = (
-                f"<figure>{_img(_png_b64(files[0]), 'Pareto front')}"
+            pareto_parts.append(
+                f"<h3>{_esc(folder.title)}</h3><figure>"
+                f"{_img(_png_b64(files[0]), 'Pareto front ' + folder.rel)}"
                 f"<figcaption>{len(front)} non-dominated of {len(pdata)} points"
                 "</figcaption></figure>"
                 "<details><summary>front points</summary>" + _table(front) + "</details>"
             )
         except Exception as exc:  # noqa: BLE001
-            output.notes.append(f"pareto: {exc}")
-            pareto_html = _error("The Pareto front", exc)
-    else:
-        pareto_html = _not_run("Pareto front (tuning/pareto.csv)")
-    sections.append(("pareto", "Pareto front", pareto_html))
+            output.notes.append(f"pareto {folder.rel}: {exc}")
+            pareto_parts.append(_error(f"The Pareto front of {folder.title}", exc))
+    if not pareto_parts:
+        pareto_parts.append(_not_run("Pareto front (tuning/pareto.csv)"))
+    sections.append(("pareto", "Pareto front", "".join(pareto_parts)))
 
     # scenario and versions
     try:

@@ -42,6 +42,7 @@ from fddflight.report.data import (
     EtaEvaluation,
     ReportInputError,
     Results,
+    all_etas,
     choose_eta,
     evaluate_eta,
 )
@@ -85,6 +86,9 @@ class CheckReport:
     choice: LabelledEta
     results: list[RequirementResult]
     evaluation: EtaEvaluation | None = None
+    #: every other eta of the folder (nominal, each tuning's, named tunings'), shown
+    #: beside the verdict but not gated
+    others: list[EtaEvaluation] = field(default_factory=list)
 
     @property
     def failed(self) -> list[RequirementResult]:
@@ -123,6 +127,13 @@ class CheckReport:
                 lines += [f"          {d}" for d in r.details[:MAX_LISTED]]
                 if len(r.details) > MAX_LISTED:
                     lines.append(f"          ... {len(r.details) - MAX_LISTED} more")
+        if self.others:
+            lines.append("  other etas of the folder (not gated; check one with --problem LABEL):")
+            for o in self.others:
+                lines.append(
+                    f"    {' = '.join(o.choice.labels)}: C_RB {o.C_RB:.4g}, C_DT "
+                    f"{_fmt_s(o.C_DT)}, J_th {o.J_th:.6g} ({o.choice.source})"
+                )
         if self.failed:
             lines.append("requirements failed: " + ", ".join(r.id for r in self.failed))
         else:
@@ -343,7 +354,15 @@ def check_requirements(
     out.append(
         RequirementResult("no_missed_detection", "no missed detection", not n_bad, msg, details)
     )
-    return CheckReport(results.name, str(results.root), choice, out, ev)
+    others = []
+    for other in all_etas(results):
+        if other.eta == choice.eta and other.threshold == choice.threshold:
+            continue
+        try:
+            others.append(evaluate_eta(traces, other, sc))
+        except ValueError:  # an eta this residual cannot fly is not a verdict here
+            continue
+    return CheckReport(results.name, str(results.root), choice, out, ev, others)
 
 
 def junit_xml(report: CheckReport, time_s: float = 0.0) -> str:
@@ -368,6 +387,13 @@ def junit_xml(report: CheckReport, time_s: float = 0.0) -> str:
             ET.SubElement(
                 props, "property", name=key, value=repr(float(getattr(report.evaluation, key)))
             )
+    for o in report.others:
+        ET.SubElement(
+            props,
+            "property",
+            name=f"other_eta {o.choice.label}",
+            value=f"C_RB {o.C_RB!r}, C_DT {o.C_DT!r}, J_th {o.J_th!r}",
+        )
     for r in report.results:
         case = ET.SubElement(
             suite,

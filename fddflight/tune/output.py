@@ -1,5 +1,10 @@
 """The tuning's files under ``results/<name>/tuning/`` (documented in ``docs/tuning.md``).
 
+A named tuning (``fddflight tune DIR --name NAME``) writes the same files under
+``results/<name>/tunings/<NAME>/``. A tuning's folder is written whole into a hidden
+staging folder beside it and then swapped in (:func:`publish_dir`), so a folder never
+mixes files of two tunings and no stale ``<problem>.json`` survives a re-tune.
+
     tuning/nominal.json        the scenario's own eta (the paper's "none" row)
     tuning/<problem>.json      one per solved problem (min_crb, min_cdt, min_clf, weighted)
     tuning/table1.md           Table 1 as Markdown
@@ -19,9 +24,13 @@ bracket's top); CSV cells empty for none, ``inf``, every digit of a float.
 from __future__ import annotations
 
 import csv
+import ctypes
 import datetime as _dt
 import io
 import math
+import os
+import secrets
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -41,6 +50,8 @@ __all__ = [
     "TUNING_DIR",
     "criteria_document",
     "format_table1",
+    "publish_dir",
+    "staging_dir",
     "table_row",
     "write_json",
     "write_pareto",
@@ -356,3 +367,52 @@ def write_pareto(out_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue().encode())
     return path
+
+
+# --------------------------------------------------------------------------- the folder
+
+
+def staging_dir(final: Path) -> Path:
+    """A new empty hidden folder beside ``final`` to write a tuning into; stale staging
+    and old folders of ``final`` from a crashed call are removed first."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    for old in final.parent.glob(f".{final.name}.old-*"):
+        shutil.rmtree(old, ignore_errors=True)
+    tmp = final.parent / f".{final.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
+    tmp.mkdir()
+    return tmp
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False when the
+    system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    rc = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
+    return rc == 0
+
+
+def publish_dir(tmp: Path, final: Path) -> Path:
+    """Replace folder ``final`` by ``tmp`` (only that name; siblings are untouched).
+
+    Readers see the old folder or the new one whole: on Linux the two are swapped in
+    one ``renameat2(RENAME_EXCHANGE)``; elsewhere the old folder is renamed aside and
+    the new one renamed in (a reader in between finds no folder, never a mix).
+    """
+    tmp, final = Path(tmp), Path(final)
+    if not final.exists():
+        os.replace(tmp, final)
+        return final
+    old = final.parent / f".{final.name}.old-{os.getpid()}-{secrets.token_hex(4)}"
+    if _exchange(tmp, final):
+        os.replace(tmp, old)  # tmp now holds the previous folder
+    else:
+        os.replace(final, old)
+        os.replace(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final

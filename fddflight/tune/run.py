@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fddflight.evidence.etas import LabelledEta
+from fddflight.evidence.etas import LabelledEta, eta_label, tuning_dir
 from fddflight.evidence.metrics import RunMetrics, evaluate_eta
 from fddflight.evidence.table import results_rows, write_results_table
 from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
@@ -29,9 +29,10 @@ from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator
 from fddflight.tune.optimize import Archive, EvalPool, Solution, solve
 from fddflight.tune.output import (
-    TUNING_DIR,
     criteria_document,
     format_table1,
+    publish_dir,
+    staging_dir,
     table_row,
     write_json,
     write_pareto,
@@ -49,6 +50,7 @@ class TuningReport:
     store_dir: Path
     out_dir: Path
     scenario: str
+    name: str | None
     loaded: Traces
     nominal: dict[str, Any]
     solutions: dict[str, Solution]
@@ -65,9 +67,9 @@ class TuningReport:
     def summary(self) -> str:
         """One line for the campaign summary."""
         parts = []
-        for name, doc in self.documents.items():
+        for problem, doc in self.documents.items():
             c = doc["criteria"]
-            text = f"{name} C_RB {c['C_RB']:.3g}"
+            text = f"{eta_label(problem, self.name)} C_RB {c['C_RB']:.3g}"
             if c["C_DT"] is not None and math.isfinite(c["C_DT"]):
                 text += f", C_DT {c['C_DT']:.3g} s"
             if c.get("C_LF") is not None:
@@ -83,8 +85,9 @@ class TuningReport:
     def format(self) -> str:
         """Table 1 and its notes, as printed at the end."""
         unit = (self.clf or {}).get("amplitude_field", "")
+        which = "" if self.name is None else f", tuning {self.name!r}"
         lines = [
-            f"Table 1 ({self.scenario}, grid: {self.loaded.describe()})",
+            f"Table 1 ({self.scenario}{which}, grid: {self.loaded.describe()})",
             "",
             format_table1(self.table, unit=unit),
             "",
@@ -159,6 +162,7 @@ def run_tuning(
     log_scale: str | bool = "auto",
     out_dir: Path | str | None = None,
     log: Callable[[str], None] | None = None,
+    name: str | None = None,
 ) -> TuningReport:
     """Solve the tuning problems on a finished store and write ``tuning/``.
 
@@ -193,15 +197,21 @@ def run_tuning(
     log_scale : "auto", True or False
         See :class:`ParameterSpace`.
     out_dir : path, optional
-        Default ``<store>/tuning``.
+        Default ``<store>/tuning`` (``<store>/tunings/<name>`` with ``name``). The folder
+        is replaced whole when the tuning is done (:func:`publish_dir`): no file of an
+        earlier tuning of that name survives; other tunings are untouched.
     log : callable, optional
         Progress lines (default: none).
+    name : str, optional
+        A named tuning (``fddflight tune DIR --name NAME``): its etas are labelled
+        ``<name>/<problem>`` everywhere (:func:`fddflight.evidence.eta_label`).
 
     Returns
     -------
     TuningReport
     """
     t_start = time.perf_counter()
+    tuning_name = name  # ``name`` is a loop variable below
     log = log or (lambda _m: None)
     root = store.root if isinstance(store, Store) else Path(store)
     if scenario is None:
@@ -225,7 +235,10 @@ def run_tuning(
         raise TuneError("C_LF simulates new fault amplitudes: a run_batch callable is needed")
     req = scenario.requirements
     t_d, eps = float(req.t_d_s), float(req.eps)
-    out = Path(out_dir) if out_dir is not None else root / TUNING_DIR
+    try:
+        final = Path(out_dir) if out_dir is not None else tuning_dir(root, tuning_name)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
 
     loaded = load_traces(root, scenario)
     if not loaded.has_both:
@@ -346,9 +359,76 @@ def run_tuning(
             "bracket": [clf_search.lo, clf_search.hi],
             "rel_tol": clf_search.rel_tol,
         }
+    out = staging_dir(final)
+    try:
+        files, table, documents, nominal_doc = _write_folder(
+            out,
+            entries,
+            full,
+            per_run,
+            clf_results,
+            loaded,
+            space,
+            clf_info,
+            traces_info,
+            scen,
+            crb_max,
+            tuning_name,
+        )
+        pareto = pareto_rows(archive, crb_max)
+        files.append(write_pareto(out, pareto))
+        notes = _notes(loaded, solutions, full, crb_max, archive, sweep, space)
+        unit = "" if clf_search is None else clf_search.unit
+        files += list(write_table1(out, table, notes=notes, unit=unit))
+        publish_dir(out, final)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    files = [final / p.name for p in files]
+    wall = time.perf_counter() - t_start
+    report = TuningReport(
+        store_dir=root,
+        out_dir=final,
+        scenario=scenario.name,
+        name=tuning_name,
+        loaded=loaded,
+        nominal=nominal_doc,
+        solutions=solutions,
+        documents=documents,
+        table=table,
+        pareto=pareto,
+        files=files,
+        wall_time_s=wall,
+        setup_time_s=setup,
+        evaluations=len(archive),
+        clf=None if clf_search is None else clf_search.describe(),
+        notes=notes,
+    )
+    return report
+
+
+def _write_folder(
+    out: Path,
+    entries: list[tuple[str, str, Eta, Solution | None]],
+    full: dict[str, Criteria],
+    per_run: dict[str, RunMetrics],
+    clf_results: dict[str, ClfResult | None],
+    loaded: Traces,
+    space: ParameterSpace,
+    clf_info: dict[str, Any] | None,
+    traces_info: dict[str, Any],
+    scen: dict[str, Any],
+    crb_max: float,
+    tuning_name: str | None,
+) -> tuple[list[Path], list[dict[str, Any]], dict[str, dict[str, Any]], dict[str, Any]]:
+    """The per-eta JSON files and the per-run table of one tuning, into ``out``."""
+    ts = loaded.trace_set
     documents: dict[str, dict[str, Any]] = {}
     files: list[Path] = []
     table: list[dict[str, Any]] = []
+    nominal_doc: dict[str, Any] = {}
     for opt, name, eta, sol in entries:
         spec = PROBLEMS.get(name)
         doc = criteria_document(
@@ -369,38 +449,20 @@ def run_tuning(
             traces=traces_info,
             scenario=scen,
         )
+        doc["tuning_name"] = tuning_name
+        doc["label"] = name if sol is None else eta_label(name, tuning_name)
         files.append(write_json(out / f"{name}.json", doc))
         if sol is not None:
             documents[name] = doc
         else:
             nominal_doc = doc
         table.append(table_row(opt, doc))
-    labelled = [LabelledEta(n, e, f"{TUNING_DIR}/{n}.json") for _, n, e, _ in entries]
-    files += list(write_results_table(results_rows(loaded.info, labelled, per_run, "grid"), out))
-    pareto = pareto_rows(archive, crb_max)
-    files.append(write_pareto(out, pareto))
-    notes = _notes(loaded, solutions, full, crb_max, archive, sweep, space)
-    unit = "" if clf_search is None else clf_search.unit
-    files += list(write_table1(out, table, notes=notes, unit=unit))
-    wall = time.perf_counter() - t_start
-    report = TuningReport(
-        store_dir=root,
-        out_dir=out,
-        scenario=scenario.name,
-        loaded=loaded,
-        nominal=nominal_doc,
-        solutions=solutions,
-        documents=documents,
-        table=table,
-        pareto=pareto,
-        files=files,
-        wall_time_s=wall,
-        setup_time_s=setup,
-        evaluations=len(archive),
-        clf=None if clf_search is None else clf_search.describe(),
-        notes=notes,
-    )
-    return report
+    # per-run table labels are the discovery labels (nominal, <problem>, <name>/<problem>)
+    labels = {n: (n if s is None else eta_label(n, tuning_name)) for _, n, _, s in entries}
+    labelled = [LabelledEta(labels[n], e, f"{n}.json") for _, n, e, _ in entries]
+    runs = {labels[n]: m for n, m in per_run.items()}
+    files += list(write_results_table(results_rows(loaded.info, labelled, runs, "grid"), out))
+    return files, table, documents, nominal_doc
 
 
 def _notes(

@@ -313,7 +313,8 @@ def write_outputs(
         by_label.setdefault(s.label, []).append(s)
     for row in result.rows:
         data = {**row, "searches": [s.as_dict() for s in by_label.get(row["eta"], [])]}
-        path = etas_dir / f"{row['eta']}.json"
+        path = etas_dir / f"{row['eta']}.json"  # a named tuning's "name/problem": a subfolder
+        path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(path, dumps(data).encode())
         paths[f"eta_{row['eta']}"] = path
     atomic_write_bytes(paths["summary"], dumps(dict(summary)).encode())
