@@ -337,9 +337,9 @@ def test_later_stages_run_in_order_and_a_failure_is_reported(tmp_path):
         stages={"worstcase": broken, "report": probe_stage},
     )
     assert summary.stages == {
-        "simulate": "done",
+        "simulate": f"done ({N_RUNS} runs flown, 0 already finished)",
         "worstcase": "failed (RuntimeError: boom)",
-        "report": f"done (saw {N_RUNS} ok runs in s)",
+        "report": f"done (saw {N_RUNS} ok runs in s; out of date: report.html missing)",
     }
     assert summary.exit_code() == 1
     assert Store.open(tmp_path / "s").manifest["last_campaign"]["stages"] == summary.stages

@@ -15,7 +15,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -108,16 +108,30 @@ class CampaignSummary:
             if self.failed > 20:
                 lines.append(f"    ... {self.failed - 20} more: fddflight campaign status DIR")
         if self.stages:
-            lines.append("  stages: " + "; ".join(f"{k} {v}" for k, v in self.stages.items()))
+            lines.append("  stages:")
+            lines += [f"    {k}: {v}" for k, v in self.stages.items()]
+            if all(
+                v.startswith(("skipped (up to date", "skipped (not")) for v in self.stages.values()
+            ):
+                lines.append("  nothing to do: every stage is up to date")
         lines.append(f"  results: {self.store_dir}")
         return "\n".join(lines)
 
 
 def run_stages(
-    ctx: StageContext, requested: tuple[str, ...], stages: Mapping[str, StageFn]
+    ctx: StageContext,
+    requested: tuple[str, ...],
+    stages: Mapping[str, StageFn],
+    *,
+    force: bool = False,
 ) -> dict[str, str]:
-    """Run the requested later stages in order; ``{stage: outcome}``."""
+    """Run the requested later stages in order, each only when out of date (or
+    ``force``); ``{stage: outcome}`` says what ran, what was skipped and why
+    (:mod:`fddflight.campaign.uptodate`)."""
+    from fddflight.campaign.uptodate import stage_inputs, stamp_time, why_out_of_date, write_stamp
+
     out: dict[str, str] = {}
+    root = ctx.store.root
     for name in requested:
         if name == "simulate":
             continue
@@ -125,12 +139,31 @@ def run_stages(
             out[name] = "skipped (interrupted)"
             continue
         try:
+            inputs = stage_inputs(root, name, ctx.scenario)
+            reason = "forced (--force)" if force else why_out_of_date(root, name, inputs)
+            if reason is None:
+                out[name] = (
+                    f"skipped (up to date: its inputs are unchanged since {stamp_time(root, name)})"
+                )
+                continue
             result = stages[name](ctx)
+            write_stamp(root, name, inputs)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
             out[name] = f"failed ({one_line(exc)})"
             continue
-        out[name] = "done" if result is None else f"done ({result})"
+        why = f"out of date: {reason}" if not force else reason
+        out[name] = f"done ({why})" if result is None else f"done ({result}; {why})"
     return out
+
+
+def _stage_order(only: Sequence[str], stages: Mapping[str, StageFn]) -> tuple[str, ...]:
+    """``only`` in pipeline order (simulate first, then the order of ``stages``);
+    ValueError for an unknown name."""
+    known = ("simulate", *stages)
+    bad = [s for s in only if s not in known]
+    if bad:
+        raise ValueError(f"unknown stage(s) {', '.join(bad)}; known: {', '.join(known)}")
+    return tuple(s for s in known if s in set(only))
 
 
 def run_campaign(
@@ -145,6 +178,8 @@ def run_campaign(
     max_in_flight: int | None = None,
     stream: TextIO | None = None,
     stages: Mapping[str, StageFn] | None = None,
+    only: Sequence[str] | None = None,
+    force: bool = False,
 ) -> CampaignSummary:
     """Run a scenario file's campaign into ``out_dir`` (default ``results/<name>``).
 
@@ -169,7 +204,8 @@ def run_campaign(
 
     scenario = load_scenario(scenario_path)
     stages = dict(stages or {})
-    lacking = [s for s in scenario.stages if s != "simulate" and s not in stages]
+    wanted = tuple(scenario.stages) if only is None else _stage_order(only, stages)
+    lacking = [s for s in wanted if s != "simulate" and s not in stages]
     if lacking:
         raise ValueError(
             f"{scenario_path}: no runner for stage(s) {', '.join(lacking)}: run the "
@@ -193,7 +229,7 @@ def run_campaign(
         ids = check_unique(r.run_id for r in iter_runs(scenario))
         store.write_run_ids(ids)
         summary.expected = len(ids)
-        if "simulate" in scenario.stages:
+        if "simulate" in wanted:
             finished = {k: v for k, v in store.finished().items() if k in ids}
             summary.skipped = len(finished)
             store_dir = str(root)
@@ -215,9 +251,23 @@ def run_campaign(
                 on_lost=lost_record(store_dir),
                 preload=PRELOAD,
             )
-            summary.stages["simulate"] = "interrupted" if summary.interrupted else "done"
+            if summary.interrupted:
+                summary.stages["simulate"] = "interrupted"
+            elif summary.skipped == len(ids):
+                summary.stages["simulate"] = (
+                    f"skipped (up to date: all {len(ids)} runs already finished)"
+                )
+            else:
+                summary.stages["simulate"] = (
+                    f"done ({len(ids) - summary.skipped} runs flown, {summary.skipped} "
+                    "already finished)"
+                )
         else:
-            summary.stages["simulate"] = "skipped (not in the scenario's stages)"
+            summary.stages["simulate"] = (
+                "skipped (not in the scenario's stages)"
+                if only is None
+                else "skipped (not requested)"
+            )
         store.clean_temp()
         store.consolidate(types=METRIC_TYPES)
         status = store.status()
@@ -225,7 +275,7 @@ def run_campaign(
         summary.missing = status.missing or 0
         summary.failures = status.failed_ids
         ctx = StageContext(scenario, store, summary, jobs, scheduler, quiet, simulate)
-        summary.stages.update(run_stages(ctx, tuple(scenario.stages), stages))
+        summary.stages.update(run_stages(ctx, wanted, stages, force=force))
         store.update_manifest(
             last_campaign={
                 "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -51,6 +51,17 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="start afresh: move an existing results folder aside (to <DIR>.old-<time>)",
     )
+    run.add_argument(
+        "--stages",
+        metavar="LIST",
+        type=_stage_list,
+        help="comma-separated stages to run, e.g. simulate,tune or report (default: the "
+        "scenario's stages); each runs only if out of date (its inputs changed since its "
+        "output was written), and the summary says what was skipped and why",
+    )
+    run.add_argument(
+        "--force", action="store_true", help="rerun the selected later stages even if up to date"
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.set_defaults(handler=_run)
 
@@ -63,6 +74,19 @@ def register(subparsers: Any) -> None:
     status.add_argument("dir", metavar="DIR", help="results folder")
     status.add_argument("--json", action="store_true", help="machine-readable output")
     status.set_defaults(handler=_status)
+
+
+def _stage_list(text: str) -> tuple[str, ...]:
+    from fddflight.pipeline import STAGES
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    known = ("simulate", *STAGES)
+    bad = [n for n in names if n not in known]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown stage(s) {', '.join(bad) or repr(text)}; known: {', '.join(known)}"
+        )
+    return names
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -86,6 +110,8 @@ def _run(args: argparse.Namespace) -> int:
             restart=args.restart,
             quiet=args.quiet,
             simulate=fake,
+            only=args.stages,
+            force=args.force,
         )
     except (ScenarioError, StoreError, ExpansionError, ExecutorError) as exc:
         raise UserError(str(exc)) from None
