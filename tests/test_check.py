@@ -44,13 +44,18 @@ def _junit(path: Path) -> dict[str, str | None]:
     suites = tree.getroot()
     assert suites.tag == "testsuites"
     (suite,) = suites.findall("testsuite")
-    cases = suite.findall("testcase")
-    assert int(suite.get("tests")) == len(cases) == len(REQUIREMENTS)
+    every = suite.findall("testcase")
+    # one test case per requirement, then one per grid run (named by what it is)
+    cases = [c for c in every if not c.get("classname").endswith(".runs")]
+    runs = [c for c in every if c.get("classname").endswith(".runs")]
+    assert int(suite.get("tests")) == len(every) and len(cases) == len(REQUIREMENTS)
+    assert runs and all(" ft " in c.get("name") and "%MAC" in c.get("name") for c in runs)
     out: dict[str, str | None] = {}
     for case in cases:
         fail = case.find("failure")
         out[case.get("name").split(":")[0]] = None if fail is None else fail.get("message")
-    assert int(suite.get("failures")) == sum(v is not None for v in out.values())
+    n_run_failures = sum(c.find("failure") is not None for c in runs)
+    assert int(suite.get("failures")) == sum(v is not None for v in out.values()) + n_run_failures
     return out
 
 
@@ -71,16 +76,16 @@ def test_met_requirements_exit_0(tmp_path: Path) -> None:
         (
             {"fault_levels": (1.0, 0.1)},
             {"robustness", "detection_time", "no_missed_detection"},
-            "f-1: theta never reaches J_th 0.21",
+            "[f-1]: theta never reaches J_th 0.21",
         ),
         # detected 3 s after the onset: only C_DT > 1 s fails
-        ({"fault_delays": (0.5, 3.0)}, {"detection_time"}, "f-1: 3.000 s"),
+        ({"fault_delays": (0.5, 3.0)}, {"detection_time"}, "[f-1]: 3.000 s"),
         # a fixed threshold 0.15 below the 0.2 spike of ff-1: a false alarm
-        ({"fdd": None}, {"no_false_alarm"}, "ff-1: max theta 0.2 >= J_th 0.15"),
+        ({"fdd": None}, {"no_false_alarm"}, "[ff-1]: max theta 0.2 >= J_th 0.15"),
         # an expected run has no record
         ({"missing": ("ff-9",)}, {"runs"}, "ff-9: missing"),
         # a fault run diverged: left out of the criteria (as in tuning), so "runs" fails
-        ({"statuses": {"f-1": "diverged"}}, {"runs"}, "f-1: diverged: hand-made failure"),
+        ({"statuses": {"f-1": "diverged"}}, {"runs"}, "[f-1]: diverged: hand-made failure"),
     ],
     ids=["missed", "slow", "false_alarm", "missing", "diverged"],
 )
@@ -155,8 +160,8 @@ def test_worst_case_results_are_checked(tmp_path: Path) -> None:
     }
     out = proc.stdout
     assert "continuous envelope (worstcase/table2.csv): C_RB 1.2 > 1" in out
-    assert "search point wc-ff-2: max theta 0.3 >= J_th 0.21" in out
-    assert "search point wc-f-1: never reaches J_th (altitude_ft 16500" in out
+    assert "[wc-ff-2]: max theta 0.3 >= J_th 0.21" in out
+    assert "16500 ft" in out and "[wc-f-1]: never reaches J_th" in out
 
 
 def test_bad_input_exit_2(tmp_path: Path) -> None:

@@ -23,14 +23,13 @@ from test_report_common import (
 
 from fddflight.evidence import evaluate_eta as evaluate_metrics
 from fddflight.report.data import choose_eta, evaluate_eta, load_results, scenario_eta
+from fddflight.report.mapdraw import draw_detection_time_map, save_figure
 from fddflight.report.maps import (
     BIN_ORDER,
     bin_labels,
     detection_time_map_data,
-    draw_detection_time_map,
     grid_points,
     mach_from_cas,
-    save_figure,
     worstcase_points,
 )
 from fddflight.report.theta import draw_pareto, draw_theta_plot, pareto_data, theta_plot_data
@@ -266,7 +265,7 @@ def test_html_report_with_worst_case(tmp_path: Path) -> None:
     root = build_store(tmp_path / "r")
     add_tuning(root)
     add_worstcase(root, "nominal", search=(("fault", 0.75), ("fault", 2.5), ("free", 0.1)))
-    out = build_report(root)
+    out = build_report(root, bins="paper")
     text = out.html.read_text()
     _assert_self_contained(text)
     assert "C_RB_cont" in text  # table 2 from worstcase/table2.csv
@@ -349,7 +348,8 @@ def test_png_palette_keeps_bin_colours_exact(tmp_path: Path) -> None:
     from matplotlib.colors import to_rgb
     from PIL import Image
 
-    from fddflight.report.maps import BIN_COLORS, figure_png
+    from fddflight.report.mapdraw import figure_png
+    from fddflight.report.maps import BIN_COLORS
 
     times = [0.5, 1.5, 2.5, 4.0, 7.0, math.inf] * 20
     data = detection_time_map_data(_points(times).assign(source="search"))

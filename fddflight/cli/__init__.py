@@ -15,7 +15,17 @@ import sys
 from fddflight import __version__
 
 #: command modules, in the order they appear in ``--help``
-COMMAND_MODULES = ("scenario", "sim", "campaign", "tune", "worstcase", "report", "check", "export")
+COMMAND_MODULES = (
+    "scenario",
+    "sim",
+    "campaign",
+    "tune",
+    "worstcase",
+    "report",
+    "plot",
+    "check",
+    "export",
+)
 
 
 class UserError(Exception):

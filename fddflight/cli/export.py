@@ -133,26 +133,16 @@ def resolve_eta(
 def build_exported_detector(scenario: Any, eta: dict[str, Any], threshold: float) -> Any:
     """The campaign's online detector for the scenario with ``eta`` and ``J_th``.
 
-    Goes through the scenario's FDD model (validated) and the campaign's detector
+    Goes through the scenario's FDD model (validated,
+    :func:`fddflight.evidence.detector.fdd_with_eta`) and the campaign's detector
     builder, so the exported coefficients are those a campaign run would fly.
     """
-    from pydantic import ValidationError
+    from fddflight.evidence.detector import build_detector, fdd_with_eta
 
-    from fddflight.evidence.detector import build_detector
-
-    fdd = scenario.fdd.model_dump()
-    fdd["evaluation"] = {"alpha": eta["alpha"], "beta": eta["beta"], "gamma_1ps": eta["gamma"]}
-    fdd["threshold"] = threshold
-    if eta.get("a") is not None:
-        if fdd["residual"]["kind"] != "actuator_first_order":
-            raise UserError("eta.a: a residual pole needs an actuator_first_order residual")
-        fdd["residual"]["a_1ps"] = eta["a"]
     try:
-        config = type(scenario.fdd).model_validate(fdd)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(map(str, err["loc"]))
-        raise UserError(f"eta: fdd.{loc}: {err['msg']}") from None
+        config = fdd_with_eta(scenario.fdd, eta, threshold)
+    except ValueError as exc:
+        raise UserError(f"eta: {exc}") from None
     return build_detector(config, scenario.sim.dt_s)
 
 

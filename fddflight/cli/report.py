@@ -30,6 +30,14 @@ def register(subparsers: Any) -> None:
         "--problem", metavar="NAME", help="eta whose requirement verdict heads the report"
     )
     which.add_argument("--eta", metavar="ALPHA,BETA,GAMMA[,A]", help="that eta given directly")
+    parser.add_argument(
+        "--bins",
+        choices=("requirement", "paper"),
+        default="requirement",
+        help="map colour bins: the requirement's (t_req/2, t_req, t_d, over, missed; "
+        "default) or the paper's (1, 2, 3, 6 s)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress")
     parser.set_defaults(handler=_report)
 
 
@@ -38,7 +46,7 @@ def _report(args: argparse.Namespace) -> int:
     from fddflight.report.html import build_report
 
     try:
-        out = build_report(args.dir, args.out, problem=args.problem, eta=args.eta)
+        out = build_report(args.dir, args.out, problem=args.problem, eta=args.eta, bins=args.bins)
     except ReportInputError as exc:
         raise UserError(str(exc)) from None
     print(f"{out.html}: {out.summary()}")

@@ -5,6 +5,11 @@
         --disturbance light_turbulence --fault jam_turn_left \\
         --out trace.parquet
 
+``--eta NAME|FILE`` flies a tuned detector instead of the scenario's ``fdd.evaluation``:
+a label of the results folder ``--results`` (default ``results/<scenario name>``):
+``nominal``, ``min_cdt``, ``fast/min_cdt`` of a named tuning, or a tuning JSON file;
+its ``J_th`` is the tuning's, so the trace's ``alarm`` column is that detector's.
+
 Axes left out of ``--point`` take the scenario's reference values; ``--fault``
 implies its maneuver; the seed defaults to the one the campaign would derive for
 the same inputs, so the trace equals the campaign's. The trace is a Parquet file
@@ -39,6 +44,18 @@ def register(subparsers) -> None:
     run.add_argument("--disturbance", help="disturbance id (default: the first)")
     run.add_argument("--fault", help="fault id (default: none, a fault-free run)")
     run.add_argument("--seed", type=int, help="run seed (default: derived as in a campaign)")
+    run.add_argument(
+        "--eta",
+        metavar="NAME|FILE",
+        help="fly this tuned detector: an eta label of --results (nominal, min_cdt, "
+        "TUNING/min_cdt) or a tuning JSON file (default: the scenario's fdd section)",
+    )
+    run.add_argument(
+        "--results",
+        type=Path,
+        metavar="DIR",
+        help="results folder whose tunings --eta names (default results/<scenario name>)",
+    )
     run.add_argument("--out", type=Path, default=Path("trace.parquet"), help="output Parquet file")
     run.set_defaults(handler=_run)
 
@@ -99,11 +116,43 @@ def resolve_run(args):
     return scenario, run
 
 
+def resolve_fdd(args, scenario):
+    """``(fdd config, what it is)`` to fly: the scenario's, or ``--eta``'s with its J_th."""
+    if args.eta is None:
+        return scenario.fdd, "the scenario's fdd section"
+    from fddflight.cli.export import resolve_eta
+    from fddflight.evidence.detector import fdd_with_eta
+
+    root = args.results or Path("results") / scenario.name
+    is_file = args.eta.endswith(".json") or Path(args.eta).is_file()
+    if not is_file and not (root / "manifest.json").is_file():
+        raise UserError(
+            f"--eta {args.eta}: {root} is not a results folder of scenario {scenario.name!r} "
+            "(give --results DIR or a tuning JSON file)"
+        )
+    label, eta, j_th, source = resolve_eta(root, args.eta, scenario)
+    try:
+        fdd = fdd_with_eta(scenario.fdd, eta, j_th)
+    except ValueError as exc:
+        raise UserError(f"--eta {args.eta}: {exc}") from None
+    thr = "no J_th (theta only)" if j_th is None else f"J_th {j_th:.6g}"
+    return fdd, f"eta {label} from {source}, {thr}"
+
+
 def _run(args) -> int:
+    from fddflight.evidence.naming import run_name
     from fddflight.execution.single import fly_and_write, run_line
     from fddflight.plant.sim import RunStatus
 
     scenario, run = resolve_run(args)
-    result = fly_and_write(run, scenario.fdd, args.out)
+    fdd, what = resolve_fdd(args, scenario)
+    result = fly_and_write(run, fdd, args.out)
+    info = {
+        **run.point.model_dump(),
+        "maneuver_id": run.maneuver.id,
+        "disturbance_id": run.disturbance.id,
+        "fault_id": None if run.fault is None else run.fault.id,
+    }
     print(run_line(run, result, args.out))
+    print(f"  run: {run_name(info)}; detector: {what}")
     return 0 if result.status is RunStatus.OK else 1

@@ -14,7 +14,7 @@ from fddflight.fdd.detector import OnlineDetector
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
 
-__all__ = ["build_detector", "residual_for"]
+__all__ = ["build_detector", "fdd_with_eta", "residual_for"]
 
 
 def residual_for(fdd_config: Any, dt_s: float) -> tuple[LinearResidual, float | None]:
@@ -57,3 +57,38 @@ def build_detector(fdd_config: Any, dt_s: float) -> OnlineDetector:
     narendra = Narendra(ev.alpha, ev.beta, ev.gamma_1ps, dt_s)
     threshold = math.inf if fdd_config.threshold is None else fdd_config.threshold
     return OnlineDetector(residual, narendra, threshold)
+
+
+def fdd_with_eta(fdd_config: Any, eta: Any, threshold: float | None) -> Any:
+    """The FDD config with ``eta`` (``{alpha, beta, gamma[, a]}`` or an
+    :class:`~fddflight.fdd.criteria.Eta`) and ``threshold`` in place of its own,
+    validated as the scenario's (so what is flown or exported is what a campaign with
+    that eta would fly).
+
+    Raises
+    ------
+    ValueError
+        One line ``fdd.<field>: message`` (e.g. a pole ``a`` with a residual that is not
+        first order).
+    """
+    from pydantic import ValidationError
+
+    get = eta.get if isinstance(eta, dict) else (lambda k: getattr(eta, k))
+    fdd = fdd_config.model_dump()
+    fdd["evaluation"] = {
+        "alpha": float(get("alpha")),
+        "beta": float(get("beta")),
+        "gamma_1ps": float(get("gamma")),
+    }
+    fdd["threshold"] = threshold
+    a = get("a")
+    if a is not None:
+        if fdd["residual"]["kind"] != "actuator_first_order":
+            raise ValueError("eta.a: a residual pole needs an actuator_first_order residual")
+        fdd["residual"]["a_1ps"] = float(a)
+    try:
+        return type(fdd_config).model_validate(fdd)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(map(str, err["loc"]))
+        raise ValueError(f"fdd.{loc}: {err['msg']}") from None

@@ -5,6 +5,14 @@
 input column is missing, or that does not apply (a detection time of a fault-free run),
 is None. Times are seconds from the start of the run unless named ``*_after_*``.
 
+The alarm metrics (``first_alarm_s``, ``false_alarm``, ``detected``,
+``detection_time_s``) are the online detector's in flight, for the scenario's fixed
+``fdd.threshold``. Under the default ``threshold: null`` (J_th is derived by tuning,
+``(1 + eps) J_f``) the flying detector has no threshold, so they are null ("not
+known"), never a misleading false: the detection time and alarm of every run under
+every eta are in the per-run results tables (``tuning/per_run.parquet``,
+``worstcase/per_run.parquet``; :mod:`fddflight.evidence.table`).
+
 The fault's rows are those from :func:`fddflight.scenario.timing.onset_row` on (the
 plant's first faulty row), the window ``[t_f, t_f + t_d]`` has
 :func:`fddflight.fdd.criteria.window_samples` rows and a detection time is
@@ -98,6 +106,7 @@ def summarize(
     dt_s: float,
     fault_onset_s: float | None = None,
     t_d_s: float | None = None,
+    threshold: float | None = None,
 ) -> dict[str, Any]:
     """The :data:`METRICS` of one trace.
 
@@ -112,6 +121,9 @@ def summarize(
     t_d_s : float, optional
         The detectability window t_d (``requirements.t_d_s``); without it
         ``max_theta_fault_window`` is None.
+    threshold : float, optional
+        The flying detector's ``J_th``; infinite (no fixed threshold) leaves the alarm
+        metrics None.
     """
     out: dict[str, Any] = dict.fromkeys(METRICS)
 
@@ -142,6 +154,8 @@ def summarize(
     r = col("r_deg")
     out["max_abs_r_deg"] = _abs_max(r)
     alarm = col("alarm")
+    if threshold is not None and not math.isfinite(threshold):
+        alarm = None  # no threshold in flight: no alarm verdict (see the module docstring)
     if alarm is not None:
         alarm = alarm.astype(bool)
         hits = np.flatnonzero(alarm)

@@ -7,7 +7,8 @@ Table 1 and Table 2 are extremes of its columns (:func:`criteria_of`), and the r
 the maps and ``fddflight check`` read it.
 
 Columns (:data:`RESULT_COLUMNS`): the eta (``eta`` label, ``alpha, beta, gamma, a``,
-``J_th``), what the run is (``run_id``, the flight condition, ``mach`` at row 0,
+``J_th``), what the run is (``run_id``, ``run``: its name by what it is,
+:func:`fddflight.evidence.naming.run_name`, the flight condition, ``mach`` at row 0,
 ``maneuver_id``, ``disturbance_id``, ``fault_id``, ``fault_kind``, ``onset_s``,
 ``is_fault``, ``source``) and its metrics (``max_theta``, ``max_theta_pre``,
 ``window_max``, ``detection_time_s``: ``inf`` when missed, ``alarm``: the run's verdict
@@ -28,6 +29,7 @@ import pandas as pd
 from fddflight.evidence.encoding import csv_cell
 from fddflight.evidence.etas import LabelledEta
 from fddflight.evidence.metrics import RunMetrics
+from fddflight.evidence.naming import run_name
 from fddflight.fdd.criteria import robustness
 
 __all__ = [
@@ -47,6 +49,7 @@ RESULT_COLUMNS = (
     "a",
     "J_th",
     "run_id",
+    "run",
     "source",
     "altitude_ft",
     "cas_kt",
@@ -90,6 +93,7 @@ def results_rows(
     """The table's rows for runs ``info`` (a :class:`~fddflight.evidence.Traces` info,
     trace-set order) under each eta of ``etas`` (``metrics[label]`` in the same order)."""
     parts = []
+    names = [run_name(r) for r in info.to_dict("records")]
     for spec in etas:
         m = metrics[spec.label]
         if m.max_theta.size != len(info):
@@ -103,6 +107,7 @@ def results_rows(
                 "a": math.nan if spec.a is None else spec.a,
                 "J_th": m.threshold,
                 "run_id": info["run_id"].astype(str).to_numpy(),
+                "run": names,
                 "source": source,
             }
         )
@@ -125,11 +130,24 @@ def results_rows(
 
 def _typed(df: pd.DataFrame) -> pd.DataFrame:
     df = df.reindex(columns=list(RESULT_COLUMNS))
+    unnamed = df["run"].isna().to_numpy()
+    if unnamed.any():  # rows built elsewhere (the worst case's points) or older files
+        df["run"] = df["run"].astype(object)
+        df.loc[unnamed, "run"] = [run_name(r) for r in df[unnamed].to_dict("records")]
     for c in _FLOATS:
         df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
     for c in ("is_fault", "alarm"):
         df[c] = df[c].astype(bool)
-    for c in ("eta", "run_id", "source", "maneuver_id", "disturbance_id", "fault_id", "fault_kind"):
+    for c in (
+        "eta",
+        "run_id",
+        "run",
+        "source",
+        "maneuver_id",
+        "disturbance_id",
+        "fault_id",
+        "fault_kind",
+    ):
         df[c] = df[c].astype(object).where(df[c].notna(), None)
     return df
 

@@ -123,7 +123,10 @@ def execute_run(
             path, rows, nbytes = write_trace(store_dir, run.run_id, kept, meta)
             trace = (f"traces/{path.name}", rows, nbytes)
         onset = None if run.fault is None else float(run.fault.onset_s)
-        metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
+        thr = None if monitor is None else float(monitor.threshold)
+        metrics = summarize(
+            columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s, threshold=thr
+        )
     except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
         status, reason = "error", one_line(exc)
     record.update(status=status, reason=reason, **metrics)

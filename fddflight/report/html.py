@@ -17,21 +17,17 @@ with its error, the rest of the report is still written.
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import html
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from fddflight.evidence import LabelledEta
-from fddflight.evidence.encoding import fmt_num
+from fddflight.progress import Progress
 from fddflight.report.data import (
     EtaEvaluation,
     ReportInputError,
@@ -40,6 +36,22 @@ from fddflight.report.data import (
     choose_eta,
     evaluate_eta,
     load_results,
+)
+from fddflight.report.htmlbits import (
+    CSS,
+    _error,
+    _esc,
+    _img,
+    _not_run,
+    _png_b64,
+    _slug,
+    _table,
+)
+from fddflight.report.sections import (
+    _runs_section,
+    _scenario_yaml,
+    _verdict_section,
+    _versions_section,
 )
 
 __all__ = ["ReportOutput", "build_report", "render_html", "report_etas"]
@@ -62,71 +74,6 @@ class ReportOutput:
 
 
 # --------------------------------------------------------------------------- pieces
-
-
-def _esc(x: Any) -> str:
-    return html.escape(str(x), quote=True)
-
-
-def _png_b64(path: Path) -> str:
-    return base64.b64encode(path.read_bytes()).decode("ascii")
-
-
-def _img(b64: str, alt: str) -> str:
-    return f'<img alt="{_esc(alt)}" src="data:image/png;base64,{b64}">'
-
-
-def _table(df: pd.DataFrame | None, *, digits: int = 4) -> str:
-    if df is None or not len(df.columns):
-        return "<p class='na'>empty</p>"
-
-    def fmt(v: Any) -> str:
-        if isinstance(v, float | np.floating):
-            return fmt_num(v, digits, nan="-")  # the one number format of every output
-        return str(v)
-
-    head = "".join(f"<th>{_esc(c)}</th>" for c in df.columns)
-    body = []
-    for row in df.itertuples(index=False):
-        body.append("<tr>" + "".join(f"<td>{_esc(fmt(v))}</td>" for v in row) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
-
-
-def _not_run(what: str, how: str = "") -> str:
-    return f"<p class='na'>{_esc(what)}: not run{(' (' + _esc(how) + ')') if how else ''}.</p>"
-
-
-def _error(what: str, exc: BaseException) -> str:
-    return (
-        f"<p class='err'>{_esc(what)} could not be drawn: {_esc(type(exc).__name__)}: "
-        f"{_esc(str(exc).splitlines()[0] if str(exc) else '')}</p>"
-    )
-
-
-def _slug(label: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in label)
-
-
-CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;
-max-width:1200px;padding:0 1em;color:#222;line-height:1.4}
-h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
-table{border-collapse:collapse;margin:.5em 0;font-size:.88em}
-th,td{border:1px solid #ccc;padding:.2em .5em;text-align:right}
-th{background:#f0f0f0}td:first-child,th:first-child{text-align:left}
-.pass{color:#0a6b0a;font-weight:bold}.fail{color:#b00;font-weight:bold}.skip{color:#777}
-.na{color:#777;font-style:italic}.err{color:#b00}
-pre{background:#f7f7f7;border:1px solid #ddd;padding:.6em;overflow:auto;font-size:.8em;
-max-height:40em}img{max-width:100%;height:auto;border:1px solid #eee}
-nav a{margin-right:1em}figure{margin:1em 0}figcaption{font-size:.85em;color:#555}
-"""
-
-
-def _inline(text: str) -> str:
-    """Escaped text with Markdown `code` and **bold** spans."""
-    out = _esc(text)
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
-    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
 
 
 #: the columns of a stage's CSV table the report shows first (all columns follow,
@@ -199,109 +146,6 @@ def _criteria_table(evals: Sequence[EtaEvaluation], n_free: int, n_fault: int) -
 # --------------------------------------------------------------------------- sections
 
 
-def _runs_section(results: Results, traces_skipped: list[str]) -> str:
-    runs = results.runs
-    expected_path = results.root / "run_ids.txt"
-    expected = (
-        len([x for x in expected_path.read_text().splitlines() if x])
-        if expected_path.exists()
-        else None
-    )
-    counts = runs["status"].value_counts().to_dict() if len(runs) else {}
-    statuses = ["ok", "diverged", "trim_failed", "error"]
-    row = {s: int(counts.get(s, 0)) for s in statuses}
-    row["missing"] = "?" if expected is None else max(0, expected - len(runs))
-    row["expected"] = "?" if expected is None else expected
-    kinds = {}
-    if len(runs):
-        is_fault = runs["fault_id"].notna()
-        kinds = {"fault-free runs": int((~is_fault).sum()), "fault runs": int(is_fault.sum())}
-    parts = [_table(pd.DataFrame([{**kinds, **row}]))]
-    bad = runs[runs["status"] != "ok"] if len(runs) else runs
-    if len(bad):
-        cols = [c for c in ("run_id", "status", "reason") if c in bad.columns]
-        parts.append(f"<h3>Runs not ok ({len(bad)})</h3>")
-        parts.append(_table(bad[cols].head(200)))
-        if len(bad) > 200:
-            parts.append(f"<p>... {len(bad) - 200} more (fddflight campaign status DIR)</p>")
-    else:
-        parts.append("<p>Every run finished ok.</p>")
-    if traces_skipped:
-        parts.append(
-            f"<p>Left out of the criteria ({len(traces_skipped)}):</p><pre>"
-            + _esc("\n".join(traces_skipped[:200]))
-            + "</pre>"
-        )
-    last = results.manifest.get("last_campaign") or {}
-    if last:
-        parts.append(
-            "<p>Last campaign: finished "
-            + _esc(last.get("finished", "?"))
-            + f", {_esc(last.get('ran', '?'))} runs flown in "
-            f"{_esc(last.get('wall_time_s', '?'))} s on {_esc(last.get('jobs', '?'))} jobs; "
-            "stages: "
-            + _esc("; ".join(f"{k} {v}" for k, v in (last.get("stages") or {}).items()))
-            + "</p>"
-        )
-    return "".join(parts)
-
-
-def _verdict_section(report: Any) -> str:
-    rows = []
-    for r in report.results:
-        cls = {True: "pass", False: "fail", None: "skip"}[r.passed]
-        detail = ""
-        if r.details:
-            shown = r.details[:20]
-            more = f"\n... {len(r.details) - 20} more" if len(r.details) > 20 else ""
-            detail = (
-                f"<details><summary>{len(r.details)} item(s)</summary><pre>"
-                + _esc("\n".join(shown) + more)
-                + "</pre></details>"
-            )
-        rows.append(
-            f"<tr><td class='{cls}'>{r.verdict}</td><td>{_esc(r.title)}</td>"
-            f"<td style='text-align:left'>{_esc(r.message)}{detail}</td></tr>"
-        )
-    verdict = (
-        "<p class='pass'>All requirements met.</p>"
-        if report.passed
-        else "<p class='fail'>Requirements failed: "
-        + _esc(", ".join(r.id for r in report.failed))
-        + "</p>"
-    )
-    return (
-        f"<p>For eta {_esc(report.choice.describe())} from {_esc(report.choice.source)} "
-        f"(as <code>fddflight check</code>).</p>{verdict}"
-        "<table><thead><tr><th>verdict</th><th>requirement</th><th>value</th></tr></thead>"
-        f"<tbody>{''.join(rows)}</tbody></table>"
-    )
-
-
-def _scenario_yaml(results: Results) -> str:
-    import yaml
-
-    data = results.manifest.get("scenario") or {}
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
-
-
-def _versions_section(results: Results) -> str:
-    m = results.manifest
-    v = dict(m.get("versions") or {})
-    rows = [{"software": k, "version": "-" if val is None else val} for k, val in v.items()]
-    parts = [_table(pd.DataFrame(rows)) if rows else "<p class='na'>no versions recorded</p>"]
-    seen = m.get("versions_seen") or []
-    if seen:
-        parts.append("<p>Also written by:</p><pre>" + _esc("\n".join(map(str, seen))) + "</pre>")
-    meta = {
-        k: m.get(k)
-        for k in ("scenario_hash", "created", "updated", "expand_version", "format_version")
-        if m.get(k) is not None
-    }
-    parts.append(_table(pd.DataFrame([meta])) if meta else "")
-    return "".join(parts)
-
-
 # --------------------------------------------------------------------------- build
 
 
@@ -312,6 +156,8 @@ def build_report(
     problem: str | None = None,
     eta: str | None = None,
     dpi: int = 110,
+    bins: str = "requirement",
+    quiet: bool = True,
 ) -> ReportOutput:
     """Draw every figure and write the self-contained HTML report.
 
@@ -326,19 +172,25 @@ def build_report(
         The eta whose requirement verdict heads the report (as ``fddflight check``).
     dpi : int
         Resolution of the PNG files.
+    quiet : bool
+        No progress (a bar on a terminal, a line every few seconds in a log).
+    bins : "requirement" or "paper"
+        The maps' colour bins: the requirement's (up to t_req/2, t_req, t_d, over t_d,
+        missed) or the paper's (1, 2, 3, 6 s).
 
     Raises
     ------
     ReportInputError
         The folder is not a results folder, or an unknown problem / bad eta.
     """
+    from fddflight.report.mapdraw import draw_detection_time_map, save_figure
     from fddflight.report.maps import (
         DEFAULT_PANELS,
+        PAPER_BINS,
         bin_counts,
         detection_time_map_data,
-        draw_detection_time_map,
         grid_points,
-        save_figure,
+        requirement_bins,
         worstcase_points,
     )
     from fddflight.report.requirements import check_requirements
@@ -411,22 +263,41 @@ def build_report(
         t2 = _not_run("Worst-case search", "stage 'worstcase'; or fddflight worstcase DIR")
     sections.append(("table2", "Table 2: worst case over the continuous envelope", t2))
 
+    # figures: maps (all faults, then one per class), theta plots, worst runs, Pareto
+    n_kinds = len({f.kind for f in sc.faults})
+    n_figs = len(evals) * (1 + (n_kinds if n_kinds > 1 else 0) + 1) + 3 + len(results.tunings)
+    bar = Progress(n_figs, f"report {results.name}", unit="figure", quiet=quiet)
+
+    def _saved(files: list[Path]) -> None:
+        output.figures.extend(files)
+        bar.update(1)
+
     # maps
     env = {ax: sc.envelope.range(ax) for ax in ("altitude_ft", "cas_kt", "mass_t", "cg_mac")}
     kind_of = {f.id: f.kind for f in sc.faults}
     kinds = list(
         dict.fromkeys(kind_of[f] for f in traces.fault_info.get("fault_id", []) if f in kind_of)
     )
+    req = sc.requirements
+    if bins == "paper":
+        map_bins, bins_text = PAPER_BINS, "the paper's bins (Fig. 2/3: 1, 2, 3, 6 s)"
+    else:
+        map_bins = requirement_bins(float(req.detection_time_s), float(req.t_d_s))
+        bins_text = (
+            f"bins that follow the requirement (t_req = {req.detection_time_s:g} s, "
+            f"t_d = {req.t_d_s:g} s; the paper's 1-2-3-6 s bins with "
+            "<code>fddflight report --bins paper</code>)"
+        )
     map_parts = [
         "<p>Detection time of every evaluated fault case (grid runs: squares; worst-case "
-        "search points: dots) for each eta, in the paper's bins (Fig. 2/3): green &le; 1 s, "
-        "blue 1-2 s, cyan 2-3 s, yellow 3-6 s, red &gt; 6 s, black x missed. Cases at one "
-        "place (the grid's maneuvers, disturbances and faults at one envelope point, "
-        "points differing only in the axes not shown) are spread over a small lattice "
-        "around it, fastest top left. Dashed: the envelope. One map over all fault runs "
-        "(the set C_DT is taken over)"
-        + (", then one per fault class" if len(kinds) > 1 else "")
-        + ".</p>"
+        f"search points: dots; a miss: black cross) for each eta, in {bins_text}. One row "
+        "of panels per disturbance, so calm air and turbulence never share a point; "
+        "dashed: the envelope (on the Mach panels its constant-CAS limits), axis ranges "
+        "from the envelope. Cases at one place (the grid's maneuvers and faults at one "
+        "envelope point) are spread over a small lattice around it, fastest top left; a "
+        "panel with more than 400 cases shows the worst case per cell (its bin, and the "
+        "number of cases in the cell). One map over all fault runs (the set C_DT is "
+        "taken over)" + (", then one per fault class" if len(kinds) > 1 else "") + ".</p>"
     ]
     grid_ids = set(traces.fault_info["run_id"].astype(str)) if len(traces.info) else set()
     for ev in evals:
@@ -436,7 +307,7 @@ def build_report(
             search = worstcase_points(results.worstcase_points, ev.choice.labels, grid_ids)
             if len(search):
                 pts.append(search)
-            all_pts = detection_time_map_data(pd.concat(pts, ignore_index=True))
+            all_pts = detection_time_map_data(pd.concat(pts, ignore_index=True), bins=map_bins)
             all_pts["fault_kind"] = all_pts["fault_id"].map(kind_of) if len(all_pts) else []
         except Exception as exc:  # noqa: BLE001 - one figure must not sink the report
             output.notes.append(f"map {label}: {exc}")
@@ -446,16 +317,23 @@ def build_report(
         for what, kind in subsets:
             try:
                 data = all_pts if kind is None else all_pts[all_pts["fault_kind"] == kind]
+                data.attrs = dict(all_pts.attrs)
                 worst = float(data["detection_time_s"].max()) if len(data) else math.nan
                 worst_txt = "a miss" if worst == math.inf else f"{worst:.3g} s"
                 title = (
                     f"Detection times ({what}), eta {ev.choice.describe()}: "
                     f"J_th {ev.J_th:.4g}, worst {worst_txt}, {len(data)} cases"
                 )
-                fig = draw_detection_time_map(data, DEFAULT_PANELS, title, envelope=env)
+                fig = draw_detection_time_map(
+                    data,
+                    DEFAULT_PANELS,
+                    title,
+                    envelope=env,
+                    facet_order=[d.id for d in sc.disturbances],
+                )
                 stem = f"detection_time_{_slug(label)}" + ("" if kind is None else f"_{kind}")
                 files = save_figure(fig, figdir / "maps" / stem, dpi=dpi)
-                output.figures += files
+                _saved(files)
                 names = ", ".join(str(p.relative_to(root)) for p in files)
                 counts = bin_counts(data)
                 n_search = int((data["source"] == "search").sum())
@@ -484,7 +362,7 @@ def build_report(
             )
             fig = draw_theta_plot(data)
             files = save_figure(fig, figdir / "theta" / f"theta_{_slug(label)}", ("png",), dpi=dpi)
-            output.figures += files
+            _saved(files)
             theta_parts.append(
                 f"<figure>{_img(_png_b64(files[0]), 'theta ' + label)}<figcaption>"
                 f"J_f {ev.J_f:.4g}, J_d {ev.J_d:.4g}, J_th {ev.J_th:.4g}</figcaption></figure>"
@@ -495,6 +373,41 @@ def build_report(
     if not evals:
         theta_parts.append("<p class='na'>No criteria evaluated: no theta plots.</p>")
     sections.append(("theta", "theta plots", "".join(theta_parts)))
+
+    # the worst runs of the eta in use, signal by signal
+    worst_parts = []
+    ev_use = next((ev for ev in evals if ev.choice.eta == in_use.eta), None)
+    if ev_use is not None:
+        from fddflight.report.runplot import plot_run_file, worst_rows
+
+        by_id = {str(r["run_id"]): r for r in results.runs.to_dict("records")}
+        for role, row in worst_rows(ev_use.table):
+            rec = by_id.get(str(row["run_id"]))
+            try:
+                if rec is None:
+                    raise ReportInputError(f"run {row['run_id']} has no record")
+                files = plot_run_file(
+                    results,
+                    rec,
+                    ev_use.choice,
+                    ev_use.J_th,
+                    figdir / "runs" / _slug(str(row["run_id"])),
+                    dpi=dpi,
+                )
+                _saved(files)
+                alt = f"{role}: {row['run']}"
+                worst_parts.append(
+                    f"<figure>{_img(_png_b64(files[0]), alt)}<figcaption>"
+                    f"{_esc(role)}: {_esc(row['run'])} (eta {_esc(ev_use.choice.label)}, "
+                    f"J_th {ev_use.J_th:.4g}; <code>fddflight plot DIR {_esc(row['run_id'])}"
+                    "</code>)</figcaption></figure>"
+                )
+            except Exception as exc:  # noqa: BLE001
+                output.notes.append(f"run plot {row['run_id']}: {exc}")
+                worst_parts.append(_error(f"The run plot of {row['run']}", exc))
+    if not worst_parts:
+        worst_parts.append("<p class='na'>No criteria evaluated: no run plots.</p>")
+    sections.append(("worst_runs", "Worst runs of the eta in use", "".join(worst_parts)))
 
     # Pareto front of each tuning
     pareto_parts = []
@@ -512,7 +425,7 @@ def build_report(
             )
             stem = "pareto" if folder.name is None else f"pareto_{_slug(folder.name)}"
             files = save_figure(fig, figdir / stem, ("png",), dpi=dpi)
-            output.figures += files
+            _saved(files)
             front = pdata[pdata["front"]]
             pareto_parts.append(
                 f"<h3>{_esc(folder.title)}</h3><figure>"
@@ -536,6 +449,7 @@ def build_report(
     sections.append(("scenario", f"Scenario {results.name} (as run)", scen))
     sections.append(("versions", "Versions", _versions_section(results)))
 
+    bar.close()
     text = render_html(results, sections)
     output.html.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(output.html, text.encode("utf-8"))

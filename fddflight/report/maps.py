@@ -1,29 +1,33 @@
-"""Detection-time envelope maps (the paper's Fig. 2 and 3).
+"""Detection-time envelope maps (the paper's Fig. 2 and 3): the data.
 
-The detection time ``t_det`` of every evaluated fault case (grid runs and
-worst-case search points) for one ``eta``, placed in the flight domain in panels
-(altitude against Mach, altitude against CAS, mass against CG, mass against Mach),
-coloured by the paper's bins::
+The detection time ``t_det`` of every evaluated fault case (grid runs and worst-case
+search points) for one ``eta``, placed in the flight domain in panels (altitude against
+Mach, altitude against CAS, mass against CG, mass against Mach), one row of panels per
+disturbance (so calm air and turbulence never share a dot), coloured by bins that
+follow the requirement (:func:`requirement_bins`)::
 
-    t_det <= 1 s        green      (1 s itself is green)
-    1 s < t_det <= 2 s  blue
-    2 s < t_det <= 3 s  cyan
-    3 s < t_det <= 6 s  yellow
-    t_det > 6 s         red
-    missed (inf/NaN)    black x
+    t_det <= t_req / 2        green   (well within the requirement)
+    t_req / 2 < t_det <= t_req   blue
+    t_req < t_det <= t_d        orange  (late: over the requirement, inside the window)
+    t_det > t_d                 red     (after the detectability window)
+    missed (inf/NaN)            black x
 
-:func:`detection_time_map_data` computes the table (pure pandas/numpy, tested);
-:func:`draw_detection_time_map` draws it (matplotlib, no pyplot state);
-:func:`save_figure` writes PNG and SVG. :func:`grid_points` and
-:func:`worstcase_points` gather the inputs from a results folder.
+or the paper's bins (:data:`PAPER_BINS`: 1, 2, 3, 6 s) as an option; colours are dark
+enough to read on white. Every panel has the envelope's outline and axis ranges from
+the envelope (Mach axes from the CAS and altitude ranges, ISA), and a panel with more
+points than ``dense`` shows the worst bin per cell of a 2-D grid instead of a cloud.
+
+This module computes (pure pandas/numpy, tested): :func:`detection_time_map_data`,
+:func:`map_panels` (the whole drawing plan: facets, ranges, outlines, points or cells),
+:func:`worst_per_cell`, :func:`envelope_outline`, :func:`axis_range`, :func:`dodge`;
+:mod:`fddflight.report.mapdraw` draws the plan.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,16 +37,20 @@ __all__ = [
     "BINS",
     "DEFAULT_PANELS",
     "MISSED",
+    "PAPER_BINS",
     "Bin",
+    "PanelPlan",
+    "axis_range",
     "bin_counts",
     "bin_labels",
     "detection_time_map_data",
     "dodge",
-    "figure_png",
-    "draw_detection_time_map",
+    "envelope_outline",
     "grid_points",
     "mach_from_cas",
-    "save_figure",
+    "map_panels",
+    "requirement_bins",
+    "worst_per_cell",
     "worstcase_points",
 ]
 
@@ -56,19 +64,27 @@ class Bin:
     color: str
 
 
-#: the paper's bins, upper edges inclusive
-BINS: tuple[Bin, ...] = (
+#: the paper's bins (Fig. 2/3), upper edges inclusive; colours darkened to read on
+#: white (the paper's cyan and yellow are not)
+PAPER_BINS: tuple[Bin, ...] = (
     Bin("<= 1 s", 1.0, "green"),
     Bin("1-2 s", 2.0, "blue"),
-    Bin("2-3 s", 3.0, "cyan"),
-    Bin("3-6 s", 6.0, "yellow"),
-    Bin("> 6 s", math.inf, "red"),
+    Bin("2-3 s", 3.0, "#0097a7"),
+    Bin("3-6 s", 6.0, "#d08c00"),
+    Bin("> 6 s", math.inf, "#c62828"),
 )
+#: the default bins of :func:`bin_labels` (the paper's)
+BINS = PAPER_BINS
+#: colours of the requirement bins, in order (green, blue, orange, red: readable on
+#: white and distinct for the common colour-vision deficiencies by lightness too)
+REQUIREMENT_COLORS = ("#1b7837", "#2166ac", "#e08214", "#b2182b")
 #: the label of a missed detection (infinite or missing time)
 MISSED = "missed"
 MISSED_COLOR = "black"
 BIN_ORDER: tuple[str, ...] = (*(b.label for b in BINS), MISSED)
 BIN_COLORS: dict[str, str] = {**{b.label: b.color for b in BINS}, MISSED: MISSED_COLOR}
+#: every colour a map can use (the PNG palette keeps them exact)
+ALL_COLORS: tuple[str, ...] = (*dict.fromkeys((*BIN_COLORS.values(), *REQUIREMENT_COLORS)),)
 
 AXIS_LABELS = {
     "altitude_ft": "altitude [ft]",
@@ -87,8 +103,38 @@ DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
 POINT_COLUMNS = ("altitude_ft", "cas_kt", "mass_t", "cg_mac")
 
 
-def bin_labels(times: Iterable[float] | float) -> np.ndarray:
-    """The bin label of each detection time [s] (see :data:`BINS`).
+def _s(x: float) -> str:
+    return f"{x:g}"
+
+
+def requirement_bins(t_req_s: float, t_d_s: float) -> tuple[Bin, ...]:
+    """Bins that follow the requirement: up to ``t_req/2``, up to ``t_req``, up to
+    ``t_d``, over ``t_d`` (an edge not above the previous one is dropped).
+
+    Examples
+    --------
+    >>> [b.label for b in requirement_bins(2.0, 5.0)]
+    ['<= 1 s (t_req/2)', '1-2 s (t_req)', '2-5 s (t_d)', '> 5 s']
+    >>> [b.label for b in requirement_bins(5.0, 5.0)]
+    ['<= 2.5 s (t_req/2)', '2.5-5 s (t_req)', '> 5 s']
+    """
+    t_req, t_d = float(t_req_s), float(t_d_s)
+    edges = [(t_req / 2.0, "t_req/2"), (t_req, "t_req"), (t_d, "t_d")]
+    out: list[Bin] = []
+    lo = 0.0
+    colors = list(REQUIREMENT_COLORS)
+    for edge, name in edges:
+        if edge <= lo:
+            continue
+        label = f"<= {_s(edge)} s ({name})" if lo == 0.0 else f"{_s(lo)}-{_s(edge)} s ({name})"
+        out.append(Bin(label, edge, colors[len(out)]))
+        lo = edge
+    out.append(Bin(f"> {_s(lo)} s", math.inf, colors[-1]))
+    return tuple(out)
+
+
+def bin_labels(times: Iterable[float] | float, bins: Sequence[Bin] = BINS) -> np.ndarray:
+    """The bin label of each detection time [s] (default the paper's :data:`BINS`).
 
     Upper edges are inclusive: 1.0 s is ``'<= 1 s'``, 1.0000001 s ``'1-2 s'``;
     ``inf`` and NaN are ``'missed'``. Negative times (an alarm already on at the
@@ -104,10 +150,10 @@ def bin_labels(times: Iterable[float] | float) -> np.ndarray:
         raise ValueError("detection times must be >= 0")
     out = np.full(t.shape, MISSED, dtype=object)
     finite = np.isfinite(t)
-    edges = np.array([b.upper_s for b in BINS[:-1]])
+    edges = np.array([b.upper_s for b in bins[:-1]])
     # searchsorted side="left": t == edge goes to that edge's bin (upper edge inclusive)
     idx = np.searchsorted(edges, t[finite], side="left")
-    labels = np.array([b.label for b in BINS], dtype=object)
+    labels = np.array([b.label for b in bins], dtype=object)
     out[finite] = labels[idx]
     return out
 
@@ -137,6 +183,8 @@ def mach_from_cas(cas_kt: Any, altitude_ft: Any) -> np.ndarray:
 def detection_time_map_data(
     points: pd.DataFrame | Sequence[Mapping[str, Any]],
     detection_time_s: Sequence[float] | None = None,
+    *,
+    bins: Sequence[Bin] = BINS,
 ) -> pd.DataFrame:
     """The table a detection-time map draws: one row per evaluated fault case.
 
@@ -149,6 +197,9 @@ def detection_time_map_data(
         ``search``, ...) and any other columns (kept, e.g. ``run_id``).
     detection_time_s : sequence of float, optional
         Detection times, overriding the column.
+    bins : sequence of Bin
+        The colour bins (default the paper's; :func:`requirement_bins` for the
+        requirement's). ``data.attrs["bin_colors"]`` keeps their colours in order.
 
     Returns
     -------
@@ -184,20 +235,25 @@ def detection_time_map_data(
             df["cas_kt"].to_numpy()[fill], df["altitude_ft"].to_numpy()[fill]
         )
     df["mach"] = mach
-    df["bin"] = pd.Categorical(bin_labels(t) if len(df) else [], categories=list(BIN_ORDER))
-    df["color"] = df["bin"].map(BIN_COLORS).astype(object)
+    order = [*(b.label for b in bins), MISSED]
+    colors = {**{b.label: b.color for b in bins}, MISSED: MISSED_COLOR}
+    df["bin"] = pd.Categorical(bin_labels(t, bins) if len(df) else [], categories=order)
+    df["color"] = df["bin"].map(colors).astype(object)
     if "source" not in df.columns:
         df["source"] = "grid"
     first = [*POINT_COLUMNS, "mach", "detection_time_s", "bin", "color", "source"]
     df = df[first + [c for c in df.columns if c not in first]]
-    order = np.argsort(t, kind="stable")  # inf sorts last
-    return df.iloc[order].reset_index(drop=True)
+    rank = np.argsort(t, kind="stable")  # inf sorts last
+    out = df.iloc[rank].reset_index(drop=True)
+    out.attrs["bin_colors"] = colors
+    return out
 
 
 def bin_counts(data: pd.DataFrame) -> dict[str, int]:
-    """Number of points per bin label, in :data:`BIN_ORDER`."""
+    """Number of points per bin label, in the data's bin order."""
+    order = list(data["bin"].cat.categories) if "bin" in data else list(BIN_ORDER)
     counts = data["bin"].value_counts() if len(data) else pd.Series(dtype=int)
-    return {label: int(counts.get(label, 0)) for label in BIN_ORDER}
+    return {label: int(counts.get(label, 0)) for label in order}
 
 
 # --------------------------------------------------------------------------- gathering
@@ -315,185 +371,186 @@ def dodge(
     return ox, oy, side
 
 
-def _extent(values: pd.Series, rng: tuple[float, float] | None) -> tuple[float, float, bool]:
-    """(lo, hi, fixed) of an axis over the data and the envelope; a fixed axis (one
-    value) gets a window of +-10 % of its value (at least +-0.5) around it."""
-    lo, hi = (float(values.min()), float(values.max())) if len(values) else (0.0, 1.0)
-    if rng is not None:
-        lo, hi = min(lo, rng[0]), max(hi, rng[1])
-    if hi - lo > 1e-9 * max(1.0, abs(hi)):
-        return lo, hi, False
-    half = max(abs(hi) * 0.1, 0.5)
-    return hi - half, hi + half, True
+# --------------------------------------------------------------------------- panels
 
 
-def draw_detection_time_map(
+def _mach_range(envelope: Mapping[str, tuple[float, float]]) -> tuple[float, float] | None:
+    if "cas_kt" not in envelope or "altitude_ft" not in envelope:
+        return None
+    (c0, c1), (h0, h1) = envelope["cas_kt"], envelope["altitude_ft"]
+    # Mach grows with CAS and with altitude at a fixed CAS
+    return float(mach_from_cas(c0, h0)[0]), float(mach_from_cas(c1, h1)[0])
+
+
+def axis_range(
+    col: str, envelope: Mapping[str, tuple[float, float]], pad: float = 0.06
+) -> tuple[float, float] | None:
+    """The drawn range of an axis: the envelope's (Mach: from its CAS and altitude
+    ranges), padded by ``pad`` of its width; a fixed axis (lo == hi) gets +-10 % (at
+    least +-0.5, Mach +-0.02) around its value. None when the envelope does not say."""
+    rng = _mach_range(envelope) if col == "mach" else envelope.get(col)
+    if rng is None:
+        return None
+    lo, hi = float(rng[0]), float(rng[1])
+    if hi - lo <= 1e-9 * max(1.0, abs(hi)):
+        half = 0.02 if col == "mach" else max(abs(hi) * 0.1, 0.5)
+        return hi - half, hi + half
+    w = hi - lo
+    return lo - pad * w, hi + pad * w
+
+
+def envelope_outline(
+    xcol: str, ycol: str, envelope: Mapping[str, tuple[float, float]], n: int = 24
+) -> np.ndarray | None:
+    """The envelope's outline in a panel, a closed polygon ``(k, 2)`` of (x, y).
+
+    A box for two envelope axes; with Mach on one axis against altitude, the curves of
+    constant CAS (the range's ends) closed by the altitude limits (ISA); against any
+    other axis a box over the envelope's Mach range. None when the envelope lacks an
+    axis.
+
+    Examples
+    --------
+    >>> env = {"altitude_ft": (15000, 20500), "cas_kt": (260, 290), "mass_t": (42, 82)}
+    >>> envelope_outline("cas_kt", "altitude_ft", env)[:, 0].tolist()
+    [260.0, 290.0, 290.0, 260.0, 260.0]
+    """
+    if "mach" not in (xcol, ycol):
+        if xcol not in envelope or ycol not in envelope:
+            return None
+        (x0, x1), (y0, y1) = envelope[xcol], envelope[ycol]
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]], dtype=float)
+    other = ycol if xcol == "mach" else xcol
+    if other == "altitude_ft" and "cas_kt" in envelope and "altitude_ft" in envelope:
+        (c0, c1), (h0, h1) = envelope["cas_kt"], envelope["altitude_ft"]
+        h = np.linspace(h0, h1, n)
+        m_lo, m_hi = mach_from_cas(np.full(n, c0), h), mach_from_cas(np.full(n, c1), h)
+        mach = np.concatenate([m_lo, m_hi[::-1], m_lo[:1]])
+        alt = np.concatenate([h, h[::-1], h[:1]])
+        pts = np.stack([mach, alt], 1)
+    else:
+        mr = _mach_range(envelope)
+        if mr is None or other not in envelope:
+            return None
+        (o0, o1) = envelope[other]
+        pts = np.array(
+            [[mr[0], o0], [mr[1], o0], [mr[1], o1], [mr[0], o1], [mr[0], o0]], dtype=float
+        )
+    return pts if xcol == "mach" else pts[:, ::-1].copy()
+
+
+def worst_per_cell(
+    data: pd.DataFrame,
+    xcol: str,
+    ycol: str,
+    xlim: tuple[float, float],
+    ylim: tuple[float, float],
+    n: int = 14,
+) -> pd.DataFrame:
+    """The worst case of each cell of an ``n x n`` grid over ``xlim x ylim``.
+
+    Returns one row per non-empty cell: ``x0, x1, y0, y1``, ``count``, the worst
+    ``detection_time_s`` (a miss is worst), its ``bin`` and ``color``, and the
+    ``run_id`` of the worst case when the data has one.
+    """
+    cols = ["x0", "x1", "y0", "y1", "count", "detection_time_s", "bin", "color", "run_id"]
+    if not len(data):
+        return pd.DataFrame(columns=cols)
+    x = data[xcol].to_numpy(dtype=float)
+    y = data[ycol].to_numpy(dtype=float)
+    ex = np.linspace(xlim[0], xlim[1], n + 1)
+    ey = np.linspace(ylim[0], ylim[1], n + 1)
+    ix = np.clip(np.searchsorted(ex, x, side="right") - 1, 0, n - 1)
+    iy = np.clip(np.searchsorted(ey, y, side="right") - 1, 0, n - 1)
+    df = data.assign(_ix=ix, _iy=iy, _t=data["detection_time_s"].to_numpy(dtype=float))
+    # the data is sorted by time ascending (misses last): the last row of a cell is worst
+    worst = df.groupby(["_ix", "_iy"], sort=True).tail(1).set_index(["_ix", "_iy"])
+    counts = df.groupby(["_ix", "_iy"], sort=True).size()
+    out = pd.DataFrame(
+        {
+            "x0": ex[worst.index.get_level_values(0)],
+            "x1": ex[worst.index.get_level_values(0) + 1],
+            "y0": ey[worst.index.get_level_values(1)],
+            "y1": ey[worst.index.get_level_values(1) + 1],
+            "count": counts.loc[worst.index].to_numpy(),
+            "detection_time_s": worst["_t"].to_numpy(),
+            "bin": worst["bin"].astype(str).to_numpy(),
+            "color": worst["color"].to_numpy(),
+            "run_id": worst["run_id"].to_numpy() if "run_id" in worst else None,
+        }
+    )
+    return out.reset_index(drop=True)
+
+
+@dataclass
+class PanelPlan:
+    """One panel of a map: what to draw and where (see :func:`map_panels`)."""
+
+    facet: str  # the disturbance (or "all")
+    xcol: str
+    ycol: str
+    xlim: tuple[float, float] | None
+    ylim: tuple[float, float] | None
+    outline: np.ndarray | None
+    points: pd.DataFrame  # the facet's map data (drawing order)
+    cells: pd.DataFrame | None = None  # worst per cell when dense, else None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dense(self) -> bool:
+        return self.cells is not None
+
+
+def map_panels(
     data: pd.DataFrame,
     panels: Sequence[tuple[str, str]] = DEFAULT_PANELS,
-    title: str | None = None,
-    *,
     envelope: Mapping[str, tuple[float, float]] | None = None,
-    cluster_frac: float = 0.09,
-) -> Any:
-    """Draw :func:`detection_time_map_data` output; returns a matplotlib Figure.
+    *,
+    facet: str | None = "disturbance_id",
+    facet_order: Sequence[str] = (),
+    dense: int = 400,
+    cells: int = 14,
+) -> list[PanelPlan]:
+    """The drawing plan of a map: one row of ``panels`` per value of ``facet`` (the
+    disturbance; None or a missing column: one row; rows in ``facet_order``, e.g. the
+    scenario's disturbances, then the others by name), each panel with its axis ranges
+    and outline from ``envelope`` and, above ``dense`` points, the worst per cell.
 
-    Grid runs are squares, search points dots, missed detections black crosses.
-    Cases that share a place in a panel (the grid's runs: every maneuver,
-    disturbance and fault at one envelope point, and points that differ only in
-    the axes not shown) are spread by :func:`dodge` over a small lattice around
-    it, fastest top left, slowest bottom right, so every case stays visible.
-    ``envelope`` (``{axis: (lo, hi)}``) draws the envelope box (dashed) in panels
-    whose both axes it names; ``cluster_frac`` is a cluster's size as a fraction
-    of the axis range.
+    Axis ranges come from the envelope (:func:`axis_range`), widened only to keep a
+    point that lies outside it; without an envelope, from the data.
     """
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Rectangle
-
-    n = len(panels)
-    ncols = 2 if n > 1 else 1
-    nrows = math.ceil(n / ncols)
-    fig = Figure(figsize=(5.2 * ncols, 4.0 * nrows + 0.9), layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    markers = {"grid": ("s", 60.0), "search": ("o", 16.0)}
-    source = data["source"].astype(str).to_numpy() if len(data) else np.array([], dtype=str)
-    labels = data["bin"].astype(str).to_numpy() if len(data) else np.array([], dtype=str)
-    for ax, (xcol, ycol) in zip(axes, panels, strict=False):
-        env = envelope or {}
-        ext = [_extent(data[c], env.get(c)) for c in (xcol, ycol)]
-        span = (cluster_frac * (ext[0][1] - ext[0][0]), cluster_frac * (ext[1][1] - ext[1][0]))
-        # only grid runs share places by construction; search points stay where they are
-        xs = data[xcol].to_numpy(dtype=float, copy=True)
-        ys = data[ycol].to_numpy(dtype=float, copy=True)
-        side = np.ones(len(data), dtype=np.int64)
-        grid = source == "grid"
-        if grid.any():
-            xs[grid], ys[grid], side[grid] = dodge(xs[grid], ys[grid], span)
-        for src in dict.fromkeys(source):
-            marker, base = markers.get(src, ("o", 16.0))
-            for label in BIN_ORDER:
-                for m in np.unique(side[(source == src) & (labels == label)]):
-                    sel = (source == src) & (labels == label) & (side == m)
-                    size = max(base / float(m) ** 1.3, 6.0)  # one size per call: compact SVG
-                    if label == MISSED:
-                        ax.scatter(
-                            xs[sel],
-                            ys[sel],
-                            marker="x",
-                            s=size * 1.2,
-                            c=MISSED_COLOR,
-                            linewidths=1.0 + 0.6 / float(m),
-                            zorder=4,
-                        )
-                    else:
-                        ax.scatter(
-                            xs[sel],
-                            ys[sel],
-                            marker=marker,
-                            s=size,
-                            c=BIN_COLORS[label],
-                            edgecolors="black",
-                            linewidths=0.3,
-                            zorder=3,
-                        )
-        if envelope and xcol in envelope and ycol in envelope:
-            (x0, x1), (y0, y1) = envelope[xcol], envelope[ycol]
-            ax.add_patch(
-                Rectangle(
-                    (x0, y0), x1 - x0, y1 - y0, fill=False, ls="--", lw=0.8, ec="0.4", zorder=1
-                )
+    env = dict(envelope or {})
+    if facet and facet in data.columns and len(data):
+        present = set(data[facet].astype(str))
+        values = [v for v in facet_order if v in present]
+        values += sorted(present - set(values))
+        groups = [(v, data[data[facet].astype(str) == v]) for v in values]
+    else:
+        groups = [("all", data)]
+    out: list[PanelPlan] = []
+    for value, sub in groups:
+        for xcol, ycol in panels:
+            lims = []
+            for col in (xcol, ycol):
+                rng = axis_range(col, env)
+                vals = sub[col].to_numpy(dtype=float) if len(sub) else np.array([])
+                if rng is None and vals.size:
+                    lo, hi = float(vals.min()), float(vals.max())
+                    w = hi - lo if hi > lo else max(abs(hi) * 0.1, 0.5)
+                    rng = (lo - 0.06 * w, hi + 0.06 * w)
+                elif rng is not None and vals.size:
+                    rng = (min(rng[0], float(vals.min())), max(rng[1], float(vals.max())))
+                lims.append(rng)
+            plan = PanelPlan(
+                value,
+                xcol,
+                ycol,
+                lims[0],
+                lims[1],
+                envelope_outline(xcol, ycol, env),
+                sub.reset_index(drop=True),
             )
-        ax.set_xlabel(AXIS_LABELS.get(xcol, xcol))
-        ax.set_ylabel(AXIS_LABELS.get(ycol, ycol))
-        ax.grid(True, lw=0.3, alpha=0.6)
-        ax.margins(0.08)
-        for (lo, hi, fixed), setlim in zip(ext, (ax.set_xlim, ax.set_ylim), strict=True):
-            if fixed:  # one value: a window around it, not a zoom onto the lattice
-                setlim(lo, hi)
-    for ax in axes[n:]:
-        ax.set_visible(False)
-    counts = bin_counts(data)
-    handles = []
-    for label in BIN_ORDER:
-        if label == MISSED:
-            h = Line2D([], [], ls="", marker="x", color=MISSED_COLOR, mew=1.6, ms=7)
-        else:
-            h = Line2D([], [], ls="", marker="o", mfc=BIN_COLORS[label], mec="black", ms=7)
-        handles.append((h, f"{label} ({counts[label]})"))
-    sources = sorted(set(data["source"].astype(str))) if len(data) else []
-    for s in sources:
-        m, _ = markers.get(s, ("o", 18))
-        handles.append((Line2D([], [], ls="", marker=m, mfc="white", mec="black", ms=7), s))
-    fig.legend(
-        [h for h, _ in handles],
-        [t for _, t in handles],
-        loc="outside lower center",
-        ncol=min(len(handles), 8),
-        fontsize="small",
-        frameon=False,
-    )
-    if title:
-        fig.suptitle(title, fontsize="medium")
-    return fig
-
-
-def figure_png(fig: Any, dpi: int = 110, colors: int = 256) -> bytes:
-    """``fig`` as PNG bytes on a ``colors`` palette (a third to a fifth of the RGB
-    size for these plots), no timestamp metadata.
-
-    The palette holds the bin colours, black, white and grey exactly (a bin must
-    never change colour), the rest is a median cut of the image; no dithering.
-    """
-    import io
-
-    from matplotlib.colors import to_rgb
-    from PIL import Image
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
-    exact = [*BIN_COLORS.values(), "white", "0.5"]
-    fixed = list(dict.fromkeys(tuple(round(255 * c) for c in to_rgb(name)) for name in exact))
-    rest = img.quantize(colors=max(1, colors - len(fixed)), method=Image.Quantize.MEDIANCUT)
-    cut = np.array(rest.getpalette()[: 3 * (colors - len(fixed))], dtype=np.int64).reshape(-1, 3)
-    palette = np.vstack([np.array(fixed, dtype=np.int64), cut])
-    pal = Image.new("P", (1, 1))
-    flat = palette.ravel().tolist()
-    pal.putpalette(flat + [0] * (768 - len(flat)))
-    index = np.array(img.quantize(palette=pal, dither=Image.Dither.NONE), dtype=np.uint8)
-    # PIL's palette mapping is approximate (it moves even pure white and red): pixels
-    # of an exact colour get its exact entry
-    rgb = np.asarray(img)
-    for k, colour in enumerate(fixed):
-        index[np.all(rgb == np.array(colour, dtype=rgb.dtype), axis=2)] = k
-    out_img = Image.fromarray(index, mode="P")
-    out_img.putpalette(flat + [0] * (768 - len(flat)))
-    out = io.BytesIO()
-    out_img.save(out, "PNG", optimize=True)
-    return out.getvalue()
-
-
-def save_figure(
-    fig: Any, stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 110
-) -> list[Path]:
-    """Write ``fig`` as ``<stem>.<fmt>`` for each format (atomically); return the paths.
-    PNG goes through :func:`figure_png`."""
-    from fddflight.store import atomic_write_bytes, atomic_write_with
-
-    stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    out = []
-    for fmt in formats:
-        path = stem.with_name(f"{stem.name}.{fmt}")
-        if fmt == "png":
-            atomic_write_bytes(path, figure_png(fig, dpi), durable=False)
-        else:
-
-            def write(tmp: Path, fmt: str = fmt) -> None:
-                fig.savefig(
-                    tmp, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None
-                )
-
-            atomic_write_with(path, write, durable=False)
-        out.append(path)
+            if len(sub) > dense and lims[0] is not None and lims[1] is not None:
+                plan.cells = worst_per_cell(sub, xcol, ycol, lims[0], lims[1], cells)
+            out.append(plan)
     return out

@@ -38,6 +38,7 @@ import pandas as pd
 
 from fddflight.evidence import LabelledEta
 from fddflight.evidence.encoding import fmt_seconds
+from fddflight.evidence.naming import run_label, run_name
 from fddflight.report.data import (
     EtaEvaluation,
     ReportInputError,
@@ -89,6 +90,8 @@ class CheckReport:
     #: every other eta of the folder (nominal, each tuning's, named tunings'), shown
     #: beside the verdict but not gated
     others: list[EtaEvaluation] = field(default_factory=list)
+    #: the required C_DT [s] (requirements.detection_time_s)
+    detection_limit_s: float | None = None
 
     @property
     def failed(self) -> list[RequirementResult]:
@@ -149,15 +152,6 @@ def _isnull(v: Any) -> bool:
     return v is None or (isinstance(v, float) and math.isnan(v))
 
 
-def _where(rec: dict[str, Any]) -> str:
-    parts = [
-        f"{ax} {rec[ax]:g}"
-        for ax in ("altitude_ft", "cas_kt", "mass_t", "cg_mac")
-        if isinstance(rec.get(ax), int | float)
-    ]
-    return f" ({', '.join(parts)})" if parts else ""
-
-
 def _runs_requirement(results: Results) -> RequirementResult:
     runs = results.runs
     expected_path = results.root / "run_ids.txt"
@@ -176,7 +170,7 @@ def _runs_requirement(results: Results) -> RequirementResult:
         status = rec.get("status")
         if status != "ok":
             bad += 1
-            details.append(f"{rec['run_id']}: {status}: {rec.get('reason') or ''}".rstrip(": "))
+            details.append(f"{run_label(rec)}: {status}: {rec.get('reason') or ''}".rstrip(": "))
     n = len(expected) if expected is not None else len(runs)
     if not n:
         return RequirementResult("runs", "all runs flown", False, "the store holds no runs")
@@ -264,8 +258,8 @@ def check_requirements(
     search = search_points(results, choice.labels)
 
     # robustness
-    worst_free = str(free.iloc[ev.criteria.worst_free]["run_id"])
-    worst_fault = str(fault.iloc[ev.criteria.worst_fault - len(free)]["run_id"])
+    worst_free = run_label(free.iloc[ev.criteria.worst_free])
+    worst_fault = run_label(fault.iloc[ev.criteria.worst_fault - len(free)])
     msg = (
         f"C_RB = {ev.C_RB:.4g} on the grid (J_f {ev.J_f:.4g} from {worst_free}, J_d "
         f"{ev.J_d:.4g} from {worst_fault})"
@@ -293,11 +287,11 @@ def check_requirements(
     limit = float(req.detection_time_s)
     times = fault["detection_time_s"].to_numpy(dtype=float)
     slow_i = int(np.argmax(times)) if times.size else 0
-    slow_id = str(fault.iloc[slow_i]["run_id"]) if times.size else "-"
+    slow_id = run_label(fault.iloc[slow_i]) if times.size else "-"
     msg = f"C_DT = {_fmt_s(ev.C_DT)} on the grid (slowest {slow_id}), required <= {limit:g} s"
     ok = bool(ev.C_DT <= limit)
     details = [
-        f"{fault.iloc[i]['run_id']}: {_fmt_s(float(times[i]))}"
+        f"{run_label(fault.iloc[i])}: {_fmt_s(float(times[i]))}"
         for i in np.argsort(-times, kind="stable")
         if times[i] > limit
     ]
@@ -314,7 +308,7 @@ def check_requirements(
     fm = free["max_theta"].to_numpy(dtype=float)
     hits = np.flatnonzero(fm >= ev.J_th)
     details = [
-        f"{free.iloc[i]['run_id']}: max theta {fm[i]:.6g} >= J_th {ev.J_th:.6g}"
+        f"{run_label(free.iloc[i])}: max theta {fm[i]:.6g} >= J_th {ev.J_th:.6g}"
         for i in hits[np.argsort(-fm[hits], kind="stable")]
     ]
     msg = f"{hits.size} of {fm.size} fault-free grid runs reach J_th = {ev.J_th:.6g}"
@@ -326,8 +320,8 @@ def check_requirements(
         n_bad += len(bad)
         msg += f"; {len(bad)} of {int(mt.notna().sum())} fault-free search points"
         details += [
-            f"search point {r['run_id']}: max theta {float(r['max_theta']):.6g} >= J_th "
-            f"{ev.J_th:.6g}" + _where(r)
+            f"search point {run_label(r)}: max theta {float(r['max_theta']):.6g} >= J_th "
+            f"{ev.J_th:.6g}"
             for r in bad.sort_values("max_theta", ascending=False).to_dict("records")
         ]
     out.append(RequirementResult("no_false_alarm", "no false alarm", not n_bad, msg, details))
@@ -335,7 +329,7 @@ def check_requirements(
     # missed detections
     missed = np.flatnonzero(~np.isfinite(times))
     details = [
-        f"{fault.iloc[i]['run_id']}: theta never reaches J_th {ev.J_th:.6g} after "
+        f"{run_label(fault.iloc[i])}: theta never reaches J_th {ev.J_th:.6g} after "
         f"t_f = {fault.iloc[i]['onset_s']:g} s"
         for i in missed
     ]
@@ -348,8 +342,7 @@ def check_requirements(
         n_bad += len(bad)
         msg += f"; {len(bad)} of {int(td.notna().sum())} fault search points"
         details += [
-            f"search point {r['run_id']}: never reaches J_th" + _where(r)
-            for r in bad.to_dict("records")
+            f"search point {run_label(r)}: never reaches J_th" for r in bad.to_dict("records")
         ]
     out.append(
         RequirementResult("no_missed_detection", "no missed detection", not n_bad, msg, details)
@@ -362,13 +355,56 @@ def check_requirements(
             others.append(evaluate_eta(traces, other, sc))
         except ValueError:  # an eta this residual cannot fly is not a verdict here
             continue
-    return CheckReport(results.name, str(results.root), choice, out, ev, others)
+    return CheckReport(
+        results.name, str(results.root), choice, out, ev, others, float(req.detection_time_s)
+    )
+
+
+def _run_cases(suite: ET.Element, report: CheckReport) -> None:
+    """One ``testcase`` per grid run, named by what it is (:func:`run_name`): a fault
+    run fails when missed or slower than required, a fault-free one on a false alarm
+    (``classname`` ``fddflight.check.<scenario>.runs``)."""
+    ev = report.evaluation
+    if ev is None:
+        return
+    limit = report.detection_limit_s
+    for row in ev.table.to_dict("records"):
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            classname=f"fddflight.check.{report.name}.runs",
+            name=run_name(row),
+            time="0",
+        )
+        ET.SubElement(case, "properties").append(
+            ET.Element("property", name="run_id", value=str(row["run_id"]))
+        )
+        if row["is_fault"]:
+            t = float(row["detection_time_s"])
+            if not math.isfinite(t):
+                msg = f"missed: theta never reaches J_th {ev.J_th:.6g} after the onset"
+            elif limit is not None and t > limit:
+                msg = f"detected after {t:.3f} s > required {limit:g} s"
+            else:
+                ET.SubElement(case, "system-out").text = f"detected after {t:.3f} s"
+                continue
+        elif float(row["max_theta"]) >= ev.J_th:
+            msg = f"false alarm: max theta {float(row['max_theta']):.6g} >= J_th {ev.J_th:.6g}"
+        else:
+            ET.SubElement(
+                case, "system-out"
+            ).text = f"no alarm: max theta {float(row['max_theta']):.6g} < J_th {ev.J_th:.6g}"
+            continue
+        fail = ET.SubElement(case, "failure", message=msg, type="RequirementFailed")
+        fail.text = f"{run_label(row)}: {msg}"
 
 
 def junit_xml(report: CheckReport, time_s: float = 0.0) -> str:
     """JUnit XML: one ``testsuite`` named after the scenario, one ``testcase`` per
     requirement (``classname`` ``fddflight.check.<scenario>``), ``failure`` elements
-    with the message and the offending runs, ``skipped`` for unevaluated ones."""
+    with the message and the offending runs, ``skipped`` for unevaluated ones; then one
+    ``testcase`` per grid run named by what it is (``jam_turn_left, calm, 20500 ft 290
+    kt 42 t 20 %MAC``; classname ``fddflight.check.<scenario>.runs``)."""
     suite = ET.Element(
         "testsuite",
         name=f"fddflight check {report.name}",
@@ -412,6 +448,9 @@ def junit_xml(report: CheckReport, time_s: float = 0.0) -> str:
         else:
             out = ET.SubElement(case, "system-out")
             out.text = r.message
+    _run_cases(suite, report)
+    suite.set("tests", str(len(suite.findall("testcase"))))
+    suite.set("failures", str(len(suite.findall("testcase/failure"))))
     root = ET.Element(
         "testsuites",
         name="fddflight check",

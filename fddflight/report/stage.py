@@ -14,4 +14,4 @@ def run_stage(ctx: Any) -> str:
     """Build the report of ``ctx.store``; return a one-line summary for the campaign."""
     from fddflight.report.html import build_report
 
-    return build_report(ctx.store.root).summary()
+    return build_report(ctx.store.root, quiet=bool(getattr(ctx, "quiet", False))).summary()

@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fddflight.evidence.naming import run_name
+
 __all__ = [
     "ThetaPlotData",
     "ThetaSeries",
@@ -57,6 +59,11 @@ class ThetaSeries:
     onset_s: float | None
     detection_time_s: float | None
     max_theta: float
+    name: str = ""  # the run by what it is (fddflight.evidence.naming.run_name)
+
+    @property
+    def shown(self) -> str:
+        return self.name or self.run_id
 
 
 @dataclass(frozen=True)
@@ -141,12 +148,16 @@ def theta_plot_data(
         th = theta[k, :n].copy()
         t = np.arange(n) * trace_set.dt
         rid = trace_set.run_ids[row]
+        lab = dict(trace_set.labels[row]) if trace_set.labels is not None else {}
+        name = run_name({**lab, "run_id": rid})
         if onset_row >= 0:
             det, win = float(metrics.detection_time[row]), float(metrics.window_max[row])
-            series.append(ThetaSeries(rid, role, True, t, th, onset_row * trace_set.dt, det, win))
+            series.append(
+                ThetaSeries(rid, role, True, t, th, onset_row * trace_set.dt, det, win, name)
+            )
         else:
             mx = float(metrics.max_theta[row])
-            series.append(ThetaSeries(rid, role, False, t, th, None, None, mx))
+            series.append(ThetaSeries(rid, role, False, t, th, None, None, mx, name))
     lines = {"J_f": float(criteria.J_f), "J_d": float(criteria.J_d), "J_th": thr}
     return ThetaPlotData(tuple(series), lines, float(criteria.t_d), title)
 
@@ -177,7 +188,7 @@ def draw_theta_plot(data: ThetaPlotData) -> Any:
             s.theta,
             lw=0.8,
             color=colors[i % len(colors)],
-            label=f"{s.role}: {s.run_id} (max {s.max_theta:.4g})",
+            label=f"{s.role}: {s.shown} (max {s.max_theta:.4g})",
         )
     _hlines(ax_free, data.lines)
     ax_free.set_title("fault-free runs", fontsize="medium")
@@ -195,7 +206,7 @@ def draw_theta_plot(data: ThetaPlotData) -> Any:
         c = colors[(i + 1) % len(colors)]
         det = s.detection_time_s
         det_txt = "missed" if det is None or not math.isfinite(det) else f"t_det {det:.2f} s"
-        ax_fault.plot(s.t_s, s.theta, lw=0.9, color=c, label=f"{s.role}: {s.run_id} ({det_txt})")
+        ax_fault.plot(s.t_s, s.theta, lw=0.9, color=c, label=f"{s.role}: {s.shown} ({det_txt})")
         if s.onset_s is not None:
             ax_fault.axvline(s.onset_s, color=c, lw=0.8, ls=":")
             lo_t = min(lo_t, s.onset_s - 2.0)

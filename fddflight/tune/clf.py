@@ -56,6 +56,7 @@ from fddflight.evidence.traces import ExcludedRun, load_traces
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
+from fddflight.progress import Progress
 from fddflight.scenario import RunSpec
 from fddflight.tune.errors import TuneError
 
@@ -245,8 +246,10 @@ class ClfSearch:
         t_d: float | None = None,
         eps: float | None = None,
         log: Callable[[str], None] | None = None,
+        quiet: bool = True,
     ) -> None:
         tuning = scenario.tuning
+        self.quiet = quiet  # the bisection's progress (fddflight.progress)
         self.scenario = scenario
         self.fault_id = fault_id or (tuning.clf_fault if tuning else None)
         if self.fault_id is None:
@@ -408,7 +411,17 @@ class ClfSearch:
             else:
                 hi_jd[i] = g_hi
         active = [i for i in range(len(etas)) if i not in done]
+        # the deepest level a bisection can need: (hi - lo) / 2^k <= rel_tol * lo
+        width = (self.hi - self.lo) / max(self.rel_tol * max(self.lo, 1e-12), 1e-300)
+        levels = max(1, math.ceil(math.log2(max(width, 2.0))))
+        bar = Progress(
+            levels if active else 0,
+            f"C_LF bisection ({len(active)} eta)",
+            unit="level",
+            quiet=self.quiet or not active,
+        )
         while active:
+            bar.update(1, postfix=f"{len(active)} eta(s) bisecting")
             mids = {i: Node.mid(lo_n[i], hi_n[i]) for i in active}
             self.ensure(mids.values())
             still = []
@@ -425,6 +438,7 @@ class ClfSearch:
                 else:
                     still.append(i)
             active = still
+        bar.close()
         return [done[i] for i in range(len(etas))]
 
     def describe(self) -> dict[str, Any]:

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from fddflight.fdd.criteria import Eta
+from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
 from fddflight.tune.fast import GridEvaluator, GridMetrics
 from fddflight.tune.problems import PROBLEMS, ParameterSpace, energy
@@ -325,6 +326,7 @@ def solve(
     polish_maxfev: int | None = None,
     archive_source: str | None = None,
     log: Callable[[str], None] | None = None,
+    quiet: bool = True,
 ) -> Solution:
     """Solve one tuning problem by differential evolution (module docstring).
 
@@ -381,9 +383,11 @@ def solve(
     )
     t0 = time.perf_counter()
     generation = [0]
+    bar = Progress(int(maxiter), f"tune {problem}", unit="generation", quiet=quiet)
 
     def progress(intermediate_result: Any) -> None:
         generation[0] += 1
+        bar.update(1, postfix=f"best {float(intermediate_result.fun):.4g}")
         if generation[0] % 10 == 0:
             log(
                 f"  {problem}: generation {generation[0]}, best energy "
@@ -404,6 +408,7 @@ def solve(
         vectorized=True,
         callback=progress,
     )
+    bar.close()
     z, fun = np.asarray(res.x, dtype=float), float(res.fun)
     de_nfev = obj.nfev
     polish_info: dict[str, Any] = {"method": None}

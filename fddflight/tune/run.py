@@ -20,6 +20,7 @@ import numpy as np
 
 from fddflight.evidence.etas import LabelledEta, eta_label, tuning_dir
 from fddflight.evidence.metrics import RunMetrics, evaluate_eta
+from fddflight.evidence.naming import run_label
 from fddflight.evidence.table import results_rows, write_results_table
 from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
 from fddflight.fdd.criteria import Criteria, Eta
@@ -29,6 +30,7 @@ from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator
 from fddflight.tune.optimize import Archive, EvalPool, Solution, solve
 from fddflight.tune.output import (
+    _label,
     criteria_document,
     format_table1,
     publish_dir,
@@ -212,6 +214,7 @@ def run_tuning(
     """
     t_start = time.perf_counter()
     tuning_name = name  # ``name`` is a loop variable below
+    quiet = log is None  # progress bars and lines go with the log
     log = log or (lambda _m: None)
     root = store.root if isinstance(store, Store) else Path(store)
     if scenario is None:
@@ -261,7 +264,14 @@ def run_tuning(
     clf_search = None
     if want_clf:
         clf_search = ClfSearch(
-            scenario, root, run_batch, residual=ts.residual, k0=ts.k0, bracket=clf_bracket, log=log
+            scenario,
+            root,
+            run_batch,
+            residual=ts.residual,
+            k0=ts.k0,
+            bracket=clf_bracket,
+            log=log,
+            quiet=quiet,
         )
     seed = scenario.seed if seed is None else seed
     opts = {
@@ -287,6 +297,7 @@ def run_tuning(
                 crb_max=crb_max,
                 archive=archive,
                 log=log,
+                quiet=quiet,
                 **opts,
             )
             solutions[p] = sol
@@ -475,17 +486,21 @@ def _notes(
     space: ParameterSpace,
 ) -> list[str]:
     ts = loaded.trace_set
+
+    def who(row: int) -> str:
+        return run_label(_label(ts, row))
+
     notes = [f"grid traces: {loaded.describe()}"]
     nom = full["nominal"]
     notes.append(
-        f"nominal: J_f {nom.J_f:.4g} from {ts.run_ids[nom.worst_free]}, J_d {nom.J_d:.4g} from "
-        f"{ts.run_ids[nom.worst_fault]}"
+        f"nominal: J_f {nom.J_f:.4g} from {who(nom.worst_free)}, J_d {nom.J_d:.4g} from "
+        f"{who(nom.worst_fault)}"
     )
     for name, sol in solutions.items():
         c = full[name]
         text = (
-            f"{name}: J_f {c.J_f:.4g} from {ts.run_ids[c.worst_free]}, J_d {c.J_d:.4g} from "
-            f"{ts.run_ids[c.worst_fault]}; {sol.optimizer['nfev']} evaluations, "
+            f"{name}: J_f {c.J_f:.4g} from {who(c.worst_free)}, J_d {c.J_d:.4g} from "
+            f"{who(c.worst_fault)}; {sol.optimizer['nfev']} evaluations, "
             f"{sol.optimizer['nit']} generations, {sol.optimizer['wall_time_s']:.1f} s"
         )
         if not sol.feasible and PROBLEMS[name].constrained:

@@ -18,6 +18,7 @@ from fddflight.execution.batch import (
     BatchStats,
 )
 from fddflight.execution.expand import iter_runs
+from fddflight.progress import Progress
 from fddflight.scenario import RunSpec, Scenario, WorstCaseOptions
 from fddflight.worstcase.archive import Archive, Point, energy
 from fddflight.worstcase.backend import Backend
@@ -108,8 +109,16 @@ def _search(
             state["stop"] = True
         return values
 
+    bar = Progress(
+        int(options.maxiter),
+        f"worst case {label} {criterion}",
+        unit="generation",
+        quiet=bool(getattr(log, "quiet", True)),
+    )
+
     def callback(intermediate_result: Any) -> bool:
         state["gen"] += 1
+        bar.update(1, postfix=f"{len(archive.points)} points")
         return bool(state["stop"])
 
     res = differential_evolution(
@@ -128,6 +137,7 @@ def _search(
         vectorized=True,
         integrality=space.integrality,
     )
+    bar.close()
     out.generations = int(res.nit)
     out.message = str(res.message)
     best = min(

@@ -168,6 +168,8 @@ def run_worstcase(
         if not quiet:
             print(msg, file=out, flush=True)
 
+    log.quiet = quiet  # type: ignore[attr-defined]  # the search's progress follows it
+
     all_etas = discover_etas(root, scenario)
     if etas is None:
         selected = [e.label for e in all_etas]
