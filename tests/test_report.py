@@ -161,7 +161,7 @@ def test_grid_map_from_stored_traces(tmp_path: Path) -> None:
     assert data["altitude_ft"].tolist() == [POINTS[0]["altitude_ft"], POINTS[1]["altitude_ft"]]
     assert data["mach"].tolist() == [POINTS[0]["mach"], POINTS[1]["mach"]]
     fig = draw_detection_time_map(data, title="t")
-    paths = save_figure(fig, tmp_path / "m" / "map")
+    paths = save_figure(fig, tmp_path / "m" / "map", ("png", "svg"))
     assert [p.suffix for p in paths] == [".png", ".svg"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert 1_000 < paths[0].stat().st_size < 200_000
@@ -255,7 +255,8 @@ def test_html_report_is_self_contained_with_tables(tmp_path: Path) -> None:
     assert "All requirements met" in text
     for part in ("Versions", "Scenario hand", "jsbsim", "python", "transfer_function"):
         assert part in text
-    assert (root / "report" / "maps" / "detection_time_nominal.svg").exists()
+    # one rendering per figure: PNG only unless --svg
+    assert not (root / "report" / "maps" / "detection_time_nominal.svg").exists()
     assert (root / "report" / "maps" / "detection_time_min_cdt.png").exists()
 
 

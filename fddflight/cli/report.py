@@ -37,6 +37,9 @@ def register(subparsers: Any) -> None:
         help="map colour bins: the requirement's (t_req/2, t_req, t_d, over, missed; "
         "default) or the paper's (1, 2, 3, 6 s)",
     )
+    parser.add_argument(
+        "--svg", action="store_true", help="also write every map as SVG under DIR/report/maps/"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress")
     parser.set_defaults(handler=_report)
 

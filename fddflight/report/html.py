@@ -2,10 +2,10 @@
 
 :func:`build_report` reads a results folder (:func:`fddflight.report.data.load_results`),
 draws the figures (detection-time maps and theta plots for the nominal and every
-tuned eta, the Pareto front), writes them as files under ``report/`` (maps as PNG
-and SVG) and renders the HTML with every image embedded as a base64 PNG, the CSS
-inline and no reference to any other file or site: the file can be mailed or
-archived alone.
+tuned eta, the worst runs, the Pareto front), writes them as files under ``report/``
+(PNG, each figure rendered once; maps also as SVG with ``svg=True``) and renders the
+HTML with every image embedded as a base64 PNG, the CSS inline and no reference to any
+other file or site: the file can be mailed or archived alone.
 
 Contents, in order: the verdict of the requirements for the eta in use (as
 ``fddflight check``), run counts per status and the failed runs, the criteria of
@@ -158,6 +158,7 @@ def build_report(
     dpi: int = 110,
     bins: str = "requirement",
     quiet: bool = True,
+    svg: bool = False,
 ) -> ReportOutput:
     """Draw every figure and write the self-contained HTML report.
 
@@ -172,6 +173,8 @@ def build_report(
         The eta whose requirement verdict heads the report (as ``fddflight check``).
     dpi : int
         Resolution of the PNG files.
+    svg : bool
+        Also write each map as SVG (vector; the report embeds PNG either way).
     quiet : bool
         No progress (a bar on a terminal, a line every few seconds in a log).
     bins : "requirement" or "paper"
@@ -265,7 +268,7 @@ def build_report(
 
     # figures: maps (all faults, then one per class), theta plots, worst runs, Pareto
     n_kinds = len({f.kind for f in sc.faults})
-    n_figs = len(evals) * (1 + (n_kinds if n_kinds > 1 else 0) + 1) + 3 + len(results.tunings)
+    n_figs = 2 * len(evals) + (n_kinds if n_kinds > 1 else 0) + 3 + len(results.tunings)
     bar = Progress(n_figs, f"report {results.name}", unit="figure", quiet=quiet)
 
     def _saved(files: list[Path]) -> None:
@@ -297,7 +300,9 @@ def build_report(
         "envelope point) are spread over a small lattice around it, fastest top left; a "
         "panel with more than 400 cases shows the worst case per cell (its bin, and the "
         "number of cases in the cell). One map over all fault runs (the set C_DT is "
-        "taken over)" + (", then one per fault class" if len(kinds) > 1 else "") + ".</p>"
+        "taken over) for each eta"
+        + (", then one per fault class for the eta in use" if len(kinds) > 1 else "")
+        + ".</p>"
     ]
     grid_ids = set(traces.fault_info["run_id"].astype(str)) if len(traces.info) else set()
     for ev in evals:
@@ -313,7 +318,8 @@ def build_report(
             output.notes.append(f"map {label}: {exc}")
             map_parts.append(_error(f"The map for {label}", exc))
             continue
-        subsets = [("all faults", None)] + ([(k, k) for k in kinds] if len(kinds) > 1 else [])
+        per_class = len(kinds) > 1 and ev.choice.eta == in_use.eta  # figures cost time
+        subsets = [("all faults", None)] + ([(k, k) for k in kinds] if per_class else [])
         for what, kind in subsets:
             try:
                 data = all_pts if kind is None else all_pts[all_pts["fault_kind"] == kind]
@@ -332,7 +338,8 @@ def build_report(
                     facet_order=[d.id for d in sc.disturbances],
                 )
                 stem = f"detection_time_{_slug(label)}" + ("" if kind is None else f"_{kind}")
-                files = save_figure(fig, figdir / "maps" / stem, dpi=dpi)
+                formats = ("png", "svg") if svg else ("png",)
+                files = save_figure(fig, figdir / "maps" / stem, formats, dpi=dpi)
                 _saved(files)
                 names = ", ".join(str(p.relative_to(root)) for p in files)
                 counts = bin_counts(data)

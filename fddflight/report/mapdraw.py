@@ -31,7 +31,13 @@ from fddflight.report.maps import (
     map_panels,
 )
 
-__all__ = ["draw_detection_time_map", "figure_png", "save_figure"]
+__all__ = [
+    "draw_detection_time_map",
+    "figure_png",
+    "palette_png",
+    "render_rgb",
+    "save_figure",
+]
 
 MARKERS = {"grid": ("s", 60.0), "search": ("o", 16.0)}
 
@@ -87,32 +93,34 @@ def _draw_points(ax: Any, plan: PanelPlan, cluster_frac: float) -> None:
 
 
 def _draw_cells(ax: Any, plan: PanelPlan) -> None:
-    from matplotlib.patches import Rectangle
+    """The worst bin per cell as one image (a patch or a label per cell would cost
+    seconds per map); a missed cell is black with a white cross."""
+    from matplotlib.colors import to_rgba
 
     cells = plan.cells
-    assert cells is not None
-    for c in cells.to_dict("records"):
-        missed = c["bin"] == MISSED
-        ax.add_patch(
-            Rectangle(
-                (c["x0"], c["y0"]),
-                c["x1"] - c["x0"],
-                c["y1"] - c["y0"],
-                fc="white" if missed else c["color"],
-                ec="0.4",
-                lw=0.3,
-                hatch="xx" if missed else None,
-                zorder=2,
-            )
-        )
-        ax.text(
-            0.5 * (c["x0"] + c["x1"]),
-            0.5 * (c["y0"] + c["y1"]),
-            str(int(c["count"])),
-            ha="center",
-            va="center",
-            fontsize=5.5,
-            color="black" if missed else "white",
+    assert cells is not None and plan.xlim is not None and plan.ylim is not None
+    n = int(cells.attrs.get("n", 14))
+    img = np.ones((n, n, 4))
+    img[..., 3] = 0.0
+    for c in cells.itertuples(index=False):
+        img[int(c.iy), int(c.ix)] = to_rgba(MISSED_COLOR if c.bin == MISSED else c.color)
+    ax.imshow(
+        img,
+        extent=(*plan.xlim, *plan.ylim),
+        origin="lower",
+        aspect="auto",
+        interpolation="nearest",
+        zorder=2,
+    )
+    miss = cells[cells["bin"] == MISSED]
+    if len(miss):
+        ax.scatter(
+            0.5 * (miss["x0"] + miss["x1"]),
+            0.5 * (miss["y0"] + miss["y1"]),
+            marker="x",
+            s=14,
+            c="white",
+            linewidths=1.0,
             zorder=3,
         )
 
@@ -146,7 +154,7 @@ def draw_detection_time_map(
         else:
             _draw_points(ax, plan, cluster_frac)
         if plan.outline is not None:
-            ax.plot(plan.outline[:, 0], plan.outline[:, 1], ls="--", lw=0.9, color="0.4", zorder=1)
+            ax.plot(plan.outline[:, 0], plan.outline[:, 1], ls="--", lw=0.9, color="0.4", zorder=5)
         if plan.xlim is not None:
             ax.set_xlim(*plan.xlim)
         if plan.ylim is not None:
@@ -187,47 +195,68 @@ def draw_detection_time_map(
     return fig
 
 
-def figure_png(fig: Any, dpi: int = 110, colors: int = 256) -> bytes:
-    """``fig`` as PNG bytes on a ``colors`` palette (a third to a fifth of the RGB
-    size for these plots), no timestamp metadata.
+def render_rgb(fig: Any, dpi: int = 110) -> np.ndarray:
+    """``fig`` rendered once by Agg at ``dpi``: an ``(h, w, 3)`` uint8 array (no PNG
+    encode and decode on the way)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    The palette holds the bin colours, black, white and grey exactly (a bin must
-    never change colour), the rest is a median cut of the image; no dithering.
-    """
+    old = fig.dpi
+    try:
+        fig.set_dpi(dpi)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+    finally:
+        fig.set_dpi(old)
+
+
+def palette_png(rgb: np.ndarray, colors: int = 256) -> bytes:
+    """An RGB image as a palette PNG: the map colours, black, white and greys exact
+    (a bin never changes colour), then the most frequent other colours; every pixel
+    takes its nearest entry (exact colours map to themselves); no dithering."""
     import io
 
     from matplotlib.colors import to_rgb
     from PIL import Image
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
-    exact = [*ALL_COLORS, "white", "0.5", "0.4"]
+    exact = [*ALL_COLORS, "black", "white", "0.5", "0.4"]
     fixed = list(dict.fromkeys(tuple(round(255 * c) for c in to_rgb(name)) for name in exact))
-    rest = img.quantize(colors=max(1, colors - len(fixed)), method=Image.Quantize.MEDIANCUT)
-    cut = np.array(rest.getpalette()[: 3 * (colors - len(fixed))], dtype=np.int64).reshape(-1, 3)
-    palette = np.vstack([np.array(fixed, dtype=np.int64), cut])
-    pal = Image.new("P", (1, 1))
-    flat = palette.ravel().tolist()
-    pal.putpalette(flat + [0] * (768 - len(flat)))
-    index = np.array(img.quantize(palette=pal, dither=Image.Dither.NONE), dtype=np.uint8)
-    # PIL's palette mapping is approximate (it moves even pure white and red): pixels
-    # of an exact colour get its exact entry
-    rgb = np.asarray(img)
-    for k, colour in enumerate(fixed):
-        index[np.all(rgb == np.array(colour, dtype=rgb.dtype), axis=2)] = k
-    out_img = Image.fromarray(index, mode="P")
-    out_img.putpalette(flat + [0] * (768 - len(flat)))
+    flat_rgb = rgb.reshape(-1, 3).astype(np.uint32)
+    packed = (flat_rgb[:, 0] << 16) | (flat_rgb[:, 1] << 8) | flat_rgb[:, 2]
+    uniq, inverse, counts = np.unique(packed, return_inverse=True, return_counts=True)
+    fixed_codes = {(r << 16) | (g << 8) | b for r, g, b in fixed}
+    others = [int(u) for u in uniq[np.argsort(-counts, kind="stable")] if int(u) not in fixed_codes]
+    codes = [(r << 16) | (g << 8) | b for r, g, b in fixed] + others[: colors - len(fixed)]
+    pal = np.array([[(c >> 16) & 255, (c >> 8) & 255, c & 255] for c in codes], dtype=np.int64)
+    urgb = np.stack([(uniq >> 16) & 255, (uniq >> 8) & 255, uniq & 255], 1).astype(np.int64)
+    nearest = np.empty(len(uniq), dtype=np.uint8)
+    for lo in range(0, len(uniq), 4096):  # bounded memory: 4096 x 256 distances at a time
+        d = ((urgb[lo : lo + 4096, None, :] - pal[None, :, :]) ** 2).sum(-1)
+        nearest[lo : lo + 4096] = np.argmin(d, axis=1)
+    index = nearest[inverse].reshape(rgb.shape[:2])
+    img = Image.fromarray(index, mode="P")
+    flat = pal.ravel().tolist()
+    img.putpalette(flat + [0] * (768 - len(flat)))
     out = io.BytesIO()
-    out_img.save(out, "PNG", optimize=True)
+    img.save(out, "PNG", compress_level=9)
     return out.getvalue()
 
 
+def figure_png(fig: Any, dpi: int = 110, colors: int = 256) -> bytes:
+    """``fig`` as PNG bytes on a ``colors`` palette (a third to a fifth of the RGB
+    size for these plots), no metadata: one Agg rendering (:func:`render_rgb`) and
+    :func:`palette_png`."""
+    return palette_png(render_rgb(fig, dpi), colors)
+
+
 def save_figure(
-    fig: Any, stem: str | Path, formats: Sequence[str] = ("png", "svg"), dpi: int = 110
+    fig: Any, stem: str | Path, formats: Sequence[str] = ("png",), dpi: int = 110
 ) -> list[Path]:
     """Write ``fig`` as ``<stem>.<fmt>`` for each format (atomically); return the paths.
-    PNG goes through :func:`figure_png`."""
+
+    The figure is built once and each format is one rendering of it (PNG through
+    :func:`figure_png`; SVG, vector, only when asked: the report embeds PNG, and an SVG
+    of a map costs as much again as its PNG)."""
     from fddflight.store import atomic_write_bytes, atomic_write_with
 
     stem = Path(stem)

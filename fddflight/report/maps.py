@@ -449,11 +449,24 @@ def worst_per_cell(
 ) -> pd.DataFrame:
     """The worst case of each cell of an ``n x n`` grid over ``xlim x ylim``.
 
-    Returns one row per non-empty cell: ``x0, x1, y0, y1``, ``count``, the worst
+    Returns one row per non-empty cell: its indices ``ix, iy`` (``attrs["n"]`` cells a
+    side), ``x0, x1, y0, y1``, ``count``, the worst
     ``detection_time_s`` (a miss is worst), its ``bin`` and ``color``, and the
     ``run_id`` of the worst case when the data has one.
     """
-    cols = ["x0", "x1", "y0", "y1", "count", "detection_time_s", "bin", "color", "run_id"]
+    cols = [
+        "ix",
+        "iy",
+        "x0",
+        "x1",
+        "y0",
+        "y1",
+        "count",
+        "detection_time_s",
+        "bin",
+        "color",
+        "run_id",
+    ]
     if not len(data):
         return pd.DataFrame(columns=cols)
     x = data[xcol].to_numpy(dtype=float)
@@ -468,6 +481,8 @@ def worst_per_cell(
     counts = df.groupby(["_ix", "_iy"], sort=True).size()
     out = pd.DataFrame(
         {
+            "ix": worst.index.get_level_values(0).to_numpy(),
+            "iy": worst.index.get_level_values(1).to_numpy(),
             "x0": ex[worst.index.get_level_values(0)],
             "x1": ex[worst.index.get_level_values(0) + 1],
             "y0": ey[worst.index.get_level_values(1)],
@@ -479,7 +494,9 @@ def worst_per_cell(
             "run_id": worst["run_id"].to_numpy() if "run_id" in worst else None,
         }
     )
-    return out.reset_index(drop=True)
+    out = out.reset_index(drop=True)
+    out.attrs["n"] = n
+    return out
 
 
 @dataclass
