@@ -145,7 +145,18 @@ def draw_detection_time_map(
     plans = map_panels(data, panels, envelope, facet=facet, facet_order=facet_order, dense=dense)
     ncols = len(panels)
     nrows = max(1, math.ceil(len(plans) / ncols))
-    fig = Figure(figsize=(3.6 * ncols, 3.1 * nrows + 1.0), layout="constrained")
+    width, height = 3.6 * ncols, 3.1 * nrows + 1.3
+    # a fixed layout (in inches): constrained layout measures every label again and
+    # again and cost most of a 12-panel map's time
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(
+        left=0.75 / width,
+        right=1 - 0.15 / width,
+        top=1 - 0.55 / height,
+        bottom=1.05 / height,
+        wspace=0.32,
+        hspace=0.42,
+    )
     axes = fig.subplots(nrows, ncols, squeeze=False)
     for k, plan in enumerate(plans):
         ax = axes[k // ncols][k % ncols]
@@ -185,13 +196,14 @@ def draw_detection_time_map(
     fig.legend(
         [h for h, _ in handles],
         [t for _, t in handles],
-        loc="outside lower center",
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.02 / height),
         ncol=min(len(handles), 5),
         fontsize="small",
         frameon=False,
     )
     if title:
-        fig.suptitle(title, fontsize="medium")
+        fig.suptitle(title, fontsize="medium", y=1 - 0.12 / height, va="top")
     return fig
 
 
@@ -238,7 +250,7 @@ def palette_png(rgb: np.ndarray, colors: int = 256) -> bytes:
     flat = pal.ravel().tolist()
     img.putpalette(flat + [0] * (768 - len(flat)))
     out = io.BytesIO()
-    img.save(out, "PNG", compress_level=9)
+    img.save(out, "PNG", compress_level=6)
     return out.getvalue()
 
 

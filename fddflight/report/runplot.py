@@ -148,7 +148,8 @@ def draw_run_plot(data: RunPlotData) -> Any:
     """Six stacked panels sharing the time axis; returns a matplotlib Figure."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10.0, 11.0), layout="constrained")
+    fig = Figure(figsize=(10.0, 11.0))  # a fixed layout: constrained layout is slow
+    fig.subplots_adjust(left=0.09, right=0.98, top=0.93, bottom=0.05, hspace=0.12)
     axes = fig.subplots(len(PANELS), 1, sharex=True)
     styles = {
         "u_deg": {"color": "tab:blue", "lw": 0.9, "label": "u command"},
