@@ -166,3 +166,35 @@ def test_report_and_check_show_every_tuning_side_by_side(folder):
     html = out.html.read_text()
     assert "Tunings side by side" in html and "tuning &#x27;quick&#x27;" in html
     assert html.count("Table 1") >= 1 and "tunings/alt/table1.csv" in html
+
+
+def test_table2_lists_a_named_tuning(tmp_path, monkeypatch):
+    """The worst case (fake plant) searches every discovered eta, a named tuning's too:
+    Table 2 and worstcase/etas/ carry its label."""
+    import pandas as pd
+    from _campaign_common import write_scenario
+
+    from fddflight.execution.fake import FakePlant
+    from fddflight.pipeline import run_pipeline
+
+    tuning = {
+        "parameters": {"alpha": [0.001, 1], "beta": [0, 2], "gamma": [0.01, 5]},
+        "problems": ["min_crb"],
+        "popsize": 4,
+        "maxiter": 3,
+    }
+    path = write_scenario(
+        tmp_path,
+        tuning=tuning,
+        stages=["simulate", "tune", "worstcase"],
+        worstcase={"maxiter": 1, "popsize": 2, "refine": False},
+    )
+    out = tmp_path / "res"
+    run_pipeline(path, out, jobs=1, quiet=True, simulate=FakePlant(), only=["simulate", "tune"])
+    run_tuning(out, problems=["min_cdt"], name="quick", **FAST)
+    summary = run_pipeline(path, out, jobs=1, quiet=True, simulate=FakePlant())
+    assert summary.stages["worstcase"].startswith("done"), summary.stages
+    assert summary.stages["tune"].startswith("skipped (up to date"), summary.stages
+    t2 = pd.read_csv(out / "worstcase" / "table2.csv")
+    assert list(t2["eta"]) == ["nominal", "min_crb", "quick/min_cdt"]
+    assert (out / "worstcase" / "etas" / "quick" / "min_cdt.json").is_file()
