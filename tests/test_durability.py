@@ -114,14 +114,14 @@ def test_size_preserving_corruption_is_named_and_redone(
     rid, rec = _fault_run(store_dir)
     path = trace_path(store_dir, rid)
     _scribble(path, CORRUPTIONS[where](path))
-    altitude = f"{rec['altitude_ft']:.1f}".rstrip("0").rstrip(".")
+    altitude = f"{rec['altitude_ft']:.0f}"  # as scenario.naming.run_name prints it
     needles = (
-        f"run {rid} ({altitude} ft, ",
-        "kt CAS",
-        "% MAC",
-        "maneuver turn_left_30",
-        "disturbance calm",
-        "fault jam",
+        f"run {rid} (",  # the run's one name (scenario.naming.run_name)
+        f"{altitude} ft",
+        " kt ",
+        "%MAC",
+        "jam",
+        "calm",
         "checksum",
     )
 
@@ -172,7 +172,7 @@ def test_unparsable_record_is_named_by_its_traces_condition(tmp_path, pristine, 
     record_path(store_dir, rid).write_text('{"run_id": "cut sh')
     assert main(["campaign", "status", str(store_dir)]) == 1
     out = capsys.readouterr().out
-    assert f"run {rid} (" in out and "maneuver turn_left_30" in out and "fault jam" in out
+    assert f"run {rid} (jam, calm, " in out  # named by its trace (scenario.naming.run_name)
     assert "record does not parse" in out
 
 
@@ -200,7 +200,7 @@ def test_tune_and_report_exit_1_naming_a_damaged_run(tmp_path, capsys, monkeypat
     assert main([*tune, "--quiet"]) == 1
     err = capsys.readouterr().err
     assert "1 run(s) excluded" in err and f"{rid}: unreadable: trace of run {rid} (" in err
-    assert f"maneuver {rec['maneuver_id']}" in err and "checksum" in err
+    assert f"({rec['fault_id']}, {rec['disturbance_id']}, " in err and "checksum" in err
     assert main([*tune, "--quiet", "--allow-excluded"]) == 0
     assert rid in capsys.readouterr().err  # still listed
 

@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "worstcase",
     "montecarlo",
     "report",
+    "plot",
     "check",
     "export",
 )

@@ -123,7 +123,10 @@ def execute_run(
             written = write_trace(store_dir, run.run_id, kept, meta)
             trace = (f"traces/{written.path.name}", *written[1:])
         onset = None if run.fault is None else float(run.fault.onset_s)
-        metrics = summarize(columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s)
+        thr = None if monitor is None else float(monitor.threshold)
+        metrics = summarize(
+            columns, dt_s=run.sim.dt_s, fault_onset_s=onset, t_d_s=t_d_s, threshold=thr
+        )
     except Exception as exc:  # noqa: BLE001 - a bad run is a result, not a crash
         if getattr(exc, "stop_execution", False):
             raise  # a full disk: no run can finish, stop them all (see the executor)

@@ -29,6 +29,8 @@ from typing import Any
 
 import xxhash
 
+from fddflight.scenario.naming import run_name
+
 #: the record key holding ``<algorithm>:<hex digest>`` of the trace file's bytes
 CHECKSUM_KEY = "trace_checksum"
 #: the algorithm new traces get: XXH3-128 (about 35 GB/s here, against 1.5 GB/s for
@@ -42,15 +44,6 @@ ALGORITHMS: dict[str, Callable[[bytes | memoryview], str]] = {
 #: errno values that mean "this folder cannot take more data"
 DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 #: record keys that say which flight a run is (in this order)
-CONDITION_KEYS = (
-    ("altitude_ft", "{} ft"),
-    ("cas_kt", "{} kt CAS"),
-    ("mass_t", "{} t"),
-    ("cg_mac", "CG {} % MAC"),
-    ("maneuver_id", "maneuver {}"),
-    ("disturbance_id", "disturbance {}"),
-    ("fault_id", "fault {}"),
-)
 
 __all__ = [
     "CHECKSUM_KEY",
@@ -85,27 +78,12 @@ def checksum_matches(data: bytes | memoryview, expected: str) -> bool:
     return digest(data, algorithm) == expected
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.1f}".rstrip("0").rstrip(".")
-    return str(value)
-
-
 def flight_condition(record: Mapping[str, Any] | None) -> str:
-    """The run's flight as people name it: ``17750 ft, 275 kt CAS, ..., fault jam``.
-
-    Fault-free runs say ``no fault``; keys the record lacks are left out.
-    """
+    """The run as people name it (:func:`fddflight.scenario.naming.run_name`:
+    fault or maneuver, disturbance, flight condition)."""
     if not record:
         return "flight condition unknown"
-    parts = []
-    for key, fmt in CONDITION_KEYS:
-        value = record.get(key)
-        if value is None and key == "fault_id":
-            parts.append("no fault")
-        elif value is not None:
-            parts.append(fmt.format(_fmt(value)))
-    return ", ".join(parts) if parts else "flight condition unknown"
+    return run_name({k: v for k, v in record.items() if k != "run_id"}) or "unknown"
 
 
 def run_label(run_id: str, record: Mapping[str, Any] | None) -> str:
