@@ -4,6 +4,7 @@ failures recorded, crashed workers, resume, a changed scenario refused, the CLI.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -304,6 +305,12 @@ def test_cli_exit_codes(tmp_path, scenario_file):
     )
     assert res.returncode == 1
     assert "diverged 4" in res.stdout and "trim_failed 2" in res.stdout
+    # the failed runs are named by what they are, the id in brackets
+    assert re.search(
+        r"    jam, calm, \d+ ft [\d.]+ kt [\d.]+ t [\d.]+ %MAC \[f-jam-calm-\w+\]: "
+        r"trim_failed",
+        res.stdout,
+    ), res.stdout
     df = runs_frame(out)
     assert (df[df.status == "trim_failed"].trace_rows == 0).all()
     assert (main(["campaign", "status", str(out)])) == 0  # complete, though not all ok

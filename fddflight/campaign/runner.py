@@ -156,6 +156,22 @@ def run_stages(
     return out
 
 
+def _named_failures(root: Path, failures: list[str]) -> list[str]:
+    """``"id: status: reason"`` lines as ``"<run name> [id]: status: reason"``
+    (:func:`fddflight.evidence.naming.run_label`, from each run's record)."""
+    if not failures:
+        return failures
+    from fddflight.evidence.naming import run_label
+    from fddflight.store import parse_record, record_path
+
+    out = []
+    for line in failures:
+        rid, sep, rest = line.partition(": ")
+        record = parse_record(record_path(root, rid))
+        out.append(f"{run_label(record)}{sep}{rest}" if record else line)
+    return out
+
+
 def _stage_order(only: Sequence[str], stages: Mapping[str, StageFn]) -> tuple[str, ...]:
     """``only`` in pipeline order (simulate first, then the order of ``stages``);
     ValueError for an unknown name."""
@@ -273,7 +289,7 @@ def run_campaign(
         status = store.status()
         summary.totals = status.counts
         summary.missing = status.missing or 0
-        summary.failures = status.failed_ids
+        summary.failures = _named_failures(root, status.failed_ids)
         ctx = StageContext(scenario, store, summary, jobs, scheduler, quiet, simulate)
         summary.stages.update(run_stages(ctx, wanted, stages, force=force))
         store.update_manifest(
