@@ -57,9 +57,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from fddflight.plant.faults import NEVER_ROW, onset_row
+from fddflight.scenario.aircraft import read_mapping
 
 _DEG = math.pi / 180.0
 _exp = math.exp
@@ -83,15 +82,7 @@ def load_data_section(
     the file and the key.
     """
     p = Path(path)
-    try:
-        with open(p, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh)
-    except OSError as exc:
-        raise ActuatorDataError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ActuatorDataError(f"{p}: not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict):
-        raise ActuatorDataError(f"{p}: expected a mapping with sections {known_sections}")
+    doc = read_mapping(p, ActuatorDataError, f"a mapping with sections {known_sections}")
     for key in doc:
         if key not in known_sections:
             raise ActuatorDataError(f"{p}: {key}: unknown section (known: {known_sections})")

@@ -29,12 +29,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import yaml
-
 from fddflight.plant.actuator import ActuatorParams, load_actuator_params
 from fddflight.plant.control import ControlGains, load_gains
 from fddflight.plant.hinge import HingeModel, load_hinge_model
-from fddflight.scenario.aircraft import aircraft_dir
+from fddflight.scenario.aircraft import aircraft_dir, read_mapping
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # else JSBSim prints its banner per FGFDMExec
 import jsbsim  # noqa: E402
@@ -124,12 +122,7 @@ def load_patch(name: str) -> AircraftPatch:
     folder = aircraft_dir(name)
     path = folder / "patch.yaml"
     raw_bytes = path.read_bytes()
-    try:
-        data = yaml.safe_load(raw_bytes)
-    except yaml.YAMLError as exc:
-        raise AircraftDataError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise AircraftDataError(f"{path}: expected a mapping")
+    data = read_mapping(path, AircraftDataError, "a mapping", raw=raw_bytes)
     known = {
         "base_model",
         "name",

@@ -41,6 +41,8 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from fddflight.scenario.aircraft import read_mapping
+
 RAD2DEG = 180.0 / math.pi
 #: standard gravity [ft/s^2] (the turn compensation's g)
 G_FPS2 = 32.174
@@ -81,17 +83,9 @@ class ControlDataError(ValueError):
 def load_gains(path: str | Path) -> ControlGains:
     """The gains in ``path`` (an aircraft's ``control.yaml``): every key required,
     unknown keys refused, values finite numbers."""
-    import yaml
 
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ControlDataError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ControlDataError(f"{p}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ControlDataError(f"{p}: expected a mapping of gain: value")
+    data = read_mapping(p, ControlDataError, "a mapping of gain: value")
     names = [f.name for f in fields(ControlGains)]
     for key in data:
         if key not in names:

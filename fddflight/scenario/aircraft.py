@@ -117,16 +117,28 @@ class AircraftLimits(BaseModel):
         return None
 
 
+def read_mapping(
+    path: Path, error: type[Exception], expected: str, raw: bytes | None = None
+) -> dict:
+    """The YAML mapping of an aircraft data file (``raw``: its bytes, when already
+    read), or ``error`` with one line naming the file: unreadable, not YAML, or not
+    ``expected`` (a mapping). The one reader of every file of ``aircraft/<name>/``."""
+    try:
+        text = path.read_bytes() if raw is None else raw
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise error(f"{path}: expected {expected}")
+    return data
+
+
 @lru_cache(maxsize=32)
 def _load_limits(path: Path, name: str) -> AircraftLimits:
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise AircraftLimitsError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise AircraftLimitsError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise AircraftLimitsError(f"{path}: expected a mapping of axis: [lo, hi]")
+    data = read_mapping(path, AircraftLimitsError, "a mapping of axis: [lo, hi]")
     try:
         return AircraftLimits(name=name, **data)
     except (ValidationError, TypeError) as exc:
