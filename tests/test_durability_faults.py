@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from _campaign_common import temp_files, trace_bytes, write_scenario
@@ -255,6 +256,9 @@ def test_ctrl_c_at_start_up_one_line_exit_130(tmp_path):
     the first seconds: imports, store creation, forkserver preload, worker spawn, runs."""
     scenario = write_scenario(tmp_path)
     env = {**os.environ, "FDDFLIGHT_FAKE_PLANT": json.dumps({"delay_s": 1.0})}
+    # Not earlier: before Python's own start-up is done no code of ours can act. A
+    # Ctrl-C before main() takes over is covered below, without timing
+    # (test_ctrl_c_before_main_takes_over_is_handed_to_it).
     delays = (0.2, 0.35, 0.5, 0.65, 0.8, 1.0, 1.2, 1.7, 2.5)
     procs = []
     for i, delay in enumerate(delays):
@@ -321,6 +325,52 @@ def test_ctrl_c_inside_an_import_is_raised_after_it(tmp_path, monkeypatch):
     finally:
         signal.signal(signal.SIGINT, old)
         sys.modules.pop("slow_module_for_sigint", None)
+
+
+def test_regression_ctrl_c_resent_while_a_block_holds_it_is_not_lost():
+    """A Ctrl-C that lands in an import is sent again later; if by then a block holds
+    Ctrl-C with a handler of its own (``sigint_deferred`` around a worker spawn), the
+    resend must reach that handler. It used to be dropped: the campaign ran on."""
+    from fddflight.cli import InterruptOutsideImports
+
+    handler = InterruptOutsideImports(retry_s=0.05)
+    in_import = SimpleNamespace(
+        f_code=SimpleNamespace(co_filename="<frozen importlib._bootstrap>"), f_back=None
+    )
+    held: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        handler(signal.SIGINT, in_import)  # inside an import: nothing raised, resend later
+        deadline = time.perf_counter() + 5
+        while not held and time.perf_counter() < deadline:
+            time.sleep(0.01)
+        assert held == [signal.SIGINT]
+        handler.active = False  # main() over: a pending resend is not sent
+        handler(signal.SIGINT, in_import)
+        time.sleep(0.3)
+        assert held == [signal.SIGINT]
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_ctrl_c_before_main_takes_over_is_handed_to_it(monkeypatch, capsys):
+    """``fddflight.__main__.run`` notes a Ctrl-C during the command line's imports;
+    ``main`` then ends in the one interrupted line and exit 130, running nothing."""
+    from fddflight import cli
+    from fddflight.__main__ import PendingInterrupt
+
+    pending = PendingInterrupt()
+    old = signal.signal(signal.SIGINT, pending)
+    try:
+        pending(signal.SIGINT, None)  # as if delivered during the imports
+        ran: list[object] = []
+        monkeypatch.setattr(cli, "build_parser", lambda: ran.append(1))
+        assert cli.main(["scenario", "check", "x.yaml"]) == 130
+        assert ran == []
+        assert capsys.readouterr().err.strip() == INTERRUPTED[1]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 # --------------------------------------------------------------------------- racing start

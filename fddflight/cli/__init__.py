@@ -135,10 +135,14 @@ class InterruptOutsideImports:
     def __init__(self, retry_s: float = 0.02):
         self.retry_s = retry_s
         self._retrying = False
+        self.active = True  # False once main() is over: no more resends
 
     def _again(self) -> None:
         self._retrying = False
-        if signal.getsignal(signal.SIGINT) is self:  # still in charge: main() not over
+        # Resend while main() runs, whichever handler is in place now: a block that
+        # holds Ctrl-C for itself (execution's ``sigint_deferred``) raises it when done.
+        # Checking for this handler instead lost the Ctrl-C (seen: 5 of 21 at 0.1 s).
+        if self.active:
             os.kill(os.getpid(), signal.SIGINT)
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
@@ -159,21 +163,27 @@ def main(argv: list[str] | None = None) -> int:
     ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130, also
     during imports: :class:`InterruptOutsideImports`).
     """
-    installed = (
-        threading.current_thread() is threading.main_thread()
-        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    current = signal.getsignal(signal.SIGINT)
+    early = getattr(current, "caught", None)  # fddflight.__main__.PendingInterrupt
+    installed = threading.current_thread() is threading.main_thread() and (
+        current is signal.default_int_handler or early is not None
     )
+    handler = InterruptOutsideImports()
     if installed:
-        signal.signal(signal.SIGINT, InterruptOutsideImports())
+        signal.signal(signal.SIGINT, handler)
     try:
-        return _main(argv)
+        # read after the hand-over: a Ctrl-C noted during the imports ends the run here
+        return _main(argv, interrupted=early is not None and bool(current.caught))
     finally:
+        handler.active = False
         if installed:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-def _main(argv: list[str] | None) -> int:
+def _main(argv: list[str] | None, interrupted: bool = False) -> int:
     try:
+        if interrupted:
+            raise KeyboardInterrupt
         parser = build_parser()
         args = parser.parse_args(argv)
         code = int(args.handler(args) or 0)
