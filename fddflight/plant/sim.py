@@ -29,11 +29,11 @@ from __future__ import annotations
 
 import gc
 import math
+import struct
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
-from itertools import chain
 from typing import Any, Protocol
 
 import numpy as np
@@ -104,6 +104,11 @@ PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
 )
 MONITOR_COLUMNS = ("r_deg", "theta", "alarm")
 BOOL_COLUMNS = ("pos_limited", "rate_limited", "alarm")
+#: one logged row packed as C doubles into a preallocated buffer (the plant columns,
+#: then the monitor's three; flags as 0.0/1.0): no float objects kept alive per row
+#: and no conversion pass after the loop (measured: 0.55 us a row against 0.5 us for a
+#: tuple appended to a list plus 0.7 us to turn the list into an array afterwards)
+ROW = struct.Struct(f"{len(PLANT_COLUMNS) + len(MONITOR_COLUMNS)}d")
 
 
 @dataclass(frozen=True)
@@ -136,14 +141,14 @@ def _empty_columns(with_monitor: bool) -> dict[str, np.ndarray]:
     return {n: np.zeros(0, dtype=bool if n in BOOL_COLUMNS else float) for n in names}
 
 
-def _columns(rows: list[tuple], dt: float, with_monitor: bool) -> dict[str, np.ndarray]:
-    """The trace from the loop's rows: the plant columns, then the monitor's three."""
-    if not rows:
+def _columns(buf: bytearray, n_rows: int, dt: float, with_monitor: bool) -> dict[str, np.ndarray]:
+    """The trace from the loop's packed rows (:data:`ROW`): the plant columns, then the
+    monitor's three."""
+    if not n_rows:
         return _empty_columns(with_monitor)
-    data = np.fromiter(chain.from_iterable(rows), float, len(rows) * len(rows[0])).reshape(
-        len(rows), -1
-    )
-    out = {"t_s": np.arange(len(rows)) * dt}  # the same float products as n * dt
+    width = ROW.size // 8  # doubles per row
+    data = np.frombuffer(buf, float, n_rows * width).reshape(n_rows, width)
+    out = {"t_s": np.arange(n_rows) * dt}  # the same float products as n * dt
     names = list(PLANT_COLUMNS) + ([(n, 1.0) for n in MONITOR_COLUMNS] if with_monitor else [])
     for j, (name, scale) in enumerate(names):
         col = data[:, j]
@@ -229,9 +234,9 @@ def simulate(
     start = time.perf_counter()
     meta: dict[str, Any] = {"inputs": run.to_dict(), "dt_s": run.sim.dt_s}
     with_monitor = monitor is not None
-    # The stepping loop keeps a tuple per row alive and makes no reference cycles: the
-    # cyclic collector would only rescan the growing trace (about 10 % of the loop's
-    # time), so it is paused for the whole run (set-up and trim too) and restored after.
+    # The stepping loop makes no reference cycles: the cyclic collector would only cost
+    # time (it rescanned the trace while rows were kept as tuples: about 10 % of the
+    # loop), so it is paused for the whole run (set-up and trim too) and restored after.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -372,8 +377,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     law_outer, law_inner, outer_every = law.outer, law.inner, law.outer_every
     act_advance = act.advance
     run_fdm = fdm.run
-    rows: list[tuple] = []
-    append = rows.append
+    row_size = ROW.size
+    buf = bytearray(n_steps * row_size)
+    pack_row = ROW.pack_into
+    offset = 0  # of row n in buf
     r_fdd = theta_fdd = 0.0  # the monitor's outputs (not stored without a monitor)
     alarm_fdd = False
     status, reason = RunStatus.OK, ""
@@ -462,42 +469,43 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             if n == 0:  # start the detector in the steady state of row 0, as offline
                 monitor.reset(y, u)
             r_fdd, theta_fdd, alarm_fdd = monitor_step(y, u)
-        append(
-            (
-                u,
-                x,
-                y,
-                pos_limited,
-                rate_limited,
-                gain,
-                load,
-                h,
-                cas,
-                get_mach(),
-                qbar,
-                alpha,
-                theta,
-                phi,
-                beta,
-                psi,
-                get_nx(),
-                get_ny(),
-                nz,
-                q,
-                p,
-                r,
-                hdot,
-                aileron,
-                rudder,
-                throttle,
-                gear,
-                flap,
-                sb,
-                r_fdd,
-                theta_fdd,
-                alarm_fdd,
-            )
+        pack_row(
+            buf,
+            offset,
+            u,
+            x,
+            y,
+            pos_limited,
+            rate_limited,
+            gain,
+            load,
+            h,
+            cas,
+            get_mach(),
+            qbar,
+            alpha,
+            theta,
+            phi,
+            beta,
+            psi,
+            get_nx(),
+            get_ny(),
+            nz,
+            q,
+            p,
+            r,
+            hdot,
+            aileron,
+            rudder,
+            throttle,
+            gear,
+            flap,
+            sb,
+            r_fdd,
+            theta_fdd,
+            alarm_fdd,
         )
+        offset += row_size
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
@@ -507,7 +515,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     loop_time = time.process_time() - loop_start
     meta["status"] = status.value
     meta["reason"] = reason
-    columns = _columns(rows, dt, with_monitor)
+    columns = _columns(buf, offset // row_size, dt, with_monitor)
     return SimResult(
         run.run_id, status, reason, columns, meta, tr, time.perf_counter() - start, loop_time
     )
