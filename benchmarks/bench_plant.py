@@ -65,12 +65,15 @@ def reference_point(aircraft: str) -> EnvelopePoint:
     raise SystemExit(f"--aircraft: no scenario in {ROOT / 'scenarios'} flies {aircraft!r}")
 
 
-def bare_rate(aircraft: str, point: EnvelopePoint, steps: int, dt: float) -> tuple[float, float]:
+def bare_rate(
+    aircraft: str, point: EnvelopePoint, steps: int, dt: float, clock=time.process_time
+) -> tuple[float, float]:
     """Steps per second of ``steps`` x ``fdm.run()``: (loop alone, whole run).
 
-    The whole run adds model creation, trim and hand-over.
+    The whole run adds model creation, trim and hand-over. ``clock``: CPU time by
+    default; ``time.perf_counter`` for a wall-clock floor (``bench_stages.py``).
     """
-    t0 = time.process_time()
+    t0 = clock()
     patch = load_patch(aircraft)
     fdm = create_fdm(aircraft, dt=dt)
     trim(fdm, point)
@@ -80,10 +83,10 @@ def bare_rate(aircraft: str, point: EnvelopePoint, steps: int, dt: float) -> tup
     # cost, not of the Python loop (about 5 % of a step).
     apply_turbulence(fdm, ROUGH.turbulence, 1)
     run = fdm.run
-    t1 = time.process_time()
+    t1 = clock()
     for _ in range(steps):
         run()
-    t2 = time.process_time()
+    t2 = clock()
     return steps / (t2 - t1), steps / (t2 - t0)
 
 
