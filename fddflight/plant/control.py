@@ -236,13 +236,14 @@ class ControlLaw:
             """
             nonlocal i_bank
             cos_bank = cos(bank_rad)
+            sin_bank = sin(bank_rad)
             turn_ff = alpha_trim * (1.0 / cos_bank - 1.0)
             pitch_err = pitch_rad - pitch_trim - pitch_cmd - turn_ff
             # Turn compensation: a level coordinated turn at bank phi turns at
             # psi_dot = g tan(phi) / V, which the body sees as a steady pitch rate
             # q_turn = psi_dot sin(phi) cos(theta); the damping acts on q - q_turn
             # so that it does not fight the turn (it would command nose down).
-            q_turn = g0 * sin(bank_rad) * (sin(bank_rad) / cos_bank) * cos(pitch_rad) / vt_fps
+            q_turn = g0 * sin_bank * (sin_bank / cos_bank) * cos(pitch_rad) / vt_fps
             elevator = elev_trim + (k_pitch * pitch_err + k_q * (q_rps - q_turn)) / qbar_psf
             if elevator > elim_hi:
                 elevator = elim_hi
