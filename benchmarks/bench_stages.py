@@ -16,8 +16,8 @@ rounds' ratios, each round's ratio taken against the floor measured in that roun
   ``run_batch`` on a warm ``campaign_pool`` (what the worst-case backend does), in
   simulated steps/s (the records' ``trace_rows``: a search run that stops early
   counts only the steps it flew), against the same floor;
-- ``clf``: one C_LF bisection level (``clf_runs``: the first amplitude fault at a new
-  amplitude on every point x its disturbances) through the tuning's
+- ``clf``: one C_LF bisection level (``clf_runs``: turn.yaml's first amplitude fault at
+  a new amplitude on every grid point x its disturbances, 48 runs) through the tuning's
   ``CampaignRunBatch``, in simulated steps/s, against the same floor;
 - ``criteria``: the tuning's criteria (J_f, J_d, C_RB, C_DT: ``evaluate_eta``) for one
   new eta on the campaign's stored traces (``load_traces``; ``|r|`` cached, as in the
@@ -48,7 +48,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_campaign import warm_up, write_scenario  # noqa: E402
+from bench_campaign import TURN, warm_up, write_scenario  # noqa: E402
 from bench_plant import bare_rate  # noqa: E402
 
 from fddflight.campaign.runner import run_campaign  # noqa: E402
@@ -166,10 +166,11 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     out["worstcase_steps_per_s"] = steps_of(recs) / wall
     out["worstcase"] = out["worstcase_steps_per_s"] / base
     # C_LF: one bisection level of the first amplitude fault class
-    fault = next(f for f in scenario.faults if f.amplitude_field is not None)
+    grid = load_scenario(TURN)  # C_LF bisects on the campaign's grid: 16 points
+    fault = next(f for f in grid.faults if f.amplitude_field is not None)
     amp = float(getattr(fault, fault.amplitude_field)) * (0.3 + 0.1 * k)
     base = floor(scenario, args.jobs, pool)
-    runs = clf_runs(scenario, fault.id, amp, f"bench{k}")
+    runs = clf_runs(grid, fault.id, amp, f"bench{k}")
     t0 = time.perf_counter()
     recs = clf_batch(runs, work / f"clf{k}")
     wall = time.perf_counter() - t0
