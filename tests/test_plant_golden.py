@@ -4,7 +4,9 @@ Flies the runs of ``tests/golden_traces.py`` (every maneuver kind, disturbance a
 fault kind, a diverged run, with and without the online detector) and compares each
 trace column's SHA-256 (name, dtype, bytes), the column order, the row count and the
 status with ``tests/data/golden_traces.json``, written by the code before the speed
-work (main at 77b112b).
+work (main at 77b112b). A change that means to alter the numbers (a new jsbsim
+version, a different control law) rewrites it with ``python tests/golden_traces.py
+--write`` and says so; a speed-up never does.
 """
 
 from __future__ import annotations
