@@ -9,8 +9,9 @@ rounds' ratios, each round's ratio taken against the floor measured in that roun
   expansion, workers, trace writing, records, consolidation) against ``jobs x`` bare
   ``fdm.run()`` of the same patched model (trimmed at the scenario's reference point,
   in turbulence: ``bench_plant.bare_rate``): ``jobs`` bare loops run at once on the
-  workers, their wall-clock steps/s summed, measured just before (wall clock on both
-  sides, so that both see the same share of the cores when other work runs);
+  workers, their wall-clock steps/s summed, measured just before and just after the
+  stage and averaged (wall clock on both sides, so that both see the same share of
+  the cores when other work runs);
 - ``worstcase``: new search runs (random points of the continuous envelope, random
   maneuver/fault and disturbance, as the worst-case search flies them) through
   ``run_batch`` on a warm ``campaign_pool`` (what the worst-case backend does), in
@@ -119,7 +120,7 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     scenario = load_scenario(scenario_path)
     out: dict[str, float] = {}
     # simulate stage
-    out["floor_steps_per_s"] = base = floor(scenario, args.jobs, pool)
+    before = floor(scenario, args.jobs, pool)
     store = work / f"sim{k}"
     t0 = time.perf_counter()
     summary = run_campaign(scenario_path, store, jobs=args.jobs, quiet=True)
@@ -128,6 +129,8 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     steps = steps_of(finished_records(store, ids).values())
     assert summary.execution.done == len(ids), (summary.execution.done, len(ids))
     out["simulate_steps_per_s"] = steps / wall
+    # the floor before and after each stage: the other sessions' load drifts
+    out["floor_steps_per_s"] = base = (before + floor(scenario, args.jobs, pool)) / 2
     out["simulate"] = steps / wall / base
     # tuning criteria per eta on the stored traces, against one lfilter pass
     ts = load_traces(store, scenario).trace_set
@@ -150,7 +153,7 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     out["criteria"] = out["lfilter_s"] / out["criteria_s_per_eta"]
     shutil.rmtree(store)
     # worst case: new search runs on a warm pool
-    base = floor(scenario, args.jobs, pool)
+    before = floor(scenario, args.jobs, pool)
     runs = search_runs(scenario, args.search_runs, seed=1000 + k)
     t0 = time.perf_counter()
     recs = run_batch(
@@ -164,17 +167,19 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     )
     wall = time.perf_counter() - t0
     out["worstcase_steps_per_s"] = steps_of(recs) / wall
+    base = (before + floor(scenario, args.jobs, pool)) / 2
     out["worstcase"] = out["worstcase_steps_per_s"] / base
     # C_LF: one bisection level of the first amplitude fault class
     grid = load_scenario(TURN)  # C_LF bisects on the campaign's grid: 16 points
     fault = next(f for f in grid.faults if f.amplitude_field is not None)
     amp = float(getattr(fault, fault.amplitude_field)) * (0.3 + 0.1 * k)
-    base = floor(scenario, args.jobs, pool)
+    before = floor(scenario, args.jobs, pool)
     runs = clf_runs(grid, fault.id, amp, f"bench{k}")
     t0 = time.perf_counter()
     recs = clf_batch(runs, work / f"clf{k}")
     wall = time.perf_counter() - t0
     out["clf_steps_per_s"] = steps_of(recs) / wall
+    base = (before + floor(scenario, args.jobs, pool)) / 2
     out["clf"] = out["clf_steps_per_s"] / base
     return out
 
