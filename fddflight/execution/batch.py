@@ -14,6 +14,13 @@ stored record is returned. Run ids are the cache keys, so give runs ids derived 
 their inputs (``fddflight.execution.expand``): then a re-evaluated point costs nothing.
 Duplicate ids in one call are run once.
 
+Early stop (``stop``, a :class:`~fddflight.execution.stop.StopRule`): each fault run
+ends at the last row its criteria read (:mod:`fddflight.execution.stop`). A stopped
+run is another result than a full one or one stopped under another rule, so a
+finished fault run is reused only when its record's ``stop_rule`` is this rule's
+digest (a record from before early stops, or from a full-length batch, has none and
+is flown again); fault-free runs never stop and are reused as before.
+
 ``store_dir`` is a plain folder (created if missing; it needs no manifest): the
 caller owns it (and its lock, if any).
 
@@ -34,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.execution.executor import ExecSummary, LocalPool, execute
+from fddflight.execution.stop import StopRule
 from fddflight.execution.worker import (
     PRELOAD,
     SEARCH_TRACE_COLUMNS,
@@ -116,6 +124,7 @@ def run_batch(
     stats: BatchStats | None = None,
     pool: LocalPool | None = None,
     trace_columns: tuple[str, ...] | None = SEARCH_TRACE_COLUMNS,
+    stop: StopRule | None = None,
 ) -> list[Record]:
     """Run every RunSpec not already finished in ``store_dir``; return all their records.
 
@@ -151,6 +160,9 @@ def run_batch(
         Columns kept in each trace (default
         :data:`~fddflight.execution.worker.SEARCH_TRACE_COLUMNS`: search runs are many,
         and a full trace is about 1 MB); None keeps every column.
+    stop : StopRule, optional
+        End each fault run at the last row its criteria read (see the module
+        docstring); None flies every run to its end.
 
     Returns
     -------
@@ -170,6 +182,14 @@ def run_batch(
     for run in runs:
         unique.setdefault(run.run_id, run)
     records = finished_records(store_dir, unique)
+    if stop is not None:  # a run stopped under another rule (or none) is another result
+        records = {
+            rid: rec
+            for rid, rec in records.items()
+            if rec.get("stop_rule") == stop.digest_for(unique[rid])
+        }
+    else:
+        records = {rid: rec for rid, rec in records.items() if rec.get("stopped_at_s") is None}
     todo = [run for rid, run in unique.items() if rid not in records]
     summary = ExecSummary()
     if todo:
@@ -178,7 +198,7 @@ def run_batch(
             records[str(record["run_id"])] = record
 
         tasks = [
-            (r.run_id, RunTask(r, fdd_config, store_dir, t_d_s, simulate, trace_columns))
+            (r.run_id, RunTask(r, fdd_config, store_dir, t_d_s, simulate, trace_columns, stop))
             for r in todo
         ]
         if pool is not None and scheduler is None:

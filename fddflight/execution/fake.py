@@ -68,7 +68,7 @@ class FakePlant:
     crash_once_dir: str | None = None
     max_rows: int | None = None
 
-    def __call__(self, run: Any, monitor: Any = None) -> FakeResult:
+    def __call__(self, run: Any, monitor: Any = None, stop: Any = None) -> FakeResult:
         rid = run.run_id
         if self.delay_s:
             time.sleep(self.delay_s)
@@ -84,13 +84,14 @@ class FakePlant:
         meta = {"inputs": run.to_dict(), "dt_s": run.sim.dt_s, "plant": "fake"}
         if _matches(rid, self.trim_fail_for):
             return FakeResult("trim_failed", f"fake trim failure at {rid}", {}, meta)
-        return self._fly(run, monitor, meta)
+        return self._fly(run, monitor, meta, stop)
 
-    def _fly(self, run: Any, monitor: Any, meta: dict[str, Any]) -> FakeResult:
+    def _fly(self, run: Any, monitor: Any, meta: dict[str, Any], stop: Any = None) -> FakeResult:
         dt = float(run.sim.dt_s)
         n = int(round(run.sim.duration_s / dt))
         if self.max_rows is not None:
             n = min(n, self.max_rows)
+        n_steps = n
         status, reason = "ok", ""
         if _matches(run.run_id, self.diverge_for):
             n = max(1, n // 2)
@@ -137,9 +138,24 @@ class FakePlant:
             alarm = np.zeros(n, dtype=bool)
             monitor.reset(float(y[0]), float(u[0]))
             yl, ul = y.tolist(), u.tolist()
-            for i in range(n):
+        flown = n
+        stop_at = n if stop is None else stop.first_row  # as the real plant's loop
+        for i in range(n if monitor is not None or stop is not None else 0):
+            if monitor is not None:
                 r[i], theta[i], alarm[i] = monitor.step(yl[i], ul[i])
+            if i >= stop_at:
+                if stop.keep_row(i) >= 0:
+                    flown = i + 1
+                    break
+                stop_at = i + stop.every
+        if monitor is not None:
             columns.update(r_deg=r, theta=theta, alarm=alarm)
+        if stop is not None and flown and status in ("ok", "diverged"):
+            keep = stop.keep_row(flown - 1)  # as fddflight.plant.sim._stopped
+            if 0 <= keep < n_steps - 1:
+                columns = {k: v[: keep + 1] for k, v in columns.items()}
+                status, reason = "ok", ""
+                meta.update(stopped_at_s=keep * dt, stop_reason=stop.reason)
         meta.update(status=status, reason=reason)
         return FakeResult(status, reason, columns, meta)
 

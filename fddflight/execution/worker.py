@@ -20,6 +20,7 @@ from typing import Any
 from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
 from fddflight.execution.executor import one_line
+from fddflight.execution.stop import StopRule, stop_for, stopped_fields
 from fddflight.store import write_record, write_trace
 
 Simulate = Callable[..., Any]
@@ -67,6 +68,9 @@ def base_record(run: Any) -> dict[str, Any]:
     return {"run_id": run.run_id, "status": "error", "reason": "", **inputs}
 
 
+#: record fields of a run flown under a stop rule (``docs/store.md``)
+STOP_FIELDS = ("stop_rule", "stopped_at_s", "stop_reason")
+
 #: the trace columns kept for search runs (worst case, C_LF): what the criteria, the
 #: maps and a look at the flight need; a campaign's grid runs keep every column
 SEARCH_TRACE_COLUMNS = (
@@ -95,13 +99,16 @@ def execute_run(
     simulate: Simulate | None = None,
     t_d_s: float | None = None,
     trace_columns: tuple[str, ...] | None = None,
+    stop_rule: StopRule | None = None,
 ) -> dict[str, Any]:
     """Fly one run, write its trace and its record to the store; return the record.
 
     The trace is written first, the record last (the record is the proof the run is
     finished). A run without rows (trim failure, early error) has no trace file.
     ``trace_columns`` keeps only those columns in the trace (the summary metrics are
-    computed from all of them first); None keeps every column.
+    computed from all of them first); None keeps every column. ``stop_rule`` (search
+    runs, :mod:`fddflight.execution.stop`) ends a fault run at the last row its criteria
+    read; the record then holds ``stop_rule``, ``stopped_at_s`` and ``stop_reason``.
     """
     t0 = time.perf_counter()
     record = base_record(run)
@@ -109,12 +116,18 @@ def execute_run(
     trace: tuple[str | None, int, int | None, str | None] = (None, 0, None, None)
     try:
         monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
-        result = (simulate or _real_simulate())(run, monitor=monitor)
+        flown, stop = stop_for(stop_rule, run, monitor, fdd_config)
+        fly = simulate or _real_simulate()
+        result = fly(run, monitor=flown) if stop is None else fly(run, monitor=flown, stop=stop)
         status, reason = _status(result.status), str(result.reason or "")
         columns = result.columns or {}
         n = len(next(iter(columns.values()))) if columns else 0
+        if stop_rule is not None:
+            stopped = {"stop_rule": stop_rule.digest_for(run), **stopped_fields(result.metadata)}
         if n > 0:
             meta = trace_metadata_of(run, status, reason, result.metadata, fdd_config)
+            if stop_rule is not None:
+                meta["stop"] = stopped
             kept = (
                 columns
                 if trace_columns is None
@@ -132,6 +145,8 @@ def execute_run(
             raise  # a full disk: no run can finish, stop them all (see the executor)
         status, reason = "error", one_line(exc)
     record.update(status=status, reason=reason, **metrics)
+    if stop_rule is not None:
+        record.update(stopped if status != "error" else dict.fromkeys(STOP_FIELDS))
     record.update(
         wall_time_s=round(time.perf_counter() - t0, 6),
         worker=worker_name(),
@@ -155,6 +170,7 @@ class RunTask:
     t_d_s: float | None = None
     simulate: Simulate | None = None
     trace_columns: tuple[str, ...] | None = None
+    stop_rule: StopRule | None = None
 
 
 def execute_task(task: RunTask) -> dict[str, Any]:
@@ -166,6 +182,7 @@ def execute_task(task: RunTask) -> dict[str, Any]:
         simulate=task.simulate,
         t_d_s=task.t_d_s,
         trace_columns=task.trace_columns,
+        stop_rule=task.stop_rule,
     )
 
 
@@ -193,6 +210,7 @@ def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
 __all__ = [
     "PRELOAD",
     "SEARCH_TRACE_COLUMNS",
+    "STOP_FIELDS",
     "RunTask",
     "base_record",
     "execute_run",

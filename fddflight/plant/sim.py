@@ -67,6 +67,20 @@ class Monitor(Protocol):
     def step(self, y: float, u: float) -> tuple[float, float, bool]: ...
 
 
+class Stop(Protocol):
+    """When a search run's criteria are complete (``fddflight.execution.stop.RunStop``).
+
+    ``keep_row(n)`` is asked at row ``first_row``, then every ``every`` rows and once
+    after the loop: -1 while incomplete, else the last row the criteria read.
+    """
+
+    first_row: int
+    every: int
+    reason: str
+
+    def keep_row(self, n: int) -> int: ...
+
+
 #: trace columns: ``t_s`` (``n * dt``, filled in after the loop), then the logged row
 #: in order: (name, unit conversion from the logged value)
 PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
@@ -197,6 +211,27 @@ def _divergence_reason(
     return f"{what} at t = {t:.3f} s"
 
 
+def _stopped(
+    stop: Stop, rows: list, status: RunStatus, reason: str, n_steps: int, dt: float, meta: dict
+) -> tuple[RunStatus, str]:
+    """End a search run at the last row its criteria read (``fddflight.execution.stop``).
+
+    The rows after it are dropped, so the trace is the same whatever the check period;
+    a health-check failure after that row is not the run's (an exact stop never flies
+    it): the run is ``ok``, stopped. A run whose criteria need its last row is not
+    stopped.
+    """
+    if status not in (RunStatus.OK, RunStatus.DIVERGED) or not rows:
+        return status, reason
+    keep = stop.keep_row(len(rows) - 1)
+    if keep < 0 or keep >= n_steps - 1:
+        return status, reason
+    del rows[keep + 1 :]
+    meta["stopped_at_s"] = keep * dt
+    meta["stop_reason"] = stop.reason
+    return RunStatus.OK, ""
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -206,6 +241,7 @@ def simulate(
     monitor: Monitor | None = None,
     gains: ControlGains | None = None,
     actuator: HydraulicActuator | None = None,
+    stop: Stop | None = None,
 ) -> SimResult:
     """Fly one run (a :class:`fddflight.scenario.RunSpec`) and return its trace.
 
@@ -220,6 +256,9 @@ def simulate(
     actuator : HydraulicActuator, optional
         The actuator model (default: the nonlinear eq. 21-22 actuator from the
         aircraft's ``actuator.yaml``); the run's fault is installed in it.
+    stop : Stop, optional
+        A search run's early stop: the trace ends at the last row its criteria read
+        (status ``ok``, ``stopped_at_s`` in the metadata); see :func:`_stopped`.
 
     Returns
     -------
@@ -235,7 +274,7 @@ def simulate(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(run, monitor, gains, actuator, meta, start)
+        return _simulate(run, monitor, gains, actuator, meta, start, stop)
     except Exception as exc:  # recorded, never fatal to the caller
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
         meta["traceback"] = traceback.format_exc(limit=5)
@@ -253,7 +292,7 @@ def simulate(
             gc.enable()
 
 
-def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
+def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResult:
     sim = run.sim
     dt = sim.dt_s
     n_steps = int(round(sim.duration_s / dt))
@@ -379,6 +418,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
     inv_dt = 1.0 / dt
+    stop_at = n_steps if stop is None else stop.first_row  # search runs: see _stopped
     loop_start = time.process_time()
     refs = zip(
         range(n_steps),
@@ -498,6 +538,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
                 alarm_fdd,
             )
         )
+        if n >= stop_at:  # a search run: are its criteria complete?
+            if stop.keep_row(n) >= 0:
+                break
+            stop_at = n + stop.every
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
@@ -505,6 +549,8 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             set_gust(gust_values[n])
         run_fdm()
     loop_time = time.process_time() - loop_start
+    if stop is not None:
+        status, reason = _stopped(stop, rows, status, reason, n_steps, dt, meta)
     meta["status"] = status.value
     meta["reason"] = reason
     columns = _columns(rows, dt, with_monitor)

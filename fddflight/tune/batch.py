@@ -9,6 +9,10 @@ campaign's, finished runs skipped, ``error`` runs retried) with a persistent
 pool of worker processes (:func:`fddflight.execution.batch.campaign_pool`), so the many
 small batches of a bisection do not each start worker processes and load the aircraft
 again.
+
+``C_LF`` reads only ``J_d``, the window ``[t_f, t_f + t_d]``: with ``t_d_s`` given each
+run ends at the window's last row (:mod:`fddflight.execution.stop`, a rule without
+detectors; ``early_stop=False`` flies every run to its end).
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ class CampaignRunBatch:
     fdd_config : FDDConfig, optional
         Detector flown online (its columns logged); None flies without one (the
         tuning only reads ``u`` and ``y``).
+    early_stop : bool
+        With ``t_d_s``: end each run at the last row of its detectability window.
 
     Use as a context manager, or call :meth:`close`, to end the worker processes.
     """
@@ -47,8 +53,10 @@ class CampaignRunBatch:
         simulate: Callable[..., Any] | None = None,
         t_d_s: float | None = None,
         fdd_config: Any = None,
+        early_stop: bool = True,
     ) -> None:
         from fddflight.execution.batch import BatchStats
+        from fddflight.execution.stop import StopRule
 
         self.jobs = jobs
         self.scheduler = scheduler
@@ -56,6 +64,7 @@ class CampaignRunBatch:
         self.simulate = simulate
         self.t_d_s = t_d_s
         self.fdd_config = fdd_config
+        self.stop = StopRule.of(t_d_s) if early_stop and t_d_s is not None else None
         self.stats = BatchStats()
         self._pool: Any = None
 
@@ -76,6 +85,7 @@ class CampaignRunBatch:
             desc="C_LF",
             stats=self.stats,
             pool=self._pool,
+            stop=self.stop,
         )
 
     def close(self) -> None:

@@ -335,6 +335,12 @@ class ClfSearch:
         ts = loaded.trace_set
         for i in range(ts.n_free if ts is not None else 0, ts.n_runs if ts is not None else 0):
             onset, n = int(ts.onset[i]), int(ts.lengths[i])
+            rec = loaded.records.get(ts.run_ids[i]) or {}
+            if n < onset + nw and rec.get("stopped_at_s") is not None:
+                raise TuneError(
+                    f"C_LF: run {ts.run_ids[i]} was stopped at {rec['stopped_at_s']} s, before "
+                    f"the end of its window (t_d {self.t_d:g} s): fly it with this t_d"
+                )
             cut = min(n, onset + nw)
             ys.append(ts.y[i, :cut])
             us.append(ts.u[i, :cut])

@@ -21,6 +21,7 @@ from fddflight.execution.batch import (
     finished_records,
     run_batch,
 )
+from fddflight.execution.stop import StopRule
 from fddflight.scenario import RunSpec, Scenario
 from fddflight.worstcase.errors import WorstCaseError
 
@@ -89,6 +90,11 @@ class StoreBackend:
     is run with :func:`fddflight.execution.batch.run_batch` into ``wc_root`` (which skips
     those already finished there). Traces are loaded by the evidence layer (``u, y`` and
     the Mach number at row 0) and every eta is evaluated on them.
+
+    With ``early_stop`` (the default) a new fault run ends at the last row its
+    criteria read for every eta with its ``J_th`` (:mod:`fddflight.execution.stop`):
+    ``window_max``, ``max_theta_pre`` and ``t_det`` are those of the full run, and
+    ``max_theta`` of a fault run is the max over the rows flown.
     """
 
     def __init__(
@@ -103,8 +109,10 @@ class StoreBackend:
         simulate: Callable[..., Any] | None = None,
         stats: BatchStats | None = None,
         pool: LocalPool | None = None,
+        early_stop: bool = True,
     ) -> None:
         self.scenario = scenario
+        self.early_stop = early_stop
         self.pool = pool
         self.main_root = Path(main_root)
         self.wc_root = Path(wc_root)
@@ -124,6 +132,12 @@ class StoreBackend:
         rest = [r for r in runs if r.run_id not in main]
         records: dict[str, dict[str, Any]] = dict(main)
         if rest:
+            t_d = float(self.scenario.requirements.t_d_s)
+            rule = (
+                StopRule.of(t_d, [(e.eta, jth.get(e.label)) for e in etas])
+                if self.early_stop
+                else None
+            )
             recs = run_batch(
                 rest,
                 self.scenario.fdd,
@@ -136,6 +150,7 @@ class StoreBackend:
                 desc="worstcase",
                 stats=self.stats,
                 pool=self.pool,
+                stop=rule,
             )
             records.update({r.run_id: rec for r, rec in zip(rest, recs, strict=True)})
         return self._from_records(runs, records, main, etas, jth)

@@ -128,6 +128,7 @@ def run_worstcase(
     options: WorstCaseOptions | None = None,
     lock_main: bool = True,
     stream: TextIO | None = None,
+    early_stop: bool = True,
 ) -> WorstCaseResult:
     """The worst-case stage on a finished campaign in ``store_dir`` (``results/<name>``).
 
@@ -154,6 +155,10 @@ def run_worstcase(
         which holds it).
     stream : text stream, optional
         Where progress goes (default stderr).
+    early_stop : bool
+        End each new fault run at the last row its criteria read (the default; the
+        results are those of full runs, see :mod:`fddflight.execution.stop`); False
+        flies every run to its end.
     """
     from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store
@@ -225,6 +230,7 @@ def run_worstcase(
             simulate=simulate,
             stats=stats,
             pool=pool,
+            early_stop=early_stop,
         )
         log(
             f"worstcase {name}: etas {', '.join(e.label for e in all_etas)}; searching "
