@@ -139,7 +139,10 @@ def test_campaign_run_batch_stores_like_the_campaign_and_resumes(tmp_path):
         recs = batch(runs, tmp_path / "clf")
         assert [r["run_id"] for r in recs] == [r.run_id for r in runs]
         assert {r["status"] for r in recs} == {"ok"}
-        assert read_trace(tmp_path / "clf", runs[0].run_id).num_rows == sc.sim.n_steps
+        # C_LF reads the window only: each run ends at its last row (early stop)
+        last = onset_row(runs[0].fault.onset_s, sc.sim.dt_s) + window_samples(3.0, sc.sim.dt_s)
+        assert read_trace(tmp_path / "clf", runs[0].run_id).num_rows == last < sc.sim.n_steps
+        assert recs[0]["stopped_at_s"] == (last - 1) * sc.sim.dt_s
         assert batch.stats.simulated == len(runs)
         batch(runs, tmp_path / "clf")
         assert batch.stats.simulated == len(runs) and batch.stats.reused == len(runs)
