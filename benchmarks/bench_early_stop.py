@@ -109,11 +109,13 @@ def main() -> None:
             )
     full, stopped = work / "full", work / "stopped"
     if args.only != "worstcase":
-        same = _text(full / "tuning" / "table1.md") == _text(stopped / "tuning" / "table1.md")
-        print(f"Table 1 identical: {same}")
+        for name in ("table1.csv", "per_run.csv", "pareto.csv"):  # table1.md holds times
+            same = _bytes(full / "tuning" / name) == _bytes(stopped / "tuning" / name)
+            print(f"tuning/{name} identical: {same}")
     if args.only != "clf":
-        same = _text(full / "worstcase" / "table2.md") == _text(stopped / "worstcase" / "table2.md")
-        print(f"Table 2 identical: {same}")
+        for name in ("table2.md", "table2.csv"):
+            same = _bytes(full / "worstcase" / name) == _bytes(stopped / "worstcase" / name)
+            print(f"worstcase/{name} identical: {same}")
         pf = pd.read_parquet(full / "worstcase" / "points.parquet")[POINT_COLUMNS]
         ps = pd.read_parquet(stopped / "worstcase" / "points.parquet")[POINT_COLUMNS]
         print(f"worst-case points ({', '.join(POINT_COLUMNS[3:])}) identical: {pf.equals(ps)}")
@@ -126,8 +128,8 @@ def _t_d(root: Path) -> float:
     return float(scenario_of_results(root).requirements.t_d_s)
 
 
-def _text(path: Path) -> str | None:
-    return path.read_text() if path.exists() else None
+def _bytes(path: Path) -> bytes | None:
+    return path.read_bytes() if path.exists() else None
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ def _cli(*args: str) -> str:
 def test_campaign_trace_metadata_keys_are_the_documented_ones(campaign) -> None:
     _, root = campaign
     documented = {k.removeprefix("fddflight.") for k in documented_trace_metadata_keys()}
+    documented -= {"stop"}  # search runs only (tests/test_early_stop.py)
     traces = sorted((root / "traces").glob("*.parquet"))
     assert traces
     for trace in traces:
