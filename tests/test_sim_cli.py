@@ -77,7 +77,8 @@ def test_sim_run_writes_a_trace_with_inputs_as_metadata(tmp_path):
     assert '"mass_t":70.0' in meta["fddflight.run"].replace(" ", "")
     assert '"fault_kind":"jam"' in meta["fddflight.run"].replace(" ", "")
     # the keys docs/store.md documents, exactly (a campaign's traces: test_store_docs)
-    assert set(meta) == set(documented_trace_metadata_keys())
+    # fddflight.stop: search runs only (tests/test_early_stop.py)
+    assert set(meta) == set(documented_trace_metadata_keys()) - {"fddflight.stop"}
     assert json.loads(meta["fddflight.status"]) == "ok"
     assert json.loads(meta["fddflight.fdd"])["residual"]["kind"] == "actuator_first_order"
     assert "trim" in json.loads(meta["fddflight.plant"])

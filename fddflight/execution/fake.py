@@ -139,7 +139,7 @@ class FakePlant:
             monitor.reset(float(y[0]), float(u[0]))
             yl, ul = y.tolist(), u.tolist()
         flown = n
-        stop_at = n if stop is None else stop.first_row  # as the real plant's loop
+        stop_at = n if stop is None else stop.next_row  # as the real plant's loop
         for i in range(n if monitor is not None or stop is not None else 0):
             if monitor is not None:
                 r[i], theta[i], alarm[i] = monitor.step(yl[i], ul[i])
@@ -147,7 +147,7 @@ class FakePlant:
                 if stop.keep_row(i) >= 0:
                     flown = i + 1
                     break
-                stop_at = i + stop.every
+                stop_at = stop.next_row
         if monitor is not None:
             columns.update(r_deg=r, theta=theta, alarm=alarm)
         if stop is not None and flown and status in ("ok", "diverged"):

@@ -21,9 +21,11 @@ never crosses lets the run fly to its end (a miss needs every row).
 
 The crossing is found with the evidence layer's own arithmetic (the trace set's
 ``|r|``, one ``lfilter`` pass of the Narendra coefficients, the same first-crossing
-rule) on the rows flown so far, checked every :data:`CHECK_EVERY_S` after the window
-and at the end; every filter is causal, so a prefix gives the very numbers the full
-trace gives on those rows, and the rows kept do not depend on the check period.
+rule) on the rows flown so far, checked at the window's end, then after
+:data:`CHECK_EVERY_S` or a third of the time flown since, whichever is longer (a check
+costs a pass over the rows so far: a run that flies to its end pays a few dozen), and
+at the end; every filter is causal, so a prefix gives the very numbers the full trace
+gives on those rows, and the rows kept do not depend on when the checks fall.
 
 A run stopped under one rule is another stored result than under another (other
 detectors or thresholds, other ``t_d``): records carry the rule's :attr:`StopRule.digest`
@@ -118,11 +120,11 @@ class StopRule:
 class RunStop:
     """The stop of one run, as :func:`fddflight.plant.sim.simulate` uses it.
 
-    The plant calls :meth:`keep_row` at row :attr:`first_row` and then every
-    :attr:`every` rows (after storing the row), and once after its loop: ``-1``
-    while the criteria are incomplete, else the last row they read (the plant keeps
-    rows ``[0, keep]``). With detectors it is also the monitor the plant steps: it
-    passes every row to the online detector and keeps ``y, u`` for the crossings.
+    The plant calls :meth:`keep_row` at row :attr:`next_row` (after storing the row;
+    :meth:`keep_row` moves it on) and once after its loop: ``-1`` while the criteria
+    are incomplete, else the last row they read (the plant keeps rows ``[0, keep]``).
+    With detectors it is also the monitor the plant steps: it passes every row to the
+    online detector and keeps ``y, u`` for the crossings.
     """
 
     reason = STOP_REASON
@@ -134,6 +136,7 @@ class RunStop:
         self.first_row = self.onset + window_samples(rule.t_d_s, dt) - 1
         if self.onset >= NEVER_ROW:
             self.first_row = NEVER_ROW
+        self.next_row = self.first_row
         self.every = max(1, int(round(CHECK_EVERY_S / dt)))
         self.inner = inner
         self.threshold = getattr(inner, "threshold", math.inf)
@@ -166,6 +169,7 @@ class RunStop:
         if self._pending:
             self._find_crossings(n)
             if self._pending:
+                self.next_row = n + max(self.every, (n - self.first_row) // 3)
                 return -1
         return self._last
 

@@ -70,12 +70,11 @@ class Monitor(Protocol):
 class Stop(Protocol):
     """When a search run's criteria are complete (``fddflight.execution.stop.RunStop``).
 
-    ``keep_row(n)`` is asked at row ``first_row``, then every ``every`` rows and once
-    after the loop: -1 while incomplete, else the last row the criteria read.
+    ``keep_row(n)`` is asked at row ``next_row`` (which it moves on) and once after the
+    loop: -1 while incomplete, else the last row the criteria read.
     """
 
-    first_row: int
-    every: int
+    next_row: int
     reason: str
 
     def keep_row(self, n: int) -> int: ...
@@ -418,7 +417,7 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
     inv_dt = 1.0 / dt
-    stop_at = n_steps if stop is None else stop.first_row  # search runs: see _stopped
+    stop_at = n_steps if stop is None else stop.next_row  # search runs: see _stopped
     loop_start = time.process_time()
     refs = zip(
         range(n_steps),
@@ -541,7 +540,7 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
         if n >= stop_at:  # a search run: are its criteria complete?
             if stop.keep_row(n) >= 0:
                 break
-            stop_at = n + stop.every
+            stop_at = stop.next_row
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
