@@ -67,6 +67,19 @@ class Monitor(Protocol):
     def step(self, y: float, u: float) -> tuple[float, float, bool]: ...
 
 
+class Stop(Protocol):
+    """When a search run's criteria are complete (``fddflight.execution.stop.RunStop``).
+
+    ``keep_row(n)`` is asked at row ``next_row`` (which it moves on) and once after the
+    loop: -1 while incomplete, else the last row the criteria read.
+    """
+
+    next_row: int
+    reason: str
+
+    def keep_row(self, n: int) -> int: ...
+
+
 #: trace columns: ``t_s`` (``n * dt``, filled in after the loop), then the logged row
 #: in order: (name, unit conversion from the logged value)
 PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
@@ -202,6 +215,27 @@ def _divergence_reason(
     return f"{what} at t = {t:.3f} s"
 
 
+def _stopped(
+    stop: Stop, n_rows: int, status: RunStatus, reason: str, n_steps: int, dt: float, meta: dict
+) -> tuple[RunStatus, str, int]:
+    """End a search run at the last row its criteria read (``fddflight.execution.stop``).
+
+    Returns the status, the reason and the number of rows kept. The rows after the
+    last one read are dropped, so the trace is the same whatever the check period;
+    a health-check failure after that row is not the run's (an exact stop never flies
+    it): the run is ``ok``, stopped. A run whose criteria need its last row is not
+    stopped.
+    """
+    if status not in (RunStatus.OK, RunStatus.DIVERGED) or not n_rows:
+        return status, reason, n_rows
+    keep = stop.keep_row(n_rows - 1)
+    if keep < 0 or keep >= n_steps - 1:
+        return status, reason, n_rows
+    meta["stopped_at_s"] = keep * dt
+    meta["stop_reason"] = stop.reason
+    return RunStatus.OK, "", keep + 1
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -211,6 +245,7 @@ def simulate(
     monitor: Monitor | None = None,
     gains: ControlGains | None = None,
     actuator: HydraulicActuator | None = None,
+    stop: Stop | None = None,
 ) -> SimResult:
     """Fly one run (a :class:`fddflight.scenario.RunSpec`) and return its trace.
 
@@ -225,6 +260,9 @@ def simulate(
     actuator : HydraulicActuator, optional
         The actuator model (default: the nonlinear eq. 21-22 actuator from the
         aircraft's ``actuator.yaml``); the run's fault is installed in it.
+    stop : Stop, optional
+        A search run's early stop: the trace ends at the last row its criteria read
+        (status ``ok``, ``stopped_at_s`` in the metadata); see :func:`_stopped`.
 
     Returns
     -------
@@ -240,7 +278,7 @@ def simulate(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(run, monitor, gains, actuator, meta, start)
+        return _simulate(run, monitor, gains, actuator, meta, start, stop)
     except Exception as exc:  # recorded, never fatal to the caller
         reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
         meta["traceback"] = traceback.format_exc(limit=5)
@@ -258,7 +296,7 @@ def simulate(
             gc.enable()
 
 
-def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
+def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResult:
     sim = run.sim
     dt = sim.dt_s
     n_steps = int(round(sim.duration_s / dt))
@@ -386,6 +424,7 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
     status, reason = RunStatus.OK, ""
     bank_cmd = 0.0
     inv_dt = 1.0 / dt
+    stop_at = n_steps if stop is None else stop.next_row  # search runs: see _stopped
     loop_start = time.process_time()
     refs = zip(
         range(n_steps),
@@ -506,6 +545,10 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             alarm_fdd,
         )
         offset += row_size
+        if n >= stop_at:  # a search run: are its criteria complete?
+            if stop.keep_row(n) >= 0:
+                break
+            stop_at = stop.next_row
         x = x_next
         set_elevator(x * DEG)
         set_aileron(aileron)
@@ -513,9 +556,12 @@ def _simulate(run, monitor, gains, actuator, meta, start) -> SimResult:
             set_gust(gust_values[n])
         run_fdm()
     loop_time = time.process_time() - loop_start
+    n_rows = offset // row_size
+    if stop is not None:
+        status, reason, n_rows = _stopped(stop, n_rows, status, reason, n_steps, dt, meta)
     meta["status"] = status.value
     meta["reason"] = reason
-    columns = _columns(buf, offset // row_size, dt, with_monitor)
+    columns = _columns(buf, n_rows, dt, with_monitor)
     return SimResult(
         run.run_id, status, reason, columns, meta, tr, time.perf_counter() - start, loop_time
     )
