@@ -464,7 +464,9 @@ FIT_KEYS = (
     "consolidate_s",
     "status_s",
     "cli_status_s",
+    "cli_status_rss_MB",
     "cli_resume_s",
+    "cli_resume_rss_MB",
 )
 
 

@@ -267,6 +267,9 @@ def run_campaign(
                 if r["status"] not in RETRY_STATUSES
             }
             summary.redone = [b.describe() for b in check.bad]
+            # every record parsed (about 8 KB each): let them go before status() below
+            # parses them all again, or a resume holds two copies (docs/scale.md)
+            del check
             summary.skipped = len(finished)
             store_dir = str(root)
             t_d_s = float(scenario.requirements.t_d_s)
