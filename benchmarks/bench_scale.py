@@ -123,9 +123,11 @@ class Cluster:
         self.workers = workers
         self.log_dir = log_dir
         self.procs: list[subprocess.Popen[bytes]] = []
+        self.logs: list[Any] = []
 
     def _spawn(self, args: list[str], log: str) -> subprocess.Popen[bytes]:
-        out = open(self.log_dir / log, "wb")  # noqa: SIM115 - closed with the process
+        out = open(self.log_dir / log, "wb")  # noqa: SIM115 - closed in stop()
+        self.logs.append(out)
         p = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         self.procs.append(p)
         return p
@@ -169,6 +171,8 @@ class Cluster:
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, 9)
                 p.wait()
+        for out in self.logs:
+            out.close()
 
 
 class Sampler(threading.Thread):
