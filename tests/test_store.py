@@ -31,7 +31,7 @@ from fddflight.store._atomic import _HOST, clean_temp_files, temp_path
 
 
 def _columns(n: int, offset: float = 0.0) -> dict[str, np.ndarray]:
-    t = np.arange(n) / 120.0
+    t = np.arange(n) * (1 / 120)  # the plant's t_s: n * dt, as the store derives it
     return {
         "t_s": t,
         "u_deg": np.sin(t) + offset,
@@ -131,8 +131,9 @@ def test_traces_read_as_one_dataset_with_pyarrow_pandas_duckdb(tmp_path):
 
     table = ds.dataset(tdir, format="parquet").to_table().unify_dictionaries()
     assert table.num_rows == 10 + 11 + 12
-    counts = table.group_by("run_id").aggregate([("t_s", "count")]).to_pydict()
-    assert dict(zip(counts["run_id"], counts["t_s_count"], strict=True)) == {
+    assert "t_s" not in table.column_names  # derived by the store's reader, not stored
+    counts = table.group_by("run_id").aggregate([("u_deg", "count")]).to_pydict()
+    assert dict(zip(counts["run_id"], counts["u_deg_count"], strict=True)) == {
         "ff-a-1": 10,
         "ff-b-2": 11,
         "f-c-3": 12,

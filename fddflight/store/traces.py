@@ -6,7 +6,13 @@ file's bytes for the run's record; :func:`read_trace` and :func:`read_columns` v
 both (``fddflight.store.integrity``), so a corrupted trace is refused, never read.
 
 Columns: ``run_id`` (dictionary-encoded string, the same value on every row) followed
-by the plant's columns in the plant's order, with the plant's dtypes. The run's inputs
+by the plant's columns in the plant's order, stored as :data:`STORED_DTYPES` says: the
+FDD signals (u, x, y, r, theta) at float64, bit for bit; logged-only flight-state
+columns at float32; ``t_s`` left out when it is ``n * dt`` (it always is for the plant)
+and given back by the reader (:func:`read_verified`), which also widens float32 columns
+to float64, so a caller sees what the plant wrote, to the precision of ``docs/store.md``.
+The key ``fddflight.trace`` of the metadata (:data:`TRACE_KEY`) says what was done; a
+file without it (written before) is read as it is. The run's inputs
 and the plant's metadata are JSON strings in the file's key-value metadata (keys
 ``fddflight.*``, see :data:`META_PREFIX`). The files of a store read as one dataset::
 
@@ -35,6 +41,56 @@ TRACES_DIR = "traces"
 META_PREFIX = "fddflight."
 COMPRESSION = "zstd"
 COMPRESSION_LEVEL = 3
+#: the trace-format marker in a file's key-value metadata (absent: format 1, as written)
+TRACE_KEY = f"{META_PREFIX}trace"
+TRACE_FORMAT = 2
+#: columns left out of the file and derived by the reader (``t_s = n * dt``)
+DERIVED = ("t_s",)
+#: how each plant column is stored (the one table of ``docs/store.md``). float64: what
+#: the FDD criteria read (the residual reads ``u_deg`` and ``y_deg``; ``x_deg`` is the
+#: rod) and the online detector's output, exact. float32 (relative precision 2**-24,
+#: 6e-8: 40,000 ft to 0.002 ft): logged only, never read by a criterion. A column not
+#: listed keeps the dtype it is given.
+STORED_DTYPES: dict[str, str] = {
+    "u_deg": "float64",
+    "x_deg": "float64",
+    "y_deg": "float64",
+    "r_deg": "float64",
+    "theta": "float64",
+    "pos_limited": "bool",
+    "rate_limited": "bool",
+    "alarm": "bool",
+    **dict.fromkeys(
+        (
+            "actuator_gain_1ps",
+            "hinge_load_N",
+            "altitude_ft",
+            "cas_kt",
+            "mach",
+            "qbar_psf",
+            "alpha_deg",
+            "pitch_deg",
+            "bank_deg",
+            "beta_deg",
+            "heading_deg",
+            "nx_g",
+            "ny_g",
+            "nz_g",
+            "load_factor",
+            "q_dps",
+            "p_dps",
+            "r_dps",
+            "hdot_fps",
+            "aileron_norm",
+            "rudder_norm",
+            "throttle_norm",
+            "gear_pos_norm",
+            "flap_pos_norm",
+            "speedbrake_pos_norm",
+        ),
+        "float32",
+    ),
+}
 
 
 class TraceError(ValueError):
@@ -77,6 +133,51 @@ def canonical_json(obj: Any) -> str:
         default=json_default,
         allow_nan=False,
     )
+
+
+def stored_columns(columns: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The columns as a trace file stores them, and the marker saying how (:data:`TRACE_KEY`).
+
+    ``t_s`` is left out when it equals ``arange(n) * dt`` bit for bit, with ``dt`` its
+    row 1 (kept as stored otherwise); float columns are cast to :data:`STORED_DTYPES`.
+    """
+    out: dict[str, np.ndarray] = {}
+    marker: dict[str, Any] = {"format": TRACE_FORMAT, "derived": [], "dt_s": None}
+    for name, values in columns.items():
+        arr = np.asarray(values)
+        if name == "t_s" and arr.ndim == 1 and arr.dtype.kind == "f":
+            dt = float(arr[1]) if arr.size > 1 else 0.0
+            if arr.size and np.array_equal(np.arange(arr.size) * dt, arr):
+                marker["derived"].append(name)
+                marker["dt_s"] = dt
+                continue
+        want = STORED_DTYPES.get(name)
+        if want is not None and arr.dtype.kind == "f" and arr.dtype != want:
+            arr = arr.astype(want)
+        out[name] = arr
+    return out, marker
+
+
+def restore_columns(table: pa.Table, columns: Sequence[str] | None = None) -> pa.Table:
+    """A stored trace as the plant wrote it: derived columns back, float32 widened.
+
+    ``columns`` (None: all) are those asked for; ``t_s`` goes back in its place after
+    ``run_id``. A file without the marker (format 1) is returned as it is.
+    """
+    raw = (table.schema.metadata or {}).get(TRACE_KEY.encode())
+    if raw is None:
+        return table
+    marker = json.loads(raw)
+    for i, f in enumerate(table.schema):
+        if pa.types.is_float32(f.type):
+            table = table.set_column(i, f.name, table.column(i).cast(pa.float64()))
+    for name in marker.get("derived", ()):
+        if name != "t_s" or (columns is not None and name not in columns):
+            continue
+        t = np.arange(table.num_rows) * float(marker.get("dt_s") or 0.0)
+        at = 1 if table.num_columns and table.column_names[0] == "run_id" else 0
+        table = table.add_column(at, name, pa.array(t))
+    return table
 
 
 def trace_path(store_dir: Path | str, run_id: str) -> Path:
@@ -151,7 +252,11 @@ def write_trace(
     gives a byte-identical file. ``checksums=False`` (page checksums off, no hash)
     exists only so ``benchmarks/bench_checksums.py`` can measure what they cost.
     """
-    table = trace_table(run_id, columns, metadata)
+    stored, marker = stored_columns(columns)
+    table = trace_table(run_id, stored, {**(metadata or {})})
+    kv = dict(table.schema.metadata or {})
+    kv[TRACE_KEY.encode()] = canonical_json(marker).encode()
+    table = table.replace_schema_metadata(kv)
     path = trace_path(store_dir, run_id)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = trace_bytes(table, page_checksums=checksums)
@@ -169,10 +274,12 @@ def _record_of(store_dir: Path | str, run_id: str) -> dict[str, Any] | None:
 def _parse(data: bytes, columns: Sequence[str] | None = None) -> pa.Table:
     """The table in ``data`` (page checksums verified); ``columns`` it lacks are left out."""
     pf = pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True)
+    wanted = columns
     if columns is not None:
         names = set(pf.schema_arrow.names)
         columns = [c for c in columns if c in names]
-    return pf.read(columns=None if columns is None else list(columns))
+    table = pf.read(columns=None if columns is None else list(columns))
+    return restore_columns(table.replace_schema_metadata(pf.schema_arrow.metadata), wanted)
 
 
 def read_verified(
@@ -247,12 +354,17 @@ def read_columns(
 
 
 def trace_metadata(path: Path | str) -> dict[str, Any]:
-    """The ``fddflight.*`` key-value metadata of a trace file, JSON-decoded, prefix removed."""
-    raw = pq.read_schema(path).metadata or {}
+    """The ``fddflight.*`` key-value metadata of a trace file, JSON-decoded, prefix removed
+    (the store's own format marker, :data:`TRACE_KEY`, left out)."""
+    return metadata_of(pq.read_schema(path).metadata)
+
+
+def metadata_of(raw: Mapping[bytes, bytes] | None) -> dict[str, Any]:
+    """The ``fddflight.*`` entries of a schema's key-value metadata, as :func:`trace_metadata`."""
     out: dict[str, Any] = {}
-    for key, value in raw.items():
+    for key, value in (raw or {}).items():
         k = key.decode()
-        if k.startswith(META_PREFIX):
+        if k.startswith(META_PREFIX) and k != TRACE_KEY:
             out[k[len(META_PREFIX) :]] = json.loads(value)
     return out
 
