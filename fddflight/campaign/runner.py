@@ -30,6 +30,7 @@ from fddflight.execution.expand import (
 )
 from fddflight.execution.worker import PRELOAD, RunTask, execute_task, lost_record
 from fddflight.store import RETRY_STATUSES, DiskFull, Store, as_disk_full
+from fddflight.store.compact import compact_stores, compaction_enabled
 
 Simulate = Callable[..., Any]
 
@@ -37,6 +38,10 @@ Simulate = Callable[..., Any]
 #: returns a one-line outcome (or None). The stages are composed by
 #: :mod:`fddflight.pipeline` (this stage imports no other stage).
 StageFn = Callable[["StageContext"], Any]
+
+#: the stores of search runs later stages write below the results folder (worst case,
+#: C_LF amplitude cache, Monte Carlo draws): compacted after each stage
+SEARCH_STORES = ("worstcase", "clf", "montecarlo")
 
 #: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
 STAGE_EXCLUDED = "EXCLUDED"
@@ -156,6 +161,8 @@ def run_stages(
                 )
                 continue
             result = stages[name](ctx)
+            if compaction_enabled():
+                compact_stores(root, SEARCH_STORES)
             write_stamp(root, name, inputs)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
             full = as_disk_full(exc)
@@ -308,6 +315,8 @@ def run_campaign(
                 else "skipped (not requested)"
             )
         store.clean_temp()
+        if compaction_enabled() and not summary.interrupted:
+            store.compact()  # per-run traces into a few parts (docs/store.md)
         store.consolidate(types=METRIC_TYPES)
         status = store.status()
         summary.totals = status.counts

@@ -278,6 +278,17 @@ def check_out_dir(root: Path | str) -> None:
         raise StoreError(f"{target} {why}; choose another --out")
 
 
+def refuse_newer(path: Path | str, version: Any, supported: int) -> None:
+    """Refuse a store whose ``format_version`` is not an int up to ``supported``: one line."""
+    from fddflight.store.store import StoreError
+
+    if not isinstance(version, int) or isinstance(version, bool) or version > supported:
+        raise StoreError(
+            f"{path}: format_version {version!r} is not one this fddflight reads (up to "
+            f"{supported}); upgrade fddflight to use this store"
+        )
+
+
 def _read_only(path: Path) -> bool:
     try:
         return bool(os.statvfs(path).f_flag & os.ST_RDONLY)

@@ -32,11 +32,13 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.store._atomic import atomic_write_bytes, clean_temp_files
+from fddflight.store.compact import compact, compacted_problem
 from fddflight.store.integrity import (
     BadRun,
     Verification,
     check_out_dir,
     disk_errors,
+    refuse_newer,
     remove_created,
     trace_problem,
 )
@@ -55,7 +57,8 @@ MANIFEST = "manifest.json"
 RUN_IDS = "run_ids.txt"
 LOCK = ".lock"
 FORMAT = "fddflight-store"
-FORMAT_VERSION = 1
+#: 2: float32/derived trace columns and compacted parts; 1 (before) is read as well
+FORMAT_VERSION = 2
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
 
@@ -391,7 +394,6 @@ class Store:
         """Remove temporary files left by killed writers (see ``clean_temp_files``)."""
         return sum(clean_temp_files(d) for d in (self.root, self.traces_dir, self.runs_dir))
 
-    # ------------------------------------------------------------------ run ids
     def write_run_ids(self, run_ids: Iterable[str]) -> None:
         ids = sorted(run_ids)
         atomic_write_bytes(self.root / RUN_IDS, ("\n".join(ids) + "\n").encode())
@@ -409,8 +411,8 @@ class Store:
 
         ``record`` is None when the file does not parse as a record. ``problem`` is
         None when the record and the trace it names are intact: the trace exists with
-        the size and checksum the record noted (``fddflight.store.integrity``), else
-        one line saying what is wrong with it.
+        the size and checksum the record noted, or is in a compacted part whose bytes
+        match the index (``fddflight.store.compact``); else one line saying why.
         """
         record = parse_record(path)
         if record is None:
@@ -419,9 +421,9 @@ class Store:
         if not name:
             return record, None
         try:
-            data: bytes | None = (self.root / name).read_bytes()
+            data = (self.root / name).read_bytes()
         except FileNotFoundError:
-            data = None
+            return record, compacted_problem(self.root, path.stem, record)
         except OSError as exc:
             return record, f"trace unreadable ({exc.strerror or exc})"
         return record, trace_problem(data, record)
@@ -494,6 +496,14 @@ class Store:
         """Rebuild ``runs.parquet`` (kept to the expected run ids when known)."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
         return consolidate(self.root, **kwargs)
+
+    def compact(self) -> Any:
+        """Compact the finished runs' traces (``store.compact``), holding the lock."""
+        with disk_errors(self.root):
+            result = compact(self.root, run_ids=self.expected_run_ids())
+        if result.parts and self.manifest.get("format_version", 1) < FORMAT_VERSION:
+            self.update_manifest(format_version=FORMAT_VERSION)
+        return result
 
     def bytes_per_run(self) -> int:
         """Mean bytes a finished run takes (trace + record), for "space needed" estimates."""
@@ -580,4 +590,5 @@ def _read_manifest(root: Path) -> dict[str, Any] | None:
         return None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         return None
+    refuse_newer(path, manifest.get("format_version", 1), FORMAT_VERSION)
     return manifest

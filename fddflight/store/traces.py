@@ -305,12 +305,43 @@ def read_verified(
     """
     if record is None:
         record = _record_of(store_dir, run_id)
-    data = verified_bytes(trace_path(store_dir, run_id), run_id, record)
+    path = trace_path(store_dir, run_id)
+    if not path.exists():
+        compacted = _read_compacted(store_dir, run_id, columns, record)
+        if compacted is not None:
+            return compacted
+    data = verified_bytes(path, run_id, record)
     try:
         return _parse(data, columns)
     except (OSError, pa.ArrowException) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise TraceCorrupt(run_id, record, f"does not parse ({first})") from None
+        raise TraceCorrupt(run_id, record, f"does not parse ({_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+
+
+def _read_compacted(
+    store_dir: Path | str,
+    run_id: str,
+    columns: Sequence[str] | None,
+    record: Mapping[str, Any] | None,
+) -> pa.Table | None:
+    """The run's trace from its compacted part (``fddflight.store.compact``), verified
+    against the index's checksums; None when no index entry holds the record's trace."""
+    from fddflight.store.compact import entry_for, parse_entry, read_entry_bytes
+
+    entry = entry_for(store_dir, run_id, record)
+    if entry is None:
+        return None
+    got = read_entry_bytes(store_dir, entry)
+    if isinstance(got, str):
+        raise TraceCorrupt(run_id, record, got)
+    try:
+        table = parse_entry(entry, *got, None if columns is None else list(columns))
+    except (OSError, pa.ArrowException) as exc:
+        raise TraceCorrupt(run_id, record, f"does not parse ({_first_line(exc)})") from None
+    return restore_columns(table, columns)
 
 
 def read_trace(store_dir: Path | str, run_id: str) -> pa.Table:

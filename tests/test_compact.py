@@ -1,0 +1,232 @@
+"""Compaction of per-run traces into parts: same reads, same verdicts, crash-safe.
+
+A campaign compacts its traces after the simulate stage; every reader (read_trace,
+read_columns, load_traces, status, verify, resume) gives what it gave on the per-run
+files; a kill -9 at any step of the compaction loses nothing and a rerun finishes it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import duckdb
+import numpy as np
+import pandas as pd
+import pytest
+from _campaign_common import N_RUNS, runs_frame, write_scenario
+
+from fddflight.campaign.runner import run_campaign
+from fddflight.evidence.traces import load_traces
+from fddflight.execution.fake import FakePlant
+from fddflight.store import Store, StoreError, TraceCorrupt, read_columns, read_trace
+from fddflight.store.compact import (
+    ENABLE_ENV,
+    KILL_ENV,
+    compact,
+    load_index,
+    parts_dir,
+)
+
+
+def _ids(root):
+    return Store.open(root).expected_run_ids()
+
+
+def _tables(root):
+    return {rid: read_trace(root, rid) for rid in _ids(root)}
+
+
+def _per_run_files(root):
+    return sorted(p.name for p in (root / "traces").glob("*.parquet"))
+
+
+def _parts(root):
+    d = parts_dir(root)
+    return sorted(p.name for p in d.glob("part-*.parquet")) if d.is_dir() else []
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory):
+    return write_scenario(tmp_path_factory.mktemp("scenario"))
+
+
+@pytest.fixture(scope="module")
+def uncompacted(tmp_path_factory, scenario_file):
+    """The campaign with compaction off: the per-run files every test compares with."""
+    out = tmp_path_factory.mktemp("plain") / "store"
+    os.environ[ENABLE_ENV] = "0"
+    try:
+        assert run_campaign(scenario_file, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    finally:
+        os.environ.pop(ENABLE_ENV)
+    assert len(_per_run_files(out)) == N_RUNS
+    return out
+
+
+@pytest.fixture
+def compacting(monkeypatch):
+    monkeypatch.setenv(ENABLE_ENV, "1")
+
+
+def _copy(src, tmp_path):
+    dst = tmp_path / "store"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_campaign_compacts_and_every_reader_gives_the_same(
+    tmp_path, scenario_file, uncompacted, compacting
+):
+    out = tmp_path / "store"
+    summary = run_campaign(scenario_file, out, jobs=2, quiet=True, simulate=FakePlant())
+    assert summary.all_ok
+    assert _per_run_files(out) == []
+    assert _parts(out) == ["part-00001-0001.parquet"]  # 10 runs: one part
+    want = _tables(uncompacted)
+    for rid, table in _tables(out).items():
+        assert table.equals(want[rid]), rid
+        assert table.schema.metadata == want[rid].schema.metadata
+    ids = _ids(out)
+    got = read_columns(out, ids, ["t_s", "u_deg", "theta"])
+    ref = read_columns(uncompacted, ids, ["t_s", "u_deg", "theta"])
+    for a, b in zip(got, ref, strict=True):
+        assert isinstance(a, dict) and a.keys() == b.keys()
+        for c in a:
+            np.testing.assert_array_equal(a[c], b[c])
+    la, lb = load_traces(out), load_traces(uncompacted)
+    assert la.run_ids == lb.run_ids and not la.excluded
+    np.testing.assert_array_equal(la.trace_set.y, lb.trace_set.y)
+    status = Store.open(out).status()
+    assert status.complete and status.counts["ok"] == N_RUNS and not status.bad
+    pd.testing.assert_frame_equal(runs_frame(out), runs_frame(uncompacted))
+    # resume: nothing to simulate, nothing to compact again
+    again = run_campaign(scenario_file, out, jobs=2, quiet=True, simulate=FakePlant())
+    assert again.skipped == N_RUNS and _parts(out) == ["part-00001-0001.parquet"]
+
+
+def test_the_dataset_filters_by_fault_maneuver_disturbance_without_a_join(
+    tmp_path, uncompacted, compacting
+):
+    out = _copy(uncompacted, tmp_path)
+    compact(out)
+    pdir = parts_dir(out)
+    rows = duckdb.sql(
+        f"SELECT run_id, fault_id, maneuver_id, disturbance_id, count(*) AS n "
+        f"FROM read_parquet('{pdir}/*.parquet') WHERE fault_id = 'jam' "
+        "GROUP BY ALL ORDER BY run_id"
+    ).fetchall()
+    runs = pd.read_parquet(out / "runs.parquet")
+    jams = runs[runs.fault_id == "jam"].sort_values("run_id")
+    assert [r[0] for r in rows] == list(jams.run_id)
+    assert {(r[2], r[3]) for r in rows} == {("turn_left_30", "calm")}
+    assert [r[4] for r in rows] == list(jams.n_rows)
+    df = pd.read_parquet(pdir, filters=[("maneuver_id", "==", "level")])
+    assert set(df.run_id) == set(runs.run_id[(runs.maneuver_id == "level")])
+
+
+def _compact_in_subprocess(root, kill_at, max_runs=3):
+    code = (
+        "import sys; from fddflight.store.compact import compact; "
+        f"compact(sys.argv[1], max_runs={max_runs})"
+    )
+    env = {**os.environ, KILL_ENV: kill_at}
+    return subprocess.run([sys.executable, "-c", code, str(root)], env=env, capture_output=True)
+
+
+@pytest.mark.parametrize("kill_at", ["part:1", "part:3", "index:1", "unlink:1", "unlink:7"])
+def test_kill_9_during_compaction_loses_nothing_and_a_rerun_finishes(
+    tmp_path, uncompacted, kill_at
+):
+    out = _copy(uncompacted, tmp_path)
+    res = _compact_in_subprocess(out, kill_at)
+    assert res.returncode == -9, res.stderr.decode()
+    want = _tables(uncompacted)
+    # intact right after the kill: every run verifies and reads as before
+    ver = Store.open(out).verify()
+    assert not ver.bad and len(ver.records) == N_RUNS
+    assert {rid: t for rid, t in _tables(out).items() if not t.equals(want[rid])} == {}
+    step = kill_at.split(":")[0]
+    if step == "part":  # killed before the index: nothing is compacted yet
+        assert len(_per_run_files(out)) == N_RUNS and load_index(out) == {}
+    else:  # the index is written: the parts hold every run
+        assert sorted(load_index(out)) == sorted(want)
+    # the rerun rolls back or finishes, then compacts what is left
+    assert _compact_in_subprocess(out, "").returncode == 0
+    assert _per_run_files(out) == []
+    assert len(_parts(out)) == 4  # 10 runs, 3 per part (in this test)
+    named = {e.part for es in load_index(out).values() for e in es}
+    assert named == set(_parts(out))  # no orphan part left
+    for rid, table in _tables(out).items():
+        assert table.equals(want[rid]), rid
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_a_damaged_part_is_named_and_the_campaign_flies_the_run_again(
+    tmp_path, scenario_file, uncompacted, compacting
+):
+    out = _copy(uncompacted, tmp_path)
+    compact(out)
+    rid = _ids(out)[3]
+    (entry,) = load_index(out)[rid]
+    part = parts_dir(out) / entry.part
+    data = bytearray(part.read_bytes())
+    mid = entry.range_offset + entry.range_length // 2
+    data[mid : mid + 16] = bytes(16)  # 16 zero bytes in that run's row group, size kept
+    part.write_bytes(bytes(data))
+    with pytest.raises(TraceCorrupt, match=rf"{rid}.*row group {entry.row_group}"):
+        read_trace(out, rid)
+    status = Store.open(out).status()
+    assert [b.run_id for b in status.bad] == [rid] and not status.complete
+    summary = run_campaign(scenario_file, out, jobs=1, quiet=True, simulate=FakePlant())
+    assert summary.all_ok and summary.execution.done == 1  # only the damaged run
+    assert len(_parts(out)) == 2 and _per_run_files(out) == []  # a new part was added
+    assert read_trace(out, rid).equals(read_trace(uncompacted, rid))
+    assert Store.open(out).status().complete
+
+
+def test_new_runs_after_compaction_go_to_a_new_part(
+    tmp_path, scenario_file, uncompacted, compacting
+):
+    out = _copy(uncompacted, tmp_path)
+    gone = _ids(out)[:4]
+    for rid in gone:  # as if the campaign had stopped before these
+        (out / "runs" / f"{rid}.json").unlink()
+        (out / "traces" / f"{rid}.parquet").unlink()
+    compact(out)
+    first = _parts(out)
+    summary = run_campaign(scenario_file, out, jobs=2, quiet=True, simulate=FakePlant())
+    assert summary.all_ok and summary.execution.done == 4
+    assert _parts(out)[: len(first)] == first and len(_parts(out)) == 2
+    assert sorted(load_index(out)) == sorted(_ids(out))
+    want = _tables(uncompacted)
+    assert all(t.equals(want[r]) for r, t in _tables(out).items())
+
+
+def test_a_store_of_a_newer_format_is_refused_in_one_line(tmp_path, uncompacted):
+    out = _copy(uncompacted, tmp_path)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["format_version"] = 99
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(StoreError, match="format_version 99") as err:
+        Store.open(out)
+    assert "\n" not in str(err.value)
+    res = subprocess.run(
+        [sys.executable, "-m", "fddflight", "campaign", "status", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "format_version 99" in res.stderr
+
+
+def test_compaction_is_off_under_the_switch(tmp_path, uncompacted, monkeypatch):
+    from fddflight.store.compact import compaction_enabled
+
+    monkeypatch.setenv(ENABLE_ENV, "0")
+    assert not compaction_enabled()
+    monkeypatch.setenv(ENABLE_ENV, "1")
+    assert compaction_enabled()
