@@ -230,3 +230,30 @@ def test_compaction_is_off_under_the_switch(tmp_path, uncompacted, monkeypatch):
     assert not compaction_enabled()
     monkeypatch.setenv(ENABLE_ENV, "1")
     assert compaction_enabled()
+
+
+def test_plot_and_a_cut_record_work_on_a_compacted_store(tmp_path, uncompacted, capsys):
+    from fddflight.cli import main
+    from fddflight.report.data import all_etas, load_results
+    from fddflight.report.runplot import find_run, run_plot_data
+
+    out = _copy(uncompacted, tmp_path)
+    compact(out)
+    rid = _ids(out)[0]
+    data = {}
+    for root in (uncompacted, out):
+        res = load_results(root)
+        choice = all_etas(res)[0]
+        data[root] = run_plot_data(res, find_run(res, rid), choice, 0.05)
+    a, b = data[uncompacted], data[out]
+    np.testing.assert_array_equal(a.t_s, b.t_s)
+    assert a.signals.keys() == b.signals.keys()
+    for c in a.signals:
+        np.testing.assert_array_equal(a.signals[c], b.signals[c])
+    assert main(["plot", str(out), rid, "--out", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 0
+    # a record cut short: status names the run by its flight condition (index metadata)
+    rec = out / "runs" / f"{rid}.json"
+    rec.write_bytes(rec.read_bytes()[:20])
+    (bad,) = Store.open(out).status().bad
+    assert bad.run_id == rid and "ft" in bad.describe() and "unknown" not in bad.describe()

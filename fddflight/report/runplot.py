@@ -109,23 +109,17 @@ def run_plot_data(
     ReportInputError
         The run has no readable trace.
     """
-    from fddflight.store import read_columns
+    from fddflight.store import read_verified
 
     sc = results.scenario
     rid = str(row["run_id"])
-    import pyarrow.parquet as pq
-
-    from fddflight.store import trace_path
-
-    try:
-        have = set(pq.read_schema(trace_path(results.root, rid)).names)
+    try:  # the store's one reader (per-run file or compacted part); columns it lacks: left out
+        table = read_verified(results.root, rid, _TRACE_COLUMNS)
     except (OSError, ValueError) as exc:
         raise ReportInputError(f"{results.root}: run {rid}: no readable trace ({exc})") from None
-    want = [c for c in _TRACE_COLUMNS if c in have or c in ("t_s", "u_deg", "y_deg")]
-    (cols,) = read_columns(results.root, [rid], want, threads=1)
-    if isinstance(cols, str):
-        raise ReportInputError(f"{results.root}: run {rid}: no readable trace ({cols})")
-    sig = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+    if not {"t_s", "u_deg", "y_deg"} <= set(table.column_names):
+        raise ReportInputError(f"{results.root}: run {rid}: no readable trace (no u, y or t)")
+    sig = {c: np.asarray(table.column(c).to_numpy(), dtype=float) for c in table.column_names}
     dt = float(sc.sim.dt_s)
     fdd = fdd_with_eta(sc.fdd, eta.eta, threshold)
     det = build_detector(fdd, dt)

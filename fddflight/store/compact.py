@@ -203,6 +203,16 @@ def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | No
     return held[-1] if held else None
 
 
+def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:
+    """The run's trace metadata (as ``trace_metadata`` gives it) from its latest entry."""
+    from fddflight.store.traces import metadata_of
+
+    entry = entry_for(store_dir, run_id, None)
+    if entry is None:
+        return {}
+    return metadata_of({k.encode(): v.encode() for k, v in json.loads(entry.metadata).items()})
+
+
 # --------------------------------------------------------------------------- reading
 
 
@@ -572,6 +582,7 @@ __all__ = [
     "Entry",
     "compact",
     "compact_stores",
+    "compacted_metadata",
     "compacted_problem",
     "compaction_enabled",
     "entry_for",

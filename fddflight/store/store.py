@@ -458,10 +458,13 @@ class Store:
 
     def _condition_of(self, run_id: str) -> dict[str, Any] | None:
         """The run's inputs from its trace's metadata (when its record is unreadable)."""
+        from fddflight.store.compact import compacted_metadata
         from fddflight.store.traces import trace_metadata
 
         try:
-            run = trace_metadata(self.trace_path(run_id)).get("run")
+            path = self.trace_path(run_id)
+            meta = trace_metadata(path) if path.exists() else compacted_metadata(self.root, run_id)
+            run = meta.get("run")
         except Exception:  # noqa: BLE001 - no or unreadable trace: condition unknown
             return None
         return run if isinstance(run, dict) else None
