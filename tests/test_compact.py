@@ -257,3 +257,25 @@ def test_plot_and_a_cut_record_work_on_a_compacted_store(tmp_path, uncompacted, 
     rec.write_bytes(rec.read_bytes()[:20])
     (bad,) = Store.open(out).status().bad
     assert bad.run_id == rid and "ft" in bad.describe() and "unknown" not in bad.describe()
+
+
+@pytest.mark.parametrize("kill_at", ["part:1", "unlink:4"])
+def test_campaign_killed_in_its_compaction_resumes_to_the_same_store(
+    tmp_path, scenario_file, uncompacted, kill_at
+):
+    out = tmp_path / "store"
+    cmd = [sys.executable, "-m", "fddflight", "campaign", "run", str(scenario_file)]
+    cmd += ["--out", str(out), "--jobs", "2", "--quiet"]
+    env = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}", ENABLE_ENV: "1"}
+    killed = subprocess.run(cmd, env={**env, KILL_ENV: kill_at}, capture_output=True)
+    assert killed.returncode == -9
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert (
+        f"all {N_RUNS} runs already finished"
+        in Store.open(out).manifest["last_campaign"]["stages"]["simulate"]
+    )
+    assert _per_run_files(out) == [] and len(_parts(out)) == 1
+    want = _tables(uncompacted)
+    assert all(t.equals(want[r]) for r, t in _tables(out).items())
+    pd.testing.assert_frame_equal(runs_frame(out), runs_frame(uncompacted))
