@@ -29,7 +29,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store.compact import _with_keys, _write_part
+from fddflight.store.compact import _encode_part, _with_keys
 from fddflight.store.traces import STORED_DTYPES, stored_columns, trace_table
 
 EXACT = {c for c, d in STORED_DTYPES.items() if d == "float64"}
@@ -108,9 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             cpu[label] += time.process_time() - t0
             sizes[label] += len(data)
             groups.setdefault(label, Counter()).update(_groups(data))
-    part = _write_part(new_tables).size
+    part = _encode_part(new_tables, new_tables[0].schema).size
     one = pa.concat_tables(new_tables, promote_options="default").unify_dictionaries()
-    whole = _write_part([one.combine_chunks()]).size
+    whole = _encode_part([one.combine_chunks()], one.schema).size
     minutes = rows * float(pq.read_table(files[0], columns=["t_s"]).column(0)[1].as_py()) / 60
     print(f"{len(files)} traces, {rows} rows, {minutes:.1f} simulated minutes")
     for label, b in sizes.items():

@@ -66,8 +66,12 @@ def runs_frame(store_dir: Path) -> pd.DataFrame:
 
 
 def trace_bytes(store_dir: Path) -> dict[str, bytes]:
-    """Every trace file's bytes by name."""
-    return {p.name: p.read_bytes() for p in sorted((Path(store_dir) / "traces").glob("*.parquet"))}
+    """Every trace file's bytes (per-run files, compacted parts and their index) by path."""
+    root = Path(store_dir)
+    files = sorted((root / "traces").glob("*.parquet")) + sorted(
+        p for p in (root / "trace_parts").rglob("*.parquet") if not p.name.startswith(".")
+    )
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in files}
 
 
 def temp_files(store_dir: Path) -> list[Path]:
@@ -78,7 +82,7 @@ def assert_same_store(a: Path, b: Path) -> None:
     """Same runs.parquet rows (minus wall time/worker/time) and byte-identical traces."""
     pd.testing.assert_frame_equal(runs_frame(a), runs_frame(b))
     ta, tb = trace_bytes(a), trace_bytes(b)
-    assert sorted(ta) == sorted(tb)
+    assert ta and sorted(ta) == sorted(tb)
     for name in ta:
         assert ta[name] == tb[name], f"trace {name} differs"
 

@@ -2,10 +2,32 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from fddflight.store.compact import ENABLE_ENV
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _per_run_trace_files(request):
+    """A module with ``PER_RUN_TRACE_FILES = True`` runs with compaction off: its tests
+    damage, cut or glob the per-run files ``traces/<id>.parquet`` that a store holds until
+    it is compacted (tests/test_compact.py covers the compacted store)."""
+    if not getattr(request.module, "PER_RUN_TRACE_FILES", False):
+        yield
+        return
+    old = os.environ.get(ENABLE_ENV)
+    os.environ[ENABLE_ENV] = "0"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(ENABLE_ENV, None)
+        else:
+            os.environ[ENABLE_ENV] = old
 
 
 @pytest.fixture

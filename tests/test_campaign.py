@@ -30,6 +30,9 @@ from fddflight.execution.worker import execute_run
 from fddflight.scenario import Scenario
 from fddflight.store import Store, read_trace, trace_metadata
 
+#: these tests read, damage or glob per-run trace files: compaction off (conftest)
+PER_RUN_TRACE_FILES = True
+
 CLI = [sys.executable, "-m", "fddflight"]
 
 

@@ -22,6 +22,9 @@ from fddflight.execution.fake import FakePlant
 from fddflight.pipeline import run_pipeline as run_campaign
 from fddflight.store import trace_metadata
 
+#: these tests read, damage or glob per-run trace files: compaction off (conftest)
+PER_RUN_TRACE_FILES = True
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

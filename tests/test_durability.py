@@ -32,6 +32,9 @@ from fddflight.store import (
 )
 from fddflight.store.traces import trace_path
 
+#: these tests read, damage or glob per-run trace files: compaction off (conftest)
+PER_RUN_TRACE_FILES = True
+
 
 @pytest.fixture(scope="module")
 def scenario_file(tmp_path_factory):

@@ -28,8 +28,11 @@ from fddflight import pipeline
 from fddflight.cli import EXIT_DISK, main
 from fddflight.store import DiskFull, Store, StoreError, StoreInUse, _atomic, atomic_write_bytes
 
+#: these tests read, damage or glob per-run trace files: compaction off (conftest)
+PER_RUN_TRACE_FILES = True
+
 CLI = [sys.executable, "-m", "fddflight"]
-FAKE_ENV = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}"}
+FAKE_ENV = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}", "FDDFLIGHT_COMPACT": "0"}
 #: the mini scenario with 15 s runs at 120 Hz: about 0.17 MB per trace, 10 runs
 LONG_SIM = {"duration_s": 15.0, "dt_s": 1 / 120}
 

@@ -31,6 +31,9 @@ from fddflight.fdd import LinearResidual, Narendra, OnlineDetector
 from fddflight.fdd.export import c_sources, detector_document, detector_from_document
 from fddflight.pipeline import run_pipeline as run_campaign
 
+#: these tests read, damage or glob per-run trace files: compaction off (conftest)
+PER_RUN_TRACE_FILES = True
+
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")
 

@@ -35,7 +35,7 @@ def _plant_like(n: int) -> dict[str, np.ndarray]:
 def test_every_plant_column_has_one_stored_dtype_and_fdd_signals_stay_float64():
     plant = {n for n, _ in PLANT_COLUMNS} | set(MONITOR_COLUMNS) | {"load_factor"}
     assert plant <= set(STORED_DTYPES), sorted(plant - set(STORED_DTYPES))
-    exact = {*SIGNALS, "x_deg", "r_deg", "theta"}
+    exact = {*SIGNALS, "x_deg", "r_deg", "theta", "mach"}  # mach: the report's maps read it
     assert {c: STORED_DTYPES[c] for c in exact} == dict.fromkeys(exact, "float64")
     assert {STORED_DTYPES[c] for c in BOOL_COLUMNS} == {"bool"}
     logged = plant - exact - set(BOOL_COLUMNS)

@@ -26,9 +26,7 @@ exists (a run flown again after compaction), else the index entry whose
 
 from __future__ import annotations
 
-import json
 import os
-import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,9 +34,28 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+import xxhash
 
-from fddflight.store._atomic import atomic_write_bytes, clean_temp_files, fsync_dir
-from fddflight.store.integrity import CHECKSUM_KEY, digest, trace_problem
+from fddflight.store._atomic import (
+    atomic_write_bytes,
+    atomic_write_with,
+    clean_temp_files,
+    fsync_dir,
+)
+from fddflight.store.integrity import ALGORITHM, CHECKSUM_KEY, digest, trace_problem
+from fddflight.store.parts import (
+    INDEX_DIR,
+    INDEX_SCHEMA,
+    KEY_COLUMNS,
+    PARTS_DIR,
+    Entry,
+    compacted_problem,
+    entry_problem,
+    index_dir,
+    index_files,
+    load_index,
+    parts_dir,
+)
 from fddflight.store.records import parse_record, record_files
 from fddflight.store.traces import (
     COMPRESSION,
@@ -48,14 +65,11 @@ from fddflight.store.traces import (
     trace_path,
 )
 
-PARTS_DIR = "trace_parts"
-INDEX_DIR = "_index"  # inside PARTS_DIR: dataset readers skip names starting with "_"
-#: the columns a part adds after ``run_id`` (from the run's record; null when absent)
-KEY_COLUMNS = ("fault_id", "maneuver_id", "disturbance_id")
 #: a part is closed at this many runs or bytes (sum of the per-run files), whichever
-#: comes first: 60 s full traces (0.6 MB) give about 110 runs per part, search traces more
+#: comes first: 60 s full traces (0.63 MB) give about 160 runs per part, search traces
+#: more; the parent holds one part's bytes in memory while it writes it
 PART_MAX_RUNS = 1000
-PART_MAX_BYTES = 64 * 1024 * 1024
+PART_MAX_BYTES = 96 * 1024 * 1024
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
 #: environment hook for the kill tests: ``<step>:<n>`` kills this process with SIGKILL
@@ -71,46 +85,6 @@ def compaction_enabled() -> bool:
     return os.environ.get(ENABLE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-INDEX_SCHEMA = pa.schema(
-    [
-        ("run_id", pa.string()),
-        ("source_checksum", pa.string()),
-        ("part", pa.string()),
-        ("part_bytes", pa.int64()),
-        ("part_checksum", pa.string()),
-        ("row_group", pa.int32()),
-        ("rows", pa.int64()),
-        ("range_offset", pa.int64()),
-        ("range_length", pa.int64()),
-        ("range_checksum", pa.string()),
-        ("footer_offset", pa.int64()),
-        ("footer_length", pa.int64()),
-        ("footer_checksum", pa.string()),
-        ("metadata", pa.string()),
-    ]
-)
-
-
-@dataclass(frozen=True)
-class Entry:
-    """Where one run's trace is in a part (a row of an index)."""
-
-    run_id: str
-    source_checksum: str
-    part: str
-    part_bytes: int
-    part_checksum: str
-    row_group: int
-    rows: int
-    range_offset: int
-    range_length: int
-    range_checksum: str
-    footer_offset: int
-    footer_length: int
-    footer_checksum: str
-    metadata: str
-
-
 @dataclass
 class CompactResult:
     """What :func:`compact` did: parts written, runs moved, per-run files removed."""
@@ -119,14 +93,6 @@ class CompactResult:
     runs: int = 0
     removed: int = 0
     rolled_back: int = 0
-
-
-def parts_dir(store_dir: Path | str) -> Path:
-    return Path(store_dir) / PARTS_DIR
-
-
-def index_dir(store_dir: Path | str) -> Path:
-    return parts_dir(store_dir) / INDEX_DIR
 
 
 def _kill_point(step: str) -> None:
@@ -146,190 +112,6 @@ def _kill_point(step: str) -> None:
 
 
 _KILL_COUNTS: dict[str, int] = {}
-
-
-# --------------------------------------------------------------------------- the index
-
-
-def _index_files(store_dir: Path | str) -> list[Path]:
-    d = index_dir(store_dir)
-    if not d.is_dir():
-        return []
-    return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
-
-
-def _read_index_file(path: Path) -> list[Entry]:
-    table = pq.read_table(path)
-    return [Entry(**row) for row in table.to_pylist()]
-
-
-_CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]]]] = {}
-_CACHE_LOCK = threading.Lock()
-
-
-def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
-    """Every index entry of a store by run id (later generations last); cached per process
-    while the index folder's files are unchanged."""
-    files = _index_files(store_dir)
-    key = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
-    name = str(Path(store_dir).resolve())
-    with _CACHE_LOCK:
-        hit = _CACHE.get(name)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-    out: dict[str, list[Entry]] = {}
-    for p in files:
-        for e in _read_index_file(p):
-            out.setdefault(e.run_id, []).append(e)
-    with _CACHE_LOCK:
-        _CACHE[name] = (key, out)
-    return out
-
-
-def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
-    """The index entry holding the trace ``record`` names (its checksum), or None.
-
-    Without a record (or a record without a checksum) the latest entry of the run.
-    """
-    entries = load_index(store_dir).get(run_id)
-    if not entries:
-        return None
-    want = None if not record else record.get(CHECKSUM_KEY)
-    if not want:
-        return entries[-1] if not record else None
-    held = [e for e in entries if e.source_checksum == want]
-    if len(held) > 1:  # compacted again after its first part was damaged: the newest
-        held.sort(key=lambda e: e.part)
-    return held[-1] if held else None
-
-
-def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:
-    """The run's trace metadata (as ``trace_metadata`` gives it) from its latest entry."""
-    from fddflight.store.traces import metadata_of
-
-    entry = entry_for(store_dir, run_id, None)
-    if entry is None:
-        return {}
-    return metadata_of({k.encode(): v.encode() for k, v in json.loads(entry.metadata).items()})
-
-
-# --------------------------------------------------------------------------- reading
-
-
-class _Ranges:
-    """A read-only file of ``size`` bytes that serves only verified byte ranges."""
-
-    def __init__(self, size: int, ranges: list[tuple[int, bytes]]):
-        self.size = size
-        self.ranges = ranges
-        self.pos = 0
-        self.closed = False
-
-    def seek(self, offset: int, whence: int = 0) -> int:
-        base = {0: 0, 1: self.pos, 2: self.size}[whence]
-        self.pos = base + offset
-        return self.pos
-
-    def tell(self) -> int:
-        return self.pos
-
-    def readable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def writable(self) -> bool:
-        return False
-
-    def close(self) -> None:
-        self.closed = True
-
-    def read(self, n: int = -1) -> bytes:
-        # bytes outside the verified ranges read as zeros: Parquet's reader asks for the
-        # file's last 64 KiB to find the footer and uses only the footer of it; a column
-        # chunk read outside a range would fail its page checksum, never pass unchecked
-        lo = self.pos
-        hi = self.size if n < 0 else min(self.size, lo + n)
-        out = bytearray(max(0, hi - lo))
-        for start, data in self.ranges:
-            a, b = max(lo, start), min(hi, start + len(data))
-            if a < b:
-                out[a - lo : b - lo] = data[a - start : b - start]
-        self.pos = hi
-        return bytes(out)
-
-
-_FOOTERS: dict[tuple[str, str], pq.FileMetaData] = {}
-
-
-def read_entry_bytes(
-    store_dir: Path | str, e: Entry, *, cached: bool = True
-) -> tuple[pq.FileMetaData | None, bytes] | str:
-    """(part footer, row group bytes) of an entry, checked against the index, or why not.
-
-    A part's footer is read, checked and parsed once per process (then cached by its
-    checksum); ``cached=False`` reads and checks it again (and does not parse it).
-    """
-    path = parts_dir(store_dir) / e.part
-    key = (str(path.resolve()), e.footer_checksum)
-    meta = _FOOTERS.get(key) if cached else None
-    try:
-        with open(path, "rb") as f:
-            if os.fstat(f.fileno()).st_size != e.part_bytes:
-                return f"part {e.part} has another size than its index says"
-            if meta is None:
-                f.seek(e.footer_offset)
-                footer = f.read(e.footer_length)
-            f.seek(e.range_offset)
-            body = f.read(e.range_length)
-    except FileNotFoundError:
-        return f"is missing (its part {e.part} is gone)"
-    except OSError as exc:
-        return f"part {e.part} unreadable ({exc.strerror or exc})"
-    if meta is None:
-        if digest(footer) != e.footer_checksum:
-            return f"part {e.part}: footer does not match its checksum (corrupted on disk)"
-        if cached:
-            src = _Ranges(e.part_bytes, [(e.footer_offset, footer)])
-            meta = _FOOTERS[key] = pq.read_metadata(pa.PythonFile(src, mode="r"))
-    if digest(body) != e.range_checksum:
-        return f"part {e.part}: row group {e.row_group} does not match its checksum"
-    return meta, body
-
-
-def parse_entry(
-    e: Entry, meta: pq.FileMetaData, body: bytes, columns: list[str] | None
-) -> pa.Table:
-    """The run's table as its per-run file held it (key columns dropped, metadata back)."""
-    src = _Ranges(e.part_bytes, [(e.range_offset, body)])
-    pf = pq.ParquetFile(
-        pa.PythonFile(src, mode="r"), metadata=meta, page_checksum_verification=True
-    )
-    names = [n for n in pf.schema_arrow.names if n not in KEY_COLUMNS]
-    if columns is not None:
-        names = [n for n in names if n in columns]
-    table = pf.read_row_group(e.row_group, columns=names)
-    meta_kv = {k.encode(): v.encode() for k, v in json.loads(e.metadata).items()}
-    return table.replace_schema_metadata(meta_kv)
-
-
-def entry_problem(store_dir: Path | str, e: Entry) -> str | None:
-    """Why the run of ``e`` cannot be read from its part (None: its bytes are intact).
-
-    Reads the part's footer and the run's row group from disk and checks both against
-    the index: what every read checks (a read caches the footer once checked).
-    """
-    got = read_entry_bytes(store_dir, e, cached=False)
-    return got if isinstance(got, str) else None
-
-
-def compacted_problem(store_dir: Path | str, run_id: str, record: Mapping[str, Any]) -> str | None:
-    """Why the compacted trace ``record`` names is not intact (None: it is)."""
-    entry = entry_for(store_dir, run_id, record)
-    if entry is None:
-        return "is missing"
-    return entry_problem(store_dir, entry)
 
 
 # --------------------------------------------------------------------------- writing
@@ -354,12 +136,13 @@ def _with_keys(table: pa.Table, record: Mapping[str, Any]) -> pa.Table:
     return table.replace_schema_metadata(None)
 
 
-def _write_part(tables: list[pa.Table]) -> pa.Buffer:
-    schema = tables[0].schema
+def _encode_part(tables: Iterable[pa.Table], schema: pa.Schema, sink: Any = None) -> Any:
+    """Encode a part (each table one row group, as a trace file is) into ``sink`` (a
+    path), or into memory and return the bytes (``sink`` None)."""
     floats = [f.name for f in schema if pa.types.is_floating(f.type)]
-    sink = pa.BufferOutputStream()
+    out = pa.BufferOutputStream() if sink is None else sink
     with pq.ParquetWriter(
-        sink,
+        out,
         schema,
         compression=COMPRESSION,
         compression_level=COMPRESSION_LEVEL,
@@ -369,40 +152,74 @@ def _write_part(tables: list[pa.Table]) -> pa.Buffer:
     ) as writer:
         for t in tables:
             writer.write_table(t, row_group_size=max(1, t.num_rows))
-    return sink.getvalue()
+    return out.getvalue() if sink is None else None
 
 
-def _entries(name: str, data: pa.Buffer, runs: list[tuple[str, str, str]]) -> list[Entry]:
-    """Index rows of a part's bytes: one per row group (= run), in order."""
-    raw = data.to_pybytes()
-    md = pq.ParquetFile(pa.BufferReader(data)).metadata
-    footer_length = 8 + int.from_bytes(raw[-8:-4], "little")
-    footer_offset = len(raw) - footer_length
-    footer_ck = digest(raw[footer_offset:])
-    part_ck = digest(raw)
-    out = []
-    for i, (run_id, source, meta) in enumerate(runs):
-        rg = md.row_group(i)
-        starts, ends = [], []
-        for c in range(rg.num_columns):
-            col = rg.column(c)
-            start = col.data_page_offset
-            if col.has_dictionary_page and col.dictionary_page_offset is not None:
-                start = min(start, col.dictionary_page_offset)
-            starts.append(start)
-            ends.append(start + col.total_compressed_size)
-        lo, hi = min(starts), max(ends)
-        out.append(
-            Entry(
-                run_id, source, name, len(raw), part_ck, i, rg.num_rows, lo, hi - lo,
-                digest(raw[lo:hi]), footer_offset, footer_length, footer_ck, meta,
-            )
-        )  # fmt: skip
+def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
+    """Write one part atomically from the runs of ``chunk``; return its index entries.
+
+    Each run's per-run file is read (and checked against its record) once more here,
+    decoded and appended as a row group straight to the part's temporary file (one run
+    in memory at a time); a run whose file changed since is left out. The checksums are
+    then taken from the part as it is on disk, after its fsync and rename.
+    """
+    runs: list[tuple[str, str, str]] = []
+
+    def tables() -> Any:
+        for rid, record, _ in chunk:
+            data = _verified_source(store_dir, rid, record)
+            if data is None:
+                continue
+            stored = _stored_table(data)
+            meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+            runs.append((rid, record[CHECKSUM_KEY], canonical_json(meta)))
+            yield _with_keys(stored, record)
+
+    first = _with_keys(_stored_table(trace_path(store_dir, chunk[0][0]).read_bytes()), {})
+    path = parts_dir(store_dir) / name
+    size = sum(item[2] for item in chunk)
+    atomic_write_with(path, lambda tmp: _encode_part(tables(), first.schema, str(tmp)), size=size)
+    return _entries(path, runs)
+
+
+def _entries(path: Path, runs: list[tuple[str, str, str]]) -> list[Entry]:
+    """Index rows of the part at ``path``: one per row group (= run), in order."""
+    md = pq.read_metadata(path)
+    size = path.stat().st_size
+    whole = xxhash.xxh3_128()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 22):
+            whole.update(block)
+        f.seek(size - 8)
+        footer_length = 8 + int.from_bytes(f.read(4), "little")
+        footer_offset = size - footer_length
+        f.seek(footer_offset)
+        footer_ck = digest(f.read(footer_length))
+        part_ck = f"{ALGORITHM}:{whole.hexdigest()}"
+        out = []
+        for i, (run_id, source, meta) in enumerate(runs):
+            rg = md.row_group(i)
+            starts, ends = [], []
+            for c in range(rg.num_columns):
+                col = rg.column(c)
+                start = col.data_page_offset
+                if col.has_dictionary_page and col.dictionary_page_offset is not None:
+                    start = min(start, col.dictionary_page_offset)
+                starts.append(start)
+                ends.append(start + col.total_compressed_size)
+            lo, hi = min(starts), max(ends)
+            f.seek(lo)
+            out.append(
+                Entry(
+                    run_id, source, path.name, size, part_ck, i, rg.num_rows, lo, hi - lo,
+                    digest(f.read(hi - lo)), footer_offset, footer_length, footer_ck, meta,
+                )
+            )  # fmt: skip
     return out
 
 
-def _candidates(store_dir: Path, run_ids: Iterable[str] | None) -> list[tuple[str, dict, bytes]]:
-    """(run id, record, per-run file bytes) of finished runs whose per-run file verifies."""
+def _candidates(store_dir: Path, run_ids: Iterable[str] | None) -> list[tuple[str, dict, int]]:
+    """(run id, record, file size) of finished runs whose per-run file verifies."""
     keep = None if run_ids is None else set(run_ids)
     out = []
     for path in record_files(store_dir):
@@ -416,17 +233,22 @@ def _candidates(store_dir: Path, run_ids: Iterable[str] | None) -> list[tuple[st
             or not record.get(CHECKSUM_KEY)
         ):
             continue
-        try:
-            data = trace_path(store_dir, path.stem).read_bytes()
-        except FileNotFoundError:
-            continue
-        if trace_problem(data, record) is None:
-            out.append((path.stem, record, data))
+        data = _verified_source(store_dir, path.stem, record)
+        if data is not None:
+            out.append((path.stem, record, len(data)))
     return out
 
 
+def _verified_source(store_dir: Path, run_id: str, record: Mapping[str, Any]) -> bytes | None:
+    try:
+        data = trace_path(store_dir, run_id).read_bytes()
+    except FileNotFoundError:
+        return None
+    return data if trace_problem(data, record) is None else None
+
+
 def _next_generation(store_dir: Path) -> int:
-    gens = [int(p.stem) for p in _index_files(store_dir) if p.stem.isdigit()]
+    gens = [int(p.stem) for p in index_files(store_dir) if p.stem.isdigit()]
     d = parts_dir(store_dir)
     if d.is_dir():
         for p in d.glob("part-*.parquet"):
@@ -454,50 +276,39 @@ def compact(
     index = load_index(store_dir)
     todo = []
     redundant = []
-    for rid, record, data in _candidates(store_dir, run_ids):
+    for rid, record, size in _candidates(store_dir, run_ids):
         held = [e for e in index.get(rid, []) if e.source_checksum == record[CHECKSUM_KEY]]
         good = [e for e in held if entry_problem(store_dir, e) is None]
         if good:
             redundant.append(good[-1])  # flown again with the same bytes: the part holds it
         else:
-            todo.append((rid, record, data))  # new, or its part is damaged: a new part
+            todo.append((rid, record, size))  # new, or its part is damaged: a new part
     result.removed += _remove_sources(store_dir, redundant)
     if not todo:
         return result
-    tables = []
-    for rid, record, data in todo:
-        stored = _stored_table(data)
-        meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
-        tables.append((rid, record, len(data), _with_keys(stored, record), canonical_json(meta)))
-    # one schema per part: group runs by their stored schema, in run-id order
+    # one schema per part: group runs by their stored schema (without metadata), in
+    # run-id order; each part is encoded run by run, so only one run is decoded at once
     groups: dict[str, list[Any]] = {}
-    for item in tables:
-        groups.setdefault(item[3].schema.to_string(), []).append(item)
+    for item in todo:
+        schema = pq.read_schema(trace_path(store_dir, item[0])).remove_metadata()
+        groups.setdefault(schema.to_string(), []).append(item)
     gen = _next_generation(store_dir)
-    pdir = parts_dir(store_dir)
     index_dir(store_dir).mkdir(parents=True, exist_ok=True)
     written: list[Entry] = []
-    k = 0
     for items in groups.values():
         chunk: list[Any] = []
         size = 0
         for j, item in enumerate(items):
             chunk.append(item)
             size += item[2]
-            last = j == len(items) - 1
-            if not (last or len(chunk) >= max_runs or size >= max_bytes):
-                continue
-            k += 1
-            name = f"part-{gen:05d}-{k:04d}.parquet"
-            data = _write_part([it[3] for it in chunk])
-            runs = [(it[0], it[1][CHECKSUM_KEY], it[4]) for it in chunk]
-            entries = _entries(name, data, runs)
-            atomic_write_bytes(pdir / name, data.to_pybytes())
-            written += entries
-            result.parts += 1
-            result.runs += len(chunk)
-            _kill_point("part")
-            chunk, size = [], 0
+            if j == len(items) - 1 or len(chunk) >= max_runs or size >= max_bytes:
+                name = f"part-{gen:05d}-{result.parts + 1:04d}.parquet"
+                entries = _write_part(store_dir, name, chunk)
+                written += entries
+                result.parts += 1
+                result.runs += len(entries)
+                _kill_point("part")
+                chunk, size = [], 0
     _write_index(store_dir, gen, written)
     _kill_point("index")
     result.removed += _remove_sources(store_dir, written)
@@ -582,10 +393,8 @@ __all__ = [
     "Entry",
     "compact",
     "compact_stores",
-    "compacted_metadata",
     "compacted_problem",
     "compaction_enabled",
-    "entry_for",
     "entry_problem",
     "load_index",
     "recover",

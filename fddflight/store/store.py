@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.store._atomic import atomic_write_bytes, clean_temp_files
-from fddflight.store.compact import compact, compacted_problem
+from fddflight.store.compact import compact
 from fddflight.store.integrity import (
     BadRun,
     Verification,
@@ -42,6 +42,7 @@ from fddflight.store.integrity import (
     remove_created,
     trace_problem,
 )
+from fddflight.store.parts import compacted_problem
 from fddflight.store.records import (
     RUNS_DIR,
     RUNS_PARQUET,
@@ -458,7 +459,7 @@ class Store:
 
     def _condition_of(self, run_id: str) -> dict[str, Any] | None:
         """The run's inputs from its trace's metadata (when its record is unreadable)."""
-        from fddflight.store.compact import compacted_metadata
+        from fddflight.store.parts import compacted_metadata
         from fddflight.store.traces import trace_metadata
 
         try:

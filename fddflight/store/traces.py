@@ -48,15 +48,17 @@ TRACE_FORMAT = 2
 DERIVED = ("t_s",)
 #: how each plant column is stored (the one table of ``docs/store.md``). float64: what
 #: the FDD criteria read (the residual reads ``u_deg`` and ``y_deg``; ``x_deg`` is the
-#: rod) and the online detector's output, exact. float32 (relative precision 2**-24,
-#: 6e-8: 40,000 ft to 0.002 ft): logged only, never read by a criterion. A column not
-#: listed keeps the dtype it is given.
+#: rod), the online detector's output, and ``mach`` (the report's maps read it from the
+#: trace, ``load_traces(columns=("mach",))``), exact. float32 (relative precision
+#: 2**-24, 6e-8: 40,000 ft to 0.002 ft): logged only, read by no verdict, table or map
+#: (plots only). A column not listed keeps the dtype it is given.
 STORED_DTYPES: dict[str, str] = {
     "u_deg": "float64",
     "x_deg": "float64",
     "y_deg": "float64",
     "r_deg": "float64",
     "theta": "float64",
+    "mach": "float64",
     "pos_limited": "bool",
     "rate_limited": "bool",
     "alarm": "bool",
@@ -66,7 +68,6 @@ STORED_DTYPES: dict[str, str] = {
             "hinge_load_N",
             "altitude_ft",
             "cas_kt",
-            "mach",
             "qbar_psf",
             "alpha_deg",
             "pitch_deg",
@@ -329,7 +330,7 @@ def _read_compacted(
 ) -> pa.Table | None:
     """The run's trace from its compacted part (``fddflight.store.compact``), verified
     against the index's checksums; None when no index entry holds the record's trace."""
-    from fddflight.store.compact import entry_for, parse_entry, read_entry_bytes
+    from fddflight.store.parts import entry_for, parse_entry, read_entry_bytes
 
     entry = entry_for(store_dir, run_id, record)
     if entry is None:

@@ -1,0 +1,276 @@
+"""Compacted traces: the index of ``trace_parts/`` and reading one run from a part.
+
+``fddflight.store.compact`` writes the parts and their index; this module finds a run's
+entry (:func:`entry_for`: by the checksum its record names), reads the part's footer
+(checked once per process, then cached) and the run's row group (checked on every read)
+and gives the table the per-run file held (:func:`parse_entry`). See ``docs/store.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from fddflight.store.integrity import CHECKSUM_KEY, digest
+
+PARTS_DIR = "trace_parts"
+INDEX_DIR = "_index"  # inside PARTS_DIR: dataset readers skip names starting with "_"
+#: the columns a part adds after ``run_id`` (from the run's record; null when absent)
+KEY_COLUMNS = ("fault_id", "maneuver_id", "disturbance_id")
+INDEX_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("source_checksum", pa.string()),
+        ("part", pa.string()),
+        ("part_bytes", pa.int64()),
+        ("part_checksum", pa.string()),
+        ("row_group", pa.int32()),
+        ("rows", pa.int64()),
+        ("range_offset", pa.int64()),
+        ("range_length", pa.int64()),
+        ("range_checksum", pa.string()),
+        ("footer_offset", pa.int64()),
+        ("footer_length", pa.int64()),
+        ("footer_checksum", pa.string()),
+        ("metadata", pa.string()),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """Where one run's trace is in a part (a row of an index)."""
+
+    run_id: str
+    source_checksum: str
+    part: str
+    part_bytes: int
+    part_checksum: str
+    row_group: int
+    rows: int
+    range_offset: int
+    range_length: int
+    range_checksum: str
+    footer_offset: int
+    footer_length: int
+    footer_checksum: str
+    metadata: str
+
+
+def parts_dir(store_dir: Path | str) -> Path:
+    return Path(store_dir) / PARTS_DIR
+
+
+def index_dir(store_dir: Path | str) -> Path:
+    return parts_dir(store_dir) / INDEX_DIR
+
+
+# --------------------------------------------------------------------------- the index
+
+
+def index_files(store_dir: Path | str) -> list[Path]:
+    d = index_dir(store_dir)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+
+
+def _read_index_file(path: Path) -> list[Entry]:
+    table = pq.read_table(path)
+    return [Entry(**row) for row in table.to_pylist()]
+
+
+_CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]]]] = {}
+_CACHE_LOCK = threading.Lock()
+
+
+def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
+    """Every index entry of a store by run id (later generations last); cached per process
+    while the index folder's files are unchanged."""
+    files = index_files(store_dir)
+    key = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
+    name = str(Path(store_dir).resolve())
+    with _CACHE_LOCK:
+        hit = _CACHE.get(name)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+    out: dict[str, list[Entry]] = {}
+    for p in files:
+        for e in _read_index_file(p):
+            out.setdefault(e.run_id, []).append(e)
+    with _CACHE_LOCK:
+        _CACHE[name] = (key, out)
+    return out
+
+
+def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
+    """The index entry holding the trace ``record`` names (its checksum), or None.
+
+    Without a record (or a record without a checksum) the latest entry of the run.
+    """
+    entries = load_index(store_dir).get(run_id)
+    if not entries:
+        return None
+    want = None if not record else record.get(CHECKSUM_KEY)
+    if not want:
+        return entries[-1] if not record else None
+    held = [e for e in entries if e.source_checksum == want]
+    if len(held) > 1:  # compacted again after its first part was damaged: the newest
+        held.sort(key=lambda e: e.part)
+    return held[-1] if held else None
+
+
+def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:
+    """The run's trace metadata (as ``trace_metadata`` gives it) from its latest entry."""
+    from fddflight.store.traces import metadata_of
+
+    entry = entry_for(store_dir, run_id, None)
+    if entry is None:
+        return {}
+    return metadata_of({k.encode(): v.encode() for k, v in json.loads(entry.metadata).items()})
+
+
+# --------------------------------------------------------------------------- reading
+
+
+class _Ranges:
+    """A read-only file of ``size`` bytes that serves only verified byte ranges."""
+
+    def __init__(self, size: int, ranges: list[tuple[int, bytes]]):
+        self.size = size
+        self.ranges = ranges
+        self.pos = 0
+        self.closed = False
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        base = {0: 0, 1: self.pos, 2: self.size}[whence]
+        self.pos = base + offset
+        return self.pos
+
+    def tell(self) -> int:
+        return self.pos
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        self.closed = True
+
+    def read(self, n: int = -1) -> bytes:
+        # bytes outside the verified ranges read as zeros: Parquet's reader asks for the
+        # file's last 64 KiB to find the footer and uses only the footer of it; a column
+        # chunk read outside a range would fail its page checksum, never pass unchecked
+        lo = self.pos
+        hi = self.size if n < 0 else min(self.size, lo + n)
+        out = bytearray(max(0, hi - lo))
+        for start, data in self.ranges:
+            a, b = max(lo, start), min(hi, start + len(data))
+            if a < b:
+                out[a - lo : b - lo] = data[a - start : b - start]
+        self.pos = hi
+        return bytes(out)
+
+
+_FOOTERS: dict[tuple[str, str], pq.FileMetaData] = {}
+
+
+def read_entry_bytes(
+    store_dir: Path | str, e: Entry, *, cached: bool = True
+) -> tuple[pq.FileMetaData | None, bytes] | str:
+    """(part footer, row group bytes) of an entry, checked against the index, or why not.
+
+    A part's footer is read, checked and parsed once per process (then cached by its
+    checksum); ``cached=False`` reads and checks it again (and does not parse it).
+    """
+    path = parts_dir(store_dir) / e.part
+    key = (str(path.resolve()), e.footer_checksum)
+    meta = _FOOTERS.get(key) if cached else None
+    try:
+        with open(path, "rb") as f:
+            if os.fstat(f.fileno()).st_size != e.part_bytes:
+                return f"part {e.part} has another size than its index says"
+            if meta is None:
+                f.seek(e.footer_offset)
+                footer = f.read(e.footer_length)
+            f.seek(e.range_offset)
+            body = f.read(e.range_length)
+    except FileNotFoundError:
+        return f"is missing (its part {e.part} is gone)"
+    except OSError as exc:
+        return f"part {e.part} unreadable ({exc.strerror or exc})"
+    if meta is None:
+        if digest(footer) != e.footer_checksum:
+            return f"part {e.part}: footer does not match its checksum (corrupted on disk)"
+        if cached:
+            src = _Ranges(e.part_bytes, [(e.footer_offset, footer)])
+            meta = _FOOTERS[key] = pq.read_metadata(pa.PythonFile(src, mode="r"))
+    if digest(body) != e.range_checksum:
+        return f"part {e.part}: row group {e.row_group} does not match its checksum"
+    return meta, body
+
+
+def parse_entry(
+    e: Entry, meta: pq.FileMetaData, body: bytes, columns: list[str] | None
+) -> pa.Table:
+    """The run's table as its per-run file held it (key columns dropped, metadata back)."""
+    src = _Ranges(e.part_bytes, [(e.range_offset, body)])
+    pf = pq.ParquetFile(
+        pa.PythonFile(src, mode="r"), metadata=meta, page_checksum_verification=True
+    )
+    names = [n for n in pf.schema_arrow.names if n not in KEY_COLUMNS]
+    if columns is not None:
+        names = [n for n in names if n in columns]
+    table = pf.read_row_group(e.row_group, columns=names)
+    meta_kv = {k.encode(): v.encode() for k, v in json.loads(e.metadata).items()}
+    return table.replace_schema_metadata(meta_kv)
+
+
+def entry_problem(store_dir: Path | str, e: Entry) -> str | None:
+    """Why the run of ``e`` cannot be read from its part (None: its bytes are intact).
+
+    Reads the part's footer and the run's row group from disk and checks both against
+    the index: what every read checks (a read caches the footer once checked).
+    """
+    got = read_entry_bytes(store_dir, e, cached=False)
+    return got if isinstance(got, str) else None
+
+
+def compacted_problem(store_dir: Path | str, run_id: str, record: Mapping[str, Any]) -> str | None:
+    """Why the compacted trace ``record`` names is not intact (None: it is)."""
+    entry = entry_for(store_dir, run_id, record)
+    if entry is None:
+        return "is missing"
+    return entry_problem(store_dir, entry)
+
+
+__all__ = [
+    "INDEX_DIR",
+    "INDEX_SCHEMA",
+    "KEY_COLUMNS",
+    "PARTS_DIR",
+    "Entry",
+    "compacted_metadata",
+    "compacted_problem",
+    "entry_for",
+    "entry_problem",
+    "index_dir",
+    "index_files",
+    "load_index",
+    "parse_entry",
+    "parts_dir",
+    "read_entry_bytes",
+]
