@@ -279,3 +279,35 @@ def test_campaign_killed_in_its_compaction_resumes_to_the_same_store(
     want = _tables(uncompacted)
     assert all(t.equals(want[r]) for r, t in _tables(out).items())
     pd.testing.assert_frame_equal(runs_frame(out), runs_frame(uncompacted))
+
+
+def test_search_stores_are_compacted_and_still_resume(tmp_path):
+    """worstcase/, clf/, montecarlo/: run_batch stores, compacted after their stage."""
+    from _campaign_common import SCENARIO
+
+    from fddflight.campaign.runner import SEARCH_STORES
+    from fddflight.execution.batch import BatchStats, finished_records, run_batch
+    from fddflight.execution.expand import iter_runs
+    from fddflight.scenario import parse_scenario
+    from fddflight.store.compact import compact_stores
+
+    scenario = parse_scenario(SCENARIO)
+    runs = list(iter_runs(scenario))
+    wc = tmp_path / "worstcase"
+    run_batch(runs, scenario.fdd, wc, jobs=1, simulate=FakePlant())
+    ids = [r.run_id for r in runs]
+    before = load_traces(wc, scenario, run_ids=ids)
+    cols = read_columns(wc, ids, ["t_s", "theta", "altitude_ft"])
+    done = compact_stores(tmp_path, SEARCH_STORES)
+    assert (done.parts, done.runs, done.removed) == (1, len(runs), len(runs))
+    assert _per_run_files(wc) == [] and len(_parts(wc)) == 1
+    after = load_traces(wc, scenario, run_ids=ids)
+    assert after.run_ids == before.run_ids and not after.excluded
+    np.testing.assert_array_equal(after.trace_set.y, before.trace_set.y)
+    for a, b in zip(read_columns(wc, ids, ["t_s", "theta", "altitude_ft"]), cols, strict=True):
+        assert isinstance(a, dict) and all(np.array_equal(a[c], b[c]) for c in b)
+    # a resumed search finds every run finished and simulates none
+    assert set(finished_records(wc, ids)) == set(ids)
+    stats = BatchStats()
+    run_batch(runs, scenario.fdd, wc, jobs=1, simulate=FakePlant(), stats=stats)
+    assert stats.simulated == 0 and stats.reused == len(runs)

@@ -59,16 +59,14 @@ def test_local_pool_survives_a_crash_and_retries_errors(scenario, tmp_path):
 
 
 def test_search_runs_keep_the_compact_trace_and_campaign_runs_all_columns(scenario, tmp_path):
-    import pyarrow.parquet as pq
-
     from fddflight.execution.worker import SEARCH_TRACE_COLUMNS, execute_run
+    from fddflight.store import read_trace
 
     run = list(iter_runs(scenario))[0]
     run_batch([run], scenario.fdd, tmp_path / "search", jobs=1, simulate=FakePlant())
-    full = execute_run(run, scenario.fdd, tmp_path / "grid", simulate=FakePlant())
-    search_cols = set(
-        pq.read_schema(tmp_path / "search" / "traces" / f"{run.run_id}.parquet").names
-    )
-    grid_cols = set(pq.read_schema(tmp_path / "grid" / full["trace_file"]).names)
+    execute_run(run, scenario.fdd, tmp_path / "grid", simulate=FakePlant())
+    # the columns the store's reader gives back (t_s is derived, not stored)
+    search_cols = set(read_trace(tmp_path / "search", run.run_id).column_names)
+    grid_cols = set(read_trace(tmp_path / "grid", run.run_id).column_names)
     assert search_cols == {"run_id"} | (set(SEARCH_TRACE_COLUMNS) & grid_cols)
     assert {"t_s", "u_deg", "y_deg"} <= search_cols < grid_cols
