@@ -311,3 +311,40 @@ def test_search_stores_are_compacted_and_still_resume(tmp_path):
     stats = BatchStats()
     run_batch(runs, scenario.fdd, wc, jobs=1, simulate=FakePlant(), stats=stats)
     assert stats.simulated == 0 and stats.reused == len(runs)
+
+
+def test_a_full_disk_during_compaction_keeps_every_run_and_a_rerun_finishes(
+    tmp_path, uncompacted, monkeypatch
+):
+    import errno
+
+    import fddflight.store.compact as mod
+    from fddflight.store import DiskFull
+
+    out = _copy(uncompacted, tmp_path)
+    real = mod.atomic_write_with
+    calls = []
+
+    def second_part_fails(path, write, **kw):
+        calls.append(path.name)
+        if len(calls) < 2:
+            return real(path, write, **kw)
+
+        def half_then_enospc(tmp):  # the disk fills up while the part is written
+            tmp.write_bytes(b"PAR1" + bytes(1000))
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+
+        return real(path, half_then_enospc, **kw)
+
+    monkeypatch.setattr(mod, "atomic_write_with", second_part_fails)
+    with pytest.raises(DiskFull, match="no space left on device"):
+        mod.compact(out, max_runs=3)
+    monkeypatch.setattr(mod, "atomic_write_with", real)
+    want = _tables(uncompacted)
+    assert not Store.open(out).verify().bad
+    assert len(_per_run_files(out)) == N_RUNS and load_index(out) == {}  # nothing moved
+    assert all(t.equals(want[r]) for r, t in _tables(out).items())
+    assert not list(out.rglob(".*.tmp"))
+    mod.compact(out, max_runs=3)  # space again: the rerun rolls back part 1, compacts all
+    assert _per_run_files(out) == [] and len(_parts(out)) == 4
+    assert all(t.equals(want[r]) for r, t in _tables(out).items())
