@@ -1,0 +1,401 @@
+"""Compaction: per-run trace files into a few large Parquet parts, crash-safe.
+
+After a stage, :func:`compact` moves the finished runs' ``traces/<run_id>.parquet``
+into ``trace_parts/part-<gen>-<k>.parquet`` (one row group per run, with ``run_id``,
+``fault_id``, ``maneuver_id`` and ``disturbance_id`` as columns, so DuckDB, pandas and
+pyarrow filter the dataset without a join) and an index ``trace_parts/_index/<gen>.parquet``
+mapping each run to its part, row group, byte range and checksums. The order makes a
+``kill -9`` at any moment harmless:
+
+1. each part is written atomically (temporary name, fsync, rename, directory fsync);
+2. then the generation's index, atomically: from here on the parts are the runs' traces;
+3. only then are the per-run files removed.
+
+:func:`recover` (called by :func:`compact` and by :meth:`Store.open_for`) finishes or
+rolls back an interrupted compaction: parts no index names are removed (step 2 never
+happened: the per-run files are all still there); per-run files an index already
+holds, in a part that verifies, are removed (step 3 was cut short). Nothing is ever
+rewritten in place: a later compaction adds a generation.
+
+A run's record is unchanged by compaction (it still names ``traces/<id>.parquet`` and
+the checksum of that file, which the index keeps as ``source_checksum``): the record
+is the proof, and a run's trace is found by :func:`locate` -- its per-run file when it
+exists (a run flown again after compaction), else the index entry whose
+``source_checksum`` is the record's checksum.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import xxhash
+
+from fddflight.store._atomic import (
+    atomic_write_bytes,
+    atomic_write_with,
+    clean_temp_files,
+    fsync_dir,
+)
+from fddflight.store.integrity import ALGORITHM, CHECKSUM_KEY, digest, trace_problem
+from fddflight.store.parts import (
+    INDEX_DIR,
+    INDEX_SCHEMA,
+    KEY_COLUMNS,
+    PARTS_DIR,
+    Entry,
+    compacted_problem,
+    entry_problem,
+    index_dir,
+    index_files,
+    load_index,
+    parts_dir,
+)
+from fddflight.store.records import parse_record, record_files
+from fddflight.store.traces import (
+    COMPRESSION,
+    COMPRESSION_LEVEL,
+    TRACES_DIR,
+    canonical_json,
+    trace_path,
+)
+
+#: a part is closed at this many runs or bytes (sum of the per-run files), whichever
+#: comes first: 60 s full traces (0.63 MB) give about 160 runs per part, search traces
+#: more; the parent holds one part's bytes in memory while it writes it
+PART_MAX_RUNS = 1000
+PART_MAX_BYTES = 96 * 1024 * 1024
+#: statuses whose traces are compacted (``error`` runs are redone on resume)
+FINAL_STATUSES = frozenset({"ok", "diverged"})
+#: environment hook for the kill tests: ``<step>:<n>`` kills this process with SIGKILL
+#: at the n-th time it reaches ``step`` (``part``: after a part is written; ``index``:
+#: after the index; ``unlink``: after a per-run file is removed)
+KILL_ENV = "FDDFLIGHT_COMPACT_KILL_AT"
+#: ``0`` turns compaction off (the test suite's per-run-file tests set it; see conftest)
+ENABLE_ENV = "FDDFLIGHT_COMPACT"
+
+
+def compaction_enabled() -> bool:
+    """Whether stages compact their stores (:data:`ENABLE_ENV` is not ``0``)."""
+    return os.environ.get(ENABLE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+@dataclass
+class CompactResult:
+    """What :func:`compact` did: parts written, runs moved, per-run files removed."""
+
+    parts: int = 0
+    runs: int = 0
+    removed: int = 0
+    rolled_back: int = 0
+
+
+def _kill_point(step: str) -> None:
+    """The kill tests' hook (:data:`KILL_ENV`); a no-op unless the variable is set."""
+    spec = os.environ.get(KILL_ENV)
+    if not spec:
+        return
+    want, _, n = spec.partition(":")
+    if want != step:
+        return
+    count = _KILL_COUNTS.get(step, 0) + 1
+    _KILL_COUNTS[step] = count
+    if count >= int(n or 1):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+_KILL_COUNTS: dict[str, int] = {}
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _stored_table(data: bytes) -> pa.Table:
+    return pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True).read()
+
+
+def _key_array(value: Any, n: int) -> pa.Array:
+    v = None if value is None or (isinstance(value, float) and value != value) else str(value)
+    return pa.DictionaryArray.from_arrays(
+        pa.array([0] * n if v is not None else [None] * n, type=pa.int32()),
+        pa.array([v if v is not None else ""], type=pa.string()),
+    )
+
+
+def _with_keys(table: pa.Table, record: Mapping[str, Any]) -> pa.Table:
+    n = table.num_rows
+    for i, key in enumerate(KEY_COLUMNS, start=1):
+        table = table.add_column(i, key, _key_array(record.get(key), n))
+    return table.replace_schema_metadata(None)
+
+
+def _encode_part(tables: Iterable[pa.Table], schema: pa.Schema, sink: Any = None) -> Any:
+    """Encode a part (each table one row group, as a trace file is) into ``sink`` (a
+    path), or into memory and return the bytes (``sink`` None)."""
+    floats = [f.name for f in schema if pa.types.is_floating(f.type)]
+    out = pa.BufferOutputStream() if sink is None else sink
+    with pq.ParquetWriter(
+        out,
+        schema,
+        compression=COMPRESSION,
+        compression_level=COMPRESSION_LEVEL,
+        use_dictionary=["run_id", *KEY_COLUMNS],
+        use_byte_stream_split=floats or False,
+        write_page_checksum=True,
+    ) as writer:
+        for t in tables:
+            writer.write_table(t, row_group_size=max(1, t.num_rows))
+    return out.getvalue() if sink is None else None
+
+
+def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
+    """Write one part atomically from the runs of ``chunk``; return its index entries.
+
+    Each run's per-run file is read (and checked against its record) once more here,
+    decoded and appended as a row group straight to the part's temporary file (one run
+    in memory at a time); a run whose file changed since is left out. The checksums are
+    then taken from the part as it is on disk, after its fsync and rename.
+    """
+    runs: list[tuple[str, str, str]] = []
+
+    def tables() -> Any:
+        for rid, record, _ in chunk:
+            data = _verified_source(store_dir, rid, record)
+            if data is None:
+                continue
+            stored = _stored_table(data)
+            meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+            runs.append((rid, record[CHECKSUM_KEY], canonical_json(meta)))
+            yield _with_keys(stored, record)
+
+    first = _with_keys(_stored_table(trace_path(store_dir, chunk[0][0]).read_bytes()), {})
+    path = parts_dir(store_dir) / name
+    size = sum(item[2] for item in chunk)
+    atomic_write_with(path, lambda tmp: _encode_part(tables(), first.schema, str(tmp)), size=size)
+    return _entries(path, runs)
+
+
+def _entries(path: Path, runs: list[tuple[str, str, str]]) -> list[Entry]:
+    """Index rows of the part at ``path``: one per row group (= run), in order."""
+    md = pq.read_metadata(path)
+    size = path.stat().st_size
+    whole = xxhash.xxh3_128()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 22):
+            whole.update(block)
+        f.seek(size - 8)
+        footer_length = 8 + int.from_bytes(f.read(4), "little")
+        footer_offset = size - footer_length
+        f.seek(footer_offset)
+        footer_ck = digest(f.read(footer_length))
+        part_ck = f"{ALGORITHM}:{whole.hexdigest()}"
+        out = []
+        for i, (run_id, source, meta) in enumerate(runs):
+            rg = md.row_group(i)
+            starts, ends = [], []
+            for c in range(rg.num_columns):
+                col = rg.column(c)
+                start = col.data_page_offset
+                if col.has_dictionary_page and col.dictionary_page_offset is not None:
+                    start = min(start, col.dictionary_page_offset)
+                starts.append(start)
+                ends.append(start + col.total_compressed_size)
+            lo, hi = min(starts), max(ends)
+            f.seek(lo)
+            out.append(
+                Entry(
+                    run_id, source, path.name, size, part_ck, i, rg.num_rows, lo, hi - lo,
+                    digest(f.read(hi - lo)), footer_offset, footer_length, footer_ck, meta,
+                )
+            )  # fmt: skip
+    return out
+
+
+def _candidates(store_dir: Path, run_ids: Iterable[str] | None) -> list[tuple[str, dict, int]]:
+    """(run id, record, file size) of finished runs whose per-run file verifies."""
+    keep = None if run_ids is None else set(run_ids)
+    out = []
+    for path in record_files(store_dir):
+        if keep is not None and path.stem not in keep:
+            continue
+        record = parse_record(path)
+        if (
+            record is None
+            or record.get("status") not in FINAL_STATUSES
+            or not record.get("trace_file")
+            or not record.get(CHECKSUM_KEY)
+        ):
+            continue
+        data = _verified_source(store_dir, path.stem, record)
+        if data is not None:
+            out.append((path.stem, record, len(data)))
+    return out
+
+
+def _verified_source(store_dir: Path, run_id: str, record: Mapping[str, Any]) -> bytes | None:
+    try:
+        data = trace_path(store_dir, run_id).read_bytes()
+    except FileNotFoundError:
+        return None
+    return data if trace_problem(data, record) is None else None
+
+
+def _next_generation(store_dir: Path) -> int:
+    gens = [int(p.stem) for p in index_files(store_dir) if p.stem.isdigit()]
+    d = parts_dir(store_dir)
+    if d.is_dir():
+        for p in d.glob("part-*.parquet"):
+            head = p.stem.split("-")[1]
+            if head.isdigit():
+                gens.append(int(head))
+    return max(gens, default=0) + 1
+
+
+def compact(
+    store_dir: Path | str,
+    *,
+    run_ids: Iterable[str] | None = None,
+    max_runs: int = PART_MAX_RUNS,
+    max_bytes: int = PART_MAX_BYTES,
+) -> CompactResult:
+    """Move the finished runs' per-run trace files into parts (the module docstring).
+
+    ``run_ids`` limits it to those runs. A run is moved when its record has a final
+    status (:data:`FINAL_STATUSES`) and names a trace whose file matches it; runs
+    already in a part are left there. Returns what was done.
+    """
+    store_dir = Path(store_dir)
+    result = CompactResult(rolled_back=recover(store_dir))
+    index = load_index(store_dir)
+    todo = []
+    redundant = []
+    for rid, record, size in _candidates(store_dir, run_ids):
+        held = [e for e in index.get(rid, []) if e.source_checksum == record[CHECKSUM_KEY]]
+        good = [e for e in held if entry_problem(store_dir, e) is None]
+        if good:
+            redundant.append(good[-1])  # flown again with the same bytes: the part holds it
+        else:
+            todo.append((rid, record, size))  # new, or its part is damaged: a new part
+    result.removed += _remove_sources(store_dir, redundant)
+    if not todo:
+        return result
+    # one schema per part: group runs by their stored schema (without metadata), in
+    # run-id order; each part is encoded run by run, so only one run is decoded at once
+    groups: dict[str, list[Any]] = {}
+    for item in todo:
+        schema = pq.read_schema(trace_path(store_dir, item[0])).remove_metadata()
+        groups.setdefault(schema.to_string(), []).append(item)
+    gen = _next_generation(store_dir)
+    index_dir(store_dir).mkdir(parents=True, exist_ok=True)
+    written: list[Entry] = []
+    for items in groups.values():
+        chunk: list[Any] = []
+        size = 0
+        for j, item in enumerate(items):
+            chunk.append(item)
+            size += item[2]
+            if j == len(items) - 1 or len(chunk) >= max_runs or size >= max_bytes:
+                name = f"part-{gen:05d}-{result.parts + 1:04d}.parquet"
+                entries = _write_part(store_dir, name, chunk)
+                written += entries
+                result.parts += 1
+                result.runs += len(entries)
+                _kill_point("part")
+                chunk, size = [], 0
+    _write_index(store_dir, gen, written)
+    _kill_point("index")
+    result.removed += _remove_sources(store_dir, written)
+    return result
+
+
+def _write_index(store_dir: Path, gen: int, entries: list[Entry]) -> None:
+    table = pa.Table.from_pylist([e.__dict__ for e in entries], schema=INDEX_SCHEMA)
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression=COMPRESSION)
+    atomic_write_bytes(index_dir(store_dir) / f"{gen:05d}.parquet", sink.getvalue().to_pybytes())
+
+
+def _remove_sources(store_dir: Path, entries: Iterable[Entry]) -> int:
+    """Remove the per-run files the entries hold (only a file with the entry's checksum)."""
+    removed = 0
+    for e in entries:
+        path = trace_path(store_dir, e.run_id)
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            continue
+        if digest(data) != e.source_checksum:
+            continue  # the run was flown again since: its new file is the trace
+        path.unlink()
+        removed += 1
+        _kill_point("unlink")
+    if removed:
+        fsync_dir(Path(store_dir) / TRACES_DIR)
+    return removed
+
+
+def recover(store_dir: Path | str) -> int:
+    """Finish or roll back an interrupted compaction; return the parts rolled back.
+
+    Parts no index names are removed (their runs' per-run files are still there);
+    per-run files an index holds in a part that verifies are removed.
+    """
+    store_dir = Path(store_dir)
+    pdir = parts_dir(store_dir)
+    if not pdir.is_dir():
+        return 0
+    clean_temp_files(pdir)
+    clean_temp_files(index_dir(store_dir))
+    index = load_index(store_dir)
+    named = {e.part for entries in index.values() for e in entries}
+    rolled = 0
+    for p in sorted(pdir.glob("part-*.parquet")):
+        if p.name not in named:
+            p.unlink()
+            rolled += 1
+    if rolled:
+        fsync_dir(pdir)
+    tdir = store_dir / TRACES_DIR
+    left = {p.stem for p in tdir.glob("*.parquet")} if tdir.is_dir() else set()
+    pending = [e for rid in sorted(left & set(index)) for e in index[rid]]
+    _remove_sources(store_dir, [e for e in pending if entry_problem(store_dir, e) is None])
+    return rolled
+
+
+def compact_stores(root: Path | str, folders: Iterable[str]) -> CompactResult:
+    """Compact the search stores ``root/<folder>`` that exist (worst case, C_LF, Monte
+    Carlo: stores of the same layout without a manifest); the sum of what was done."""
+    total = CompactResult()
+    for name in folders:
+        sub = Path(root) / name
+        if (sub / TRACES_DIR).is_dir():
+            r = compact(sub)
+            total.parts += r.parts
+            total.runs += r.runs
+            total.removed += r.removed
+            total.rolled_back += r.rolled_back
+    return total
+
+
+__all__ = [
+    "ENABLE_ENV",
+    "INDEX_DIR",
+    "KEY_COLUMNS",
+    "PARTS_DIR",
+    "CompactResult",
+    "Entry",
+    "compact",
+    "compact_stores",
+    "compacted_problem",
+    "compaction_enabled",
+    "entry_problem",
+    "load_index",
+    "recover",
+]
