@@ -62,7 +62,9 @@ class Entry:
     footer_offset: int
     footer_length: int
     footer_checksum: str
-    metadata: str
+    #: the per-run file's key-value metadata as JSON; None in :func:`load_index`'s
+    #: entries (see :func:`entry_metadata`)
+    metadata: str | None
 
 
 def parts_dir(store_dir: Path | str) -> Path:
@@ -83,21 +85,33 @@ def index_files(store_dir: Path | str) -> list[Path]:
     return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
 
 
+#: the index columns :func:`load_index` keeps in memory: all but the metadata, which is
+#: a few KB a run and read only with a trace (a resume or a status of 10^6 runs would
+#: otherwise hold a second copy of every run's inputs; docs/scale.md)
+_LOCATION_COLUMNS = [f.name for f in INDEX_SCHEMA if f.name != "metadata"]
+
+
 def _read_index_file(path: Path) -> list[Entry]:
-    table = pq.read_table(path)
-    return [Entry(**row) for row in table.to_pylist()]
+    table = pq.read_table(path, columns=_LOCATION_COLUMNS)
+    return [Entry(**row, metadata=None) for row in table.to_pylist()]
 
 
 _CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]]]] = {}
+_META_CACHE: dict[str, tuple[tuple[Any, ...], dict[tuple[str, int], str]]] = {}
 _CACHE_LOCK = threading.Lock()
 
 
-def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
-    """Every index entry of a store by run id (later generations last); cached per process
-    while the index folder's files are unchanged."""
+def _index_key(store_dir: Path | str) -> tuple[list[Path], tuple[Any, ...], str]:
     files = index_files(store_dir)
     key = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
-    name = str(Path(store_dir).resolve())
+    return files, key, str(Path(store_dir).resolve())
+
+
+def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
+    """Every index entry of a store by run id (later generations last), without the runs'
+    metadata (:func:`entry_metadata`); cached per process while the index folder's
+    files are unchanged."""
+    files, key, name = _index_key(store_dir)
     with _CACHE_LOCK:
         hit = _CACHE.get(name)
         if hit is not None and hit[0] == key:
@@ -109,6 +123,27 @@ def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
     with _CACHE_LOCK:
         _CACHE[name] = (key, out)
     return out
+
+
+def entry_metadata(store_dir: Path | str, e: Entry) -> str:
+    """The metadata JSON of entry ``e``: read from the index files on the first trace read
+    of a process, then cached by (part, row group) while they are unchanged."""
+    if e.metadata is not None:
+        return e.metadata
+    files, key, name = _index_key(store_dir)
+    with _CACHE_LOCK:
+        hit = _META_CACHE.get(name)
+    if hit is None or hit[0] != key:
+        found: dict[tuple[str, int], str] = {}
+        for p in files:
+            t = pq.read_table(p, columns=["part", "row_group", "metadata"]).to_pydict()
+            found.update(
+                zip(zip(t["part"], t["row_group"], strict=True), t["metadata"], strict=True)
+            )
+        hit = (key, found)
+        with _CACHE_LOCK:
+            _META_CACHE[name] = hit
+    return hit[1][(e.part, e.row_group)]
 
 
 def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
@@ -135,7 +170,8 @@ def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:
     entry = entry_for(store_dir, run_id, None)
     if entry is None:
         return {}
-    return metadata_of({k.encode(): v.encode() for k, v in json.loads(entry.metadata).items()})
+    meta = json.loads(entry_metadata(store_dir, entry))
+    return metadata_of({k.encode(): v.encode() for k, v in meta.items()})
 
 
 # --------------------------------------------------------------------------- reading
@@ -224,7 +260,7 @@ def read_entry_bytes(
 
 
 def parse_entry(
-    e: Entry, meta: pq.FileMetaData, body: bytes, columns: list[str] | None
+    e: Entry, meta: pq.FileMetaData, body: bytes, columns: list[str] | None, metadata: str
 ) -> pa.Table:
     """The run's table as its per-run file held it (key columns dropped, metadata back)."""
     src = _Ranges(e.part_bytes, [(e.range_offset, body)])
@@ -235,7 +271,7 @@ def parse_entry(
     if columns is not None:
         names = [n for n in names if n in columns]
     table = pf.read_row_group(e.row_group, columns=names)
-    meta_kv = {k.encode(): v.encode() for k, v in json.loads(e.metadata).items()}
+    meta_kv = {k.encode(): v.encode() for k, v in json.loads(metadata).items()}
     return table.replace_schema_metadata(meta_kv)
 
 
@@ -264,6 +300,7 @@ __all__ = [
     "PARTS_DIR",
     "Entry",
     "compacted_metadata",
+    "entry_metadata",
     "compacted_problem",
     "entry_for",
     "entry_problem",

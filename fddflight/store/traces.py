@@ -330,7 +330,7 @@ def _read_compacted(
 ) -> pa.Table | None:
     """The run's trace from its compacted part (``fddflight.store.compact``), verified
     against the index's checksums; None when no index entry holds the record's trace."""
-    from fddflight.store.parts import entry_for, parse_entry, read_entry_bytes
+    from fddflight.store.parts import entry_for, entry_metadata, parse_entry, read_entry_bytes
 
     entry = entry_for(store_dir, run_id, record)
     if entry is None:
@@ -339,7 +339,8 @@ def _read_compacted(
     if isinstance(got, str):
         raise TraceCorrupt(run_id, record, got)
     try:
-        table = parse_entry(entry, *got, None if columns is None else list(columns))
+        cols = None if columns is None else list(columns)
+        table = parse_entry(entry, *got, cols, entry_metadata(store_dir, entry))
     except (OSError, pa.ArrowException) as exc:
         raise TraceCorrupt(run_id, record, f"does not parse ({_first_line(exc)})") from None
     return restore_columns(table, columns)
