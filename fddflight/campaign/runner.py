@@ -29,7 +29,15 @@ from fddflight.execution.expand import (
     iter_runs,
 )
 from fddflight.execution.worker import PRELOAD, RunTask, execute_task, lost_record
-from fddflight.store import RETRY_STATUSES, DiskFull, Store, as_disk_full
+from fddflight.store import (
+    RETRY_STATUSES,
+    DiskFull,
+    ObjectPath,
+    Store,
+    StoreError,
+    as_disk_full,
+    location,
+)
 
 Simulate = Callable[..., Any]
 
@@ -37,6 +45,10 @@ Simulate = Callable[..., Any]
 #: returns a one-line outcome (or None). The stages are composed by
 #: :mod:`fddflight.pipeline` (this stage imports no other stage).
 StageFn = Callable[["StageContext"], Any]
+
+#: the stages that run on a store on an object store (``--out s3://...``); the others
+#: (worst case, Monte Carlo, report) still need a local results folder
+OBJECT_STORE_STAGES = ("simulate", "tune")
 
 #: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
 STAGE_EXCLUDED = "EXCLUDED"
@@ -240,7 +252,14 @@ def run_campaign(
             f"{scenario_path}: no runner for stage(s) {', '.join(lacking)}: run the "
             "campaign through fddflight.pipeline.run_pipeline (or pass stages=)"
         )
-    root = Path(out_dir) if out_dir is not None else Path("results") / scenario.name
+    root = location(out_dir) if out_dir is not None else Path("results") / scenario.name
+    not_there = [s for s in wanted if s not in OBJECT_STORE_STAGES]
+    if isinstance(root, ObjectPath) and not_there:
+        raise StoreError(
+            f"{root}: stage(s) {', '.join(not_there)} not supported on an object store yet "
+            f"(supported: {', '.join(OBJECT_STORE_STAGES)}); pass --stages "
+            f"{','.join(s for s in wanted if s in OBJECT_STORE_STAGES) or 'simulate'}"
+        )
     name, data, digest = campaign_identity(scenario)
     check_scheduler(scheduler)  # before anything is created
     store = Store.open_for(

@@ -157,12 +157,10 @@ def _status(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from fddflight.store import Store, StoreError
+    from fddflight.store import Store, StoreError, location
     from fddflight.store.records import record_files
 
-    root = Path(args.dir)
+    root = location(args.dir)
     try:
         store = Store.open(root)
     except StoreError as exc:

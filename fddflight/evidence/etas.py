@@ -28,6 +28,7 @@ from typing import Any
 
 from fddflight.evidence.traces import EvidenceError
 from fddflight.fdd.criteria import Eta
+from fddflight.store import location
 
 __all__ = [
     "TUNINGS_DIR",
@@ -166,7 +167,7 @@ def load_eta_file(
         Unreadable file, no eta, non-numbers, an invalid eta, or a pole ``a`` with a
         residual that is not first order.
     """
-    path = Path(path)
+    path = location(path)
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -207,8 +208,8 @@ def check_tuning_name(name: str) -> str:
 def tuning_dir(root: str | os.PathLike[str], name: str | None = None) -> Path:
     """The folder of a tuning: ``tuning/`` (default) or ``tunings/<name>/``."""
     if name is None:
-        return Path(root) / TUNING_DIR
-    return Path(root) / TUNINGS_DIR / check_tuning_name(name)
+        return location(root) / TUNING_DIR
+    return location(root) / TUNINGS_DIR / check_tuning_name(name)
 
 
 def eta_label(problem: str, name: str | None = None) -> str:
@@ -225,7 +226,7 @@ def _tuning_files(folder: Path, scenario: Any) -> list[Path]:
 
 def named_tunings(root: str | os.PathLike[str]) -> list[str]:
     """Names of the folder's named tunings (``tunings/<name>/``), sorted."""
-    base = Path(root) / TUNINGS_DIR
+    base = location(root) / TUNINGS_DIR
     if not base.is_dir():
         return []
     return sorted(p.name for p in base.iterdir() if p.is_dir() and TUNING_NAME_RE.match(p.name))
@@ -245,7 +246,7 @@ def discover_etas(root: str | os.PathLike[str], scenario: Any) -> list[LabelledE
     for name, folder in folders:
         if not folder.is_dir():
             continue
-        rel = folder.relative_to(Path(root)).as_posix()
+        rel = folder.relative_to(location(root)).as_posix()
         for path in _tuning_files(folder, scenario):
             if name is not None and path.stem == "nominal":
                 continue  # the scenario's eta again: listed once, as "nominal"

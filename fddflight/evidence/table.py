@@ -17,6 +17,7 @@ with ``J_th``, a false alarm when fault-free and a detection when faulty).
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -185,10 +186,16 @@ def _csv_text(v: Any) -> str:
 
 def read_results_table(path: str | os.PathLike[str]) -> pd.DataFrame | None:
     """A results table written by :func:`write_results_table` (None when absent)."""
-    path = Path(path)
-    if not path.exists():
+    from fddflight.store import ObjectPath, location
+
+    path = location(path)
+    try:
+        source = io.BytesIO(path.read_bytes()) if isinstance(path, ObjectPath) else path
+    except FileNotFoundError:
         return None
-    return _typed(pd.read_parquet(path))
+    if not isinstance(path, ObjectPath) and not path.exists():
+        return None
+    return _typed(pd.read_parquet(source))
 
 
 def criteria_of(df: pd.DataFrame, label: str) -> dict[str, float]:

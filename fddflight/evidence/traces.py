@@ -39,7 +39,7 @@ import pandas as pd
 from fddflight.evidence.detector import residual_for
 from fddflight.fdd.criteria import TraceSet
 from fddflight.scenario.timing import onset_row
-from fddflight.store import Store, StoreError, iter_records, read_columns
+from fddflight.store import Store, StoreError, iter_records, location, read_columns
 
 __all__ = [
     "INFO_KEYS",
@@ -215,7 +215,7 @@ def load_traces(
     -------
     Traces
     """
-    root = Path(root)
+    root = location(root)
     if scenario is None:
         scenario = scenario_of_results(root)
     if records is None:
@@ -334,6 +334,6 @@ def scenario_of_results(root: str | os.PathLike[str]) -> Any:
         Not a fddflight results folder, or its manifest holds no valid scenario.
     """
     try:
-        return Store.open(Path(root)).scenario()
+        return Store.open(location(root)).scenario()
     except StoreError as exc:
         raise EvidenceError(str(exc)) from None

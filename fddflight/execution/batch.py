@@ -30,7 +30,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from fddflight.execution.executor import ExecSummary, LocalPool, execute
@@ -41,7 +40,7 @@ from fddflight.execution.worker import (
     execute_task,
     lost_record,
 )
-from fddflight.store import RETRY_STATUSES, Store, record_path
+from fddflight.store import RETRY_STATUSES, Store, location, record_path
 
 Record = dict[str, Any]
 
@@ -88,7 +87,7 @@ def finished_records(
     A record counts when it parses, its trace (if it names one) exists with the
     recorded size, and its status is not in ``retry`` (default: ``error``).
     """
-    store = Store(Path(store_dir), {})
+    store = Store(store_dir, {})
     retry = frozenset(retry)
     out: dict[str, Record] = {}
     for run_id in run_ids:
@@ -163,7 +162,7 @@ def run_batch(
         When the execution was interrupted (Ctrl-C); every run finished so far is on disk.
     """
     store_dir = str(store_dir)
-    root = Path(store_dir)
+    root = location(store_dir)
     (root / "runs").mkdir(parents=True, exist_ok=True)
     (root / "traces").mkdir(parents=True, exist_ok=True)
     unique: dict[str, Any] = {}

@@ -1,11 +1,16 @@
 """fddflight.store: the results folder ``results/<name>/`` (see ``docs/store.md``).
 
-Imports only the scenario package, the standard library, pyarrow and numpy. Workers
+Imports only the scenario package, the standard library, pyarrow, numpy and fsspec
+(for a store on an object store, ``s3://bucket/prefix``: ``fddflight.store._fs``). Workers
 use the module-level writers (:func:`write_trace`, :func:`write_record`) with nothing
 but the store's path; the campaign's parent uses :class:`Store`.
 """
 
-from fddflight.store._atomic import atomic_write_bytes, atomic_write_with, clean_temp_files
+from fddflight.store._atomic import clean_temp_files
+from fddflight.store._fs import Location, ObjectPath, is_remote, location, mirror_dir
+from fddflight.store._fs import write_bytes_atomic as atomic_write_bytes
+from fddflight.store._fs import write_with as atomic_write_with
+from fddflight.store.errors import ObjectStoreError
 from fddflight.store.integrity import (
     CHECKSUM_KEY,
     DiskFull,
@@ -56,6 +61,9 @@ __all__ = [
     "BadRun",
     "CorruptStore",
     "DiskFull",
+    "Location",
+    "ObjectPath",
+    "ObjectStoreError",
     "ScenarioMismatch",
     "Store",
     "StoreError",
@@ -75,6 +83,9 @@ __all__ = [
     "clean_temp_files",
     "consolidate",
     "flatten",
+    "is_remote",
+    "location",
+    "mirror_dir",
     "iter_records",
     "parse_record",
     "read_columns",

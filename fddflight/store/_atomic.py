@@ -100,6 +100,8 @@ def clean_temp_files(directory: Path, *, stale_after_s: float = 600.0) -> int:
     alive, or when it has not been touched for ``stale_after_s`` (a writer on
     another host of a cluster sharing the filesystem).
     """
+    if not isinstance(directory, str | os.PathLike):
+        return 0  # an object store: PUTs are atomic, no temporary objects are made
     directory = Path(directory)
     if not directory.is_dir():
         return 0

@@ -135,8 +135,10 @@ def verified_bytes(path: Path | str, run_id: str, record: Mapping[str, Any] | No
     TraceCorrupt
         The file is missing, has another size or another checksum than the record's.
     """
+    from fddflight.store._fs import read_bytes
+
     try:
-        data = Path(path).read_bytes()
+        data = read_bytes(path)
     except FileNotFoundError:
         data = None
     problem = trace_problem(data, record)
@@ -250,8 +252,12 @@ def disk_errors(folder: Path | str, needed: int | None = None, what: str = "") -
 # --------------------------------------------------------------------------- paths
 
 
-def check_out_dir(root: Path | str) -> None:
+def check_out_dir(root: Any) -> None:
     """Refuse a results folder that cannot be created or written; write nothing.
+
+    On an object store (an fsspec URL), the endpoint, bucket and credentials are
+    checked instead (:func:`fddflight.store._fs.check_object_store`, raising
+    :class:`~fddflight.store.errors.ObjectStoreError`).
 
     Raises
     ------
@@ -259,9 +265,14 @@ def check_out_dir(root: Path | str) -> None:
         One line: ``root`` exists and is a file; an ancestor is a file; the folder
         (or the ancestor it would be created in) is not writable.
     """
+    from fddflight.store._fs import ObjectPath, check_object_store, location
     from fddflight.store.store import StoreError
 
-    root = Path(root)
+    where = location(root)
+    if isinstance(where, ObjectPath):
+        check_object_store(where)
+        return
+    root = where
     if root.exists() and not root.is_dir():
         raise StoreError(f"{root}: exists and is not a directory; choose another --out")
     probe = root

@@ -9,15 +9,13 @@ run finished; ``runs.parquet`` is derived from the records and can always be reb
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable, Iterator, Mapping
-from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._atomic import atomic_write_bytes, atomic_write_with
+from fddflight.store._fs import Location, listdir, location, write_bytes_atomic, write_with
 from fddflight.store.traces import canonical_json, finite_or_none, json_default
 
 RUNS_DIR = "runs"
@@ -70,11 +68,11 @@ def flatten(obj: Mapping[str, Any], prefix: str = "", sep: str = ".") -> dict[st
     return out
 
 
-def record_path(store_dir: Path | str, run_id: str) -> Path:
-    return Path(store_dir) / RUNS_DIR / f"{run_id}.json"
+def record_path(store_dir: Location | str, run_id: str) -> Location:
+    return location(store_dir) / RUNS_DIR / f"{run_id}.json"
 
 
-def write_record(store_dir: Path | str, record: Mapping[str, Any]) -> Path:
+def write_record(store_dir: Location | str, record: Mapping[str, Any]) -> Location:
     """Write ``runs/<run_id>.json`` atomically (flat, strict JSON; NaN/inf become null)."""
     run_id = record.get("run_id")
     status = record.get("status")
@@ -88,11 +86,11 @@ def write_record(store_dir: Path | str, record: Mapping[str, Any]) -> Path:
     ).encode()
     path = record_path(store_dir, run_id)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, data + b"\n")
+    write_bytes_atomic(path, data + b"\n")
     return path
 
 
-def parse_record(path: Path) -> dict[str, Any] | None:
+def parse_record(path: Location) -> dict[str, Any] | None:
     """The record in ``path``, or None when it is unreadable, unparsable or inconsistent."""
     try:
         raw = path.read_bytes()
@@ -106,19 +104,13 @@ def parse_record(path: Path) -> dict[str, Any] | None:
     return record
 
 
-def record_files(store_dir: Path | str) -> list[Path]:
+def record_files(store_dir: Location | str) -> list[Location]:
     """The record files of a store, sorted by run id (temporary files excluded)."""
-    directory = Path(store_dir) / RUNS_DIR
-    if not directory.is_dir():
-        return []
-    with os.scandir(directory) as entries:
-        names = sorted(
-            e.name for e in entries if e.name.endswith(".json") and not e.name.startswith(".")
-        )
-    return [directory / n for n in names]
+    directory = location(store_dir) / RUNS_DIR
+    return [directory / e.name for e in listdir(directory, suffix=".json")]
 
 
-def iter_records(store_dir: Path | str) -> Iterator[dict[str, Any]]:
+def iter_records(store_dir: Location | str) -> Iterator[dict[str, Any]]:
     """Every valid record of a store, in run-id order (invalid ones are skipped)."""
     for path in record_files(store_dir):
         record = parse_record(path)
@@ -200,12 +192,12 @@ def records_table(records: list[Mapping[str, Any]], schema: pa.Schema | None = N
 
 
 def consolidate(
-    store_dir: Path | str,
+    store_dir: Location | str,
     *,
     run_ids: Iterable[str] | None = None,
     types: Mapping[str, pa.DataType] | None = None,
     batch_size: int = 1000,
-) -> tuple[Path, int]:
+) -> tuple[Location, int]:
     """(Re)build ``runs.parquet`` from the records, atomically; return (path, rows).
 
     Only records whose id is in ``run_ids`` are kept when it is given (the campaign's
@@ -213,7 +205,7 @@ def consolidate(
     (schema, then batches of ``batch_size`` rows) keep memory bounded however many
     runs the store holds.
     """
-    store_dir = Path(store_dir)
+    store_dir = location(store_dir)
     keep = set(run_ids) if run_ids is not None else None
     files = [p for p in record_files(store_dir) if keep is None or p.stem in keep]
 
@@ -226,7 +218,7 @@ def consolidate(
     schema = records_schema(valid(), types)
     rows = 0
 
-    def write(tmp: Path) -> None:
+    def write(tmp: Any) -> None:
         nonlocal rows
         with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
             batch: list[dict[str, Any]] = []
@@ -241,7 +233,7 @@ def consolidate(
                 rows += len(batch)
 
     path = store_dir / RUNS_PARQUET
-    atomic_write_with(path, write)
+    write_with(path, write)
     return path, rows
 
 

@@ -31,7 +31,10 @@ from importlib import metadata as _md
 from pathlib import Path
 from typing import Any
 
-from fddflight.store._atomic import atomic_write_bytes, clean_temp_files
+from fddflight.store import lock as _lock
+from fddflight.store._atomic import clean_temp_files
+from fddflight.store._fs import Location, ObjectPath, listdir, location, write_bytes_atomic
+from fddflight.store.errors import StoreError
 from fddflight.store.integrity import (
     BadRun,
     Verification,
@@ -53,19 +56,12 @@ from fddflight.store.traces import TRACES_DIR, canonical_json, trace_path
 
 MANIFEST = "manifest.json"
 RUN_IDS = "run_ids.txt"
-LOCK = ".lock"
+LOCK = _lock.LOCK
+StoreInUse = _lock.StoreInUse
 FORMAT = "fddflight-store"
 FORMAT_VERSION = 1
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
-
-
-class StoreError(Exception):
-    """A store that cannot be opened or used as asked; ``str()`` is one line."""
-
-
-class StoreInUse(StoreError):
-    """Another fddflight campaign holds the store's lock (or is creating the folder)."""
 
 
 class ScenarioMismatch(StoreError):
@@ -147,8 +143,8 @@ class StoreStatus:
 class Store:
     """A results folder. Construct with :meth:`open_for` (campaign) or :meth:`open` (read)."""
 
-    def __init__(self, root: Path, manifest: dict[str, Any]):
-        self.root = Path(root)
+    def __init__(self, root: Location | str, manifest: dict[str, Any]):
+        self.root = location(root)
         self.manifest = manifest
         self._lock_fd: int | None = None
         #: where a ``restart`` moved the previous folder, if it did
@@ -156,9 +152,9 @@ class Store:
 
     # ------------------------------------------------------------------ opening
     @classmethod
-    def open(cls, root: Path | str) -> Store:
+    def open(cls, root: Location | str) -> Store:
         """Open an existing store for reading; :class:`StoreError` when it is not one."""
-        root = Path(root)
+        root = location(root)
         manifest = _read_manifest(root)
         if manifest is None:
             raise StoreError(f"{root}: not a fddflight results folder (no readable {MANIFEST})")
@@ -167,7 +163,7 @@ class Store:
     @classmethod
     def open_for(
         cls,
-        root: Path | str,
+        root: Location | str,
         *,
         name: str,
         scenario: Mapping[str, Any],
@@ -183,10 +179,10 @@ class Store:
         A folder that exists, is not empty and is no store is refused either way.
         ``extra`` goes into the manifest (e.g. the expansion version).
         """
-        root = Path(root)
+        root = location(root)
         check_out_dir(root)
         aside: Path | None = None
-        if root.exists():
+        if _has_files(root):
             manifest = _read_manifest(root)
             if manifest is None and not _only_skeleton(root):
                 # a campaign started at this same instant may have just renamed its
@@ -197,15 +193,21 @@ class Store:
                     f"{root}: exists, is not empty and is not a fddflight results folder; "
                     "choose another --out"
                 )
-            holder = _lock_holder(root)
+            holder = _lock.holder(root)
             if holder is not None:
                 # also a folder being created right now by a campaign started at the
                 # same instant: the one message for "someone else writes here"
                 aside_note = "; not moving it aside" if restart and manifest is not None else ""
                 raise StoreInUse(
-                    f"{root} is in use by another fddflight campaign (pid {holder}){aside_note}"
+                    f"{root} is in use by another fddflight campaign ({holder}){aside_note}"
+                )
+            if manifest is not None and restart and isinstance(root, ObjectPath):
+                raise StoreError(
+                    f"{root}: --restart cannot move a prefix aside on an object store "
+                    "(no rename there); delete the prefix or choose another --out"
                 )
             if manifest is not None and restart:
+                assert isinstance(root, Path)
                 aside = _aside_name(root)
                 with disk_errors(root.parent):
                     os.replace(root, aside)
@@ -265,6 +267,16 @@ class Store:
         what this call created, so nothing is left behind.
         """
         root = self.root
+        if isinstance(root, ObjectPath):
+            # no folders to make (or remove): the manifest, written under the lock, is all
+            with self.locked():
+                if _read_manifest(root) is not None:
+                    raise StoreInUse(
+                        f"{root} is in use by another fddflight campaign "
+                        f"({_lock.holder(root) or '?'})"
+                    )
+                self.write_manifest()
+            return
         top = root
         while not top.parent.exists() and top.parent != top:
             top = top.parent
@@ -280,10 +292,8 @@ class Store:
             with self.locked():
                 if _read_manifest(root) is not None:
                     # the other campaign of a simultaneous start got here first
-                    holder = _lock_holder(root) or "?"
-                    raise StoreInUse(
-                        f"{root} is in use by another fddflight campaign (pid {holder})"
-                    )
+                    holder = _lock.holder(root) or "?"
+                    raise StoreInUse(f"{root} is in use by another fddflight campaign ({holder})")
                 with disk_errors(root):
                     self._ensure_dirs()
                 self.write_manifest()
@@ -322,21 +332,21 @@ class Store:
         return str(self.manifest.get("scenario_hash"))
 
     @property
-    def traces_dir(self) -> Path:
+    def traces_dir(self) -> Location:
         return self.root / TRACES_DIR
 
     @property
-    def runs_dir(self) -> Path:
+    def runs_dir(self) -> Location:
         return self.root / RUNS_DIR
 
     @property
-    def runs_parquet(self) -> Path:
+    def runs_parquet(self) -> Location:
         return self.root / RUNS_PARQUET
 
-    def trace_path(self, run_id: str) -> Path:
+    def trace_path(self, run_id: str) -> Location:
         return trace_path(self.root, run_id)
 
-    def record_path(self, run_id: str) -> Path:
+    def record_path(self, run_id: str) -> Location:
         return record_path(self.root, run_id)
 
     def _ensure_dirs(self) -> None:
@@ -346,7 +356,7 @@ class Store:
     # ------------------------------------------------------------------ manifest
     def write_manifest(self) -> None:
         data = json.dumps(self.manifest, indent=2, sort_keys=False, allow_nan=False)
-        atomic_write_bytes(self.root / MANIFEST, data.encode() + b"\n")
+        write_bytes_atomic(self.root / MANIFEST, data.encode() + b"\n")
 
     def update_manifest(self, **fields: Any) -> None:
         self.manifest.update(fields)
@@ -356,36 +366,9 @@ class Store:
     # ------------------------------------------------------------------ lock
     @contextlib.contextmanager
     def locked(self) -> Iterator[Store]:
-        """Hold the store's lock (one writing campaign per store on this machine)."""
-        import fcntl
-
-        path = self.root / LOCK
-        with disk_errors(self.root, what=LOCK):
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise StoreInUse(
-                f"{self.root} is in use by another fddflight campaign (pid {holder})"
-            ) from None
-        try:
-            with disk_errors(self.root, what=LOCK):
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        except BaseException:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            os.close(fd)
-            raise
-        self._lock_fd = fd
-        try:
+        """Hold the store's lock: one writing campaign per store (:mod:`fddflight.store.lock`)."""
+        with _lock.hold(self.root):
             yield self
-        finally:
-            self._lock_fd = None
-            os.ftruncate(fd, 0)
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            os.close(fd)
 
     def clean_temp(self) -> int:
         """Remove temporary files left by killed writers (see ``clean_temp_files``)."""
@@ -394,17 +377,18 @@ class Store:
     # ------------------------------------------------------------------ run ids
     def write_run_ids(self, run_ids: Iterable[str]) -> None:
         ids = sorted(run_ids)
-        atomic_write_bytes(self.root / RUN_IDS, ("\n".join(ids) + "\n").encode())
+        write_bytes_atomic(self.root / RUN_IDS, ("\n".join(ids) + "\n").encode())
         self.update_manifest(runs_expected=len(ids))
 
     def expected_run_ids(self) -> list[str] | None:
-        path = self.root / RUN_IDS
-        if not path.exists():
+        try:
+            text = (self.root / RUN_IDS).read_text()
+        except FileNotFoundError:
             return None
-        return [line for line in path.read_text().splitlines() if line]
+        return [line for line in text.splitlines() if line]
 
     # ------------------------------------------------------------------ records
-    def check_record(self, path: Path) -> tuple[dict[str, Any] | None, str | None]:
+    def check_record(self, path: Location) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
         ``record`` is None when the file does not parse as a record. ``problem`` is
@@ -426,7 +410,7 @@ class Store:
             return record, f"trace unreadable ({exc.strerror or exc})"
         return record, trace_problem(data, record)
 
-    def valid_record(self, path: Path) -> dict[str, Any] | None:
+    def valid_record(self, path: Location) -> dict[str, Any] | None:
         """The record at ``path`` when it and its trace are intact (:meth:`check_record`)."""
         record, problem = self.check_record(path)
         return record if problem is None else None
@@ -490,10 +474,25 @@ class Store:
             raise CorruptStore(self.root, ver.bad)
         return ver.records
 
-    def consolidate(self, **kwargs: Any) -> tuple[Path, int]:
+    def consolidate(self, **kwargs: Any) -> tuple[Location, int]:
         """Rebuild ``runs.parquet`` (kept to the expected run ids when known)."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
         return consolidate(self.root, **kwargs)
+
+    def _consolidated(self) -> bool:
+        """Whether ``runs.parquet`` is newer than every record (on an object store: than
+        the newest record object; locally: than the last change of ``runs/``)."""
+        if isinstance(self.root, ObjectPath):
+            top = {e.name: e.mtime for e in listdir(self.root)}
+            if RUNS_PARQUET not in top:
+                return False
+            newest = max((e.mtime or 0.0 for e in listdir(self.runs_dir)), default=0.0)
+            return (top[RUNS_PARQUET] or 0.0) >= newest
+        return self.runs_parquet.exists() and all(
+            self.runs_parquet.stat().st_mtime >= p.stat().st_mtime
+            for p in (self.runs_dir,)
+            if p.exists()
+        )
 
     def bytes_per_run(self) -> int:
         """Mean bytes a finished run takes (trace + record), for "space needed" estimates."""
@@ -521,11 +520,7 @@ class Store:
                 failed.append(f"{rid}: {record['status']}: {record.get('reason')}")
         done = sum(counts.values())
         missing = None if expected is None else len(expected) - done
-        consolidated = self.runs_parquet.exists() and all(
-            self.runs_parquet.stat().st_mtime >= p.stat().st_mtime
-            for p in (self.runs_dir,)
-            if p.exists()
-        )
+        consolidated = self._consolidated()
         return StoreStatus(
             name=self.name,
             scenario_hash=self.scenario_hash,
@@ -544,35 +539,26 @@ class Store:
 _SKELETON = frozenset({LOCK, RUNS_DIR, TRACES_DIR})
 
 
-def _only_skeleton(root: Path) -> bool:
+def _only_skeleton(root: Location) -> bool:
     """True when ``root`` is empty or holds only what :meth:`Store._create` makes first."""
-    with os.scandir(root) as entries:
-        return all(
-            e.name in _SKELETON or (e.name.startswith(f".{MANIFEST}.") and e.name.endswith(".tmp"))
-            for e in entries
-        )
+    if isinstance(root, ObjectPath):
+        names = [e.name for e in root.entries()]
+    else:
+        with os.scandir(root) as entries:
+            names = [e.name for e in entries]
+    return all(
+        n in _SKELETON or (n.startswith(f".{MANIFEST}.") and n.endswith(".tmp")) for n in names
+    )
 
 
-def _lock_holder(root: Path) -> str | None:
-    """The pid noted in ``root/.lock`` when another process holds the lock, else None."""
-    import fcntl
-
-    path = root / LOCK
-    if not path.exists():
-        return None
-    fd = os.open(path, os.O_RDWR)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            return os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return None
-    finally:
-        os.close(fd)
+def _has_files(root: Location) -> bool:
+    """A local folder that exists, or a prefix with any object below it."""
+    if isinstance(root, ObjectPath):
+        return bool(root.entries())
+    return root.exists()
 
 
-def _read_manifest(root: Path) -> dict[str, Any] | None:
+def _read_manifest(root: Location) -> dict[str, Any] | None:
     path = root / MANIFEST
     try:
         manifest = json.loads(path.read_text())

@@ -28,7 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._atomic import atomic_write_bytes
+from fddflight.store._fs import Location, location, write_bytes_atomic
 from fddflight.store.integrity import TraceCorrupt, digest, verified_bytes
 
 TRACES_DIR = "traces"
@@ -79,8 +79,8 @@ def canonical_json(obj: Any) -> str:
     )
 
 
-def trace_path(store_dir: Path | str, run_id: str) -> Path:
-    return Path(store_dir) / TRACES_DIR / f"{run_id}.parquet"
+def trace_path(store_dir: Location | str, run_id: str) -> Location:
+    return location(store_dir) / TRACES_DIR / f"{run_id}.parquet"
 
 
 def trace_table(
@@ -112,7 +112,7 @@ def trace_table(
 class WrittenTrace(NamedTuple):
     """What :func:`write_trace` wrote: the record's ``trace_*`` fields."""
 
-    path: Path
+    path: Location
     rows: int
     nbytes: int
     checksum: str | None
@@ -136,7 +136,7 @@ def trace_bytes(table: pa.Table, *, page_checksums: bool = True) -> pa.Buffer:
 
 
 def write_trace(
-    store_dir: Path | str,
+    store_dir: Location | str,
     run_id: str,
     columns: Mapping[str, Any],
     metadata: Mapping[str, Any] | None = None,
@@ -156,11 +156,11 @@ def write_trace(
     path.parent.mkdir(parents=True, exist_ok=True)
     data = trace_bytes(table, page_checksums=checksums)
     checksum = digest(data) if checksums else None
-    atomic_write_bytes(path, data)
+    write_bytes_atomic(path, data)
     return WrittenTrace(path, table.num_rows, data.size, checksum)
 
 
-def _record_of(store_dir: Path | str, run_id: str) -> dict[str, Any] | None:
+def _record_of(store_dir: Location | str, run_id: str) -> dict[str, Any] | None:
     from fddflight.store.records import parse_record, record_path
 
     return parse_record(record_path(store_dir, run_id))
@@ -176,7 +176,7 @@ def _parse(data: bytes, columns: Sequence[str] | None = None) -> pa.Table:
 
 
 def read_verified(
-    store_dir: Path | str,
+    store_dir: Location | str,
     run_id: str,
     columns: Sequence[str] | None = None,
     *,
@@ -206,7 +206,7 @@ def read_verified(
         raise TraceCorrupt(run_id, record, f"does not parse ({first})") from None
 
 
-def read_trace(store_dir: Path | str, run_id: str) -> pa.Table:
+def read_trace(store_dir: Location | str, run_id: str) -> pa.Table:
     """One run's trace as an Arrow table (its metadata in ``table.schema.metadata``).
 
     Verified as :func:`read_verified` does (raises :class:`TraceCorrupt`).
@@ -215,7 +215,7 @@ def read_trace(store_dir: Path | str, run_id: str) -> pa.Table:
 
 
 def read_columns(
-    store_dir: Path | str,
+    store_dir: Location | str,
     run_ids: Sequence[str],
     columns: Sequence[str],
     *,
@@ -246,9 +246,15 @@ def read_columns(
         return list(pool.map(one, run_ids))
 
 
-def trace_metadata(path: Path | str) -> dict[str, Any]:
+def _source(path: Location | str) -> Any:
+    """What pyarrow reads ``path`` from: the local path, or the object's bytes."""
+    loc = location(path)
+    return loc if isinstance(loc, Path) else pa.BufferReader(loc.read_bytes())
+
+
+def trace_metadata(path: Location | str) -> dict[str, Any]:
     """The ``fddflight.*`` key-value metadata of a trace file, JSON-decoded, prefix removed."""
-    raw = pq.read_schema(path).metadata or {}
+    raw = pq.read_schema(_source(path)).metadata or {}
     out: dict[str, Any] = {}
     for key, value in raw.items():
         k = key.decode()
@@ -257,10 +263,10 @@ def trace_metadata(path: Path | str) -> dict[str, Any]:
     return out
 
 
-def trace_is_readable(path: Path | str) -> bool:
+def trace_is_readable(path: Location | str) -> bool:
     """True when the file's Parquet footer parses (a cheap integrity check)."""
     try:
-        pq.read_metadata(path)
+        pq.read_metadata(_source(path))
     except (OSError, pa.ArrowException):
         return False
     return True

@@ -58,6 +58,7 @@ from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
 from fddflight.progress import Progress
 from fddflight.scenario import RunSpec
+from fddflight.store import location
 from fddflight.tune.errors import TuneError
 
 __all__ = [
@@ -281,7 +282,7 @@ class ClfSearch:
         self.residual = residual
         self.k0 = k0
         self.unit = fault.amplitude_field or ""
-        self.store_dir = Path(store_dir)
+        self.store_dir = location(store_dir)
         self.cache_dir = self.store_dir / CLF_DIR
         self.run_batch = run_batch
         self.log = log or (lambda _msg: None)

@@ -31,6 +31,7 @@ import math
 import os
 import secrets
 import shutil
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ import numpy as np
 
 from fddflight.evidence.encoding import csv_cell, dumps, fmt_num
 from fddflight.fdd.criteria import Criteria, Eta, TraceSet
-from fddflight.store import atomic_write_bytes, software_versions
+from fddflight.store import ObjectPath, atomic_write_bytes, location, mirror_dir, software_versions
 from fddflight.tune.clf import ClfResult
 
 __all__ = [
@@ -249,7 +250,7 @@ def criteria_document(
 
 def write_json(path: Path, doc: Mapping[str, Any]) -> Path:
     """Strict JSON in the one encoding (``inf`` as ``"inf"``), written atomically."""
-    path = Path(path)
+    path = location(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, dumps(dict(doc)).encode())
     return path
@@ -375,6 +376,9 @@ def write_pareto(out_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
 def staging_dir(final: Path) -> Path:
     """A new empty hidden folder beside ``final`` to write a tuning into; stale staging
     and old folders of ``final`` from a crashed call are removed first."""
+    if isinstance(final, ObjectPath):
+        # an object store: staged on this machine, then copied up (see publish_dir)
+        return Path(tempfile.mkdtemp(prefix=f"fddflight-{final.name}-"))
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
     for old in final.parent.glob(f".{final.name}.old-*"):
@@ -404,6 +408,10 @@ def publish_dir(tmp: Path, final: Path) -> Path:
     one ``renameat2(RENAME_EXCHANGE)``; elsewhere the old folder is renamed aside and
     the new one renamed in (a reader in between finds no folder, never a mix).
     """
+    if isinstance(final, ObjectPath):
+        mirror_dir(Path(tmp), final)  # no folder swap there: file by file, then old ones go
+        shutil.rmtree(tmp, ignore_errors=True)
+        return final
     tmp, final = Path(tmp), Path(final)
     if not final.exists():
         os.replace(tmp, final)

@@ -24,7 +24,7 @@ from fddflight.evidence.table import results_rows, write_results_table
 from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
 from fddflight.fdd.criteria import Criteria, Eta
 from fddflight.scenario.naming import run_label
-from fddflight.store import Store
+from fddflight.store import Store, location
 from fddflight.tune.clf import ClfResult, ClfSearch, RunBatch
 from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator
@@ -216,7 +216,7 @@ def run_tuning(
     tuning_name = name  # ``name`` is a loop variable below
     quiet = log is None  # progress bars and lines go with the log
     log = log or (lambda _m: None)
-    root = store.root if isinstance(store, Store) else Path(store)
+    root = store.root if isinstance(store, Store) else location(store)
     if scenario is None:
         scenario = scenario_of_results(root)
     tuning = scenario.tuning
@@ -239,7 +239,7 @@ def run_tuning(
     req = scenario.requirements
     t_d, eps = float(req.t_d_s), float(req.eps)
     try:
-        final = Path(out_dir) if out_dir is not None else tuning_dir(root, tuning_name)
+        final = location(out_dir) if out_dir is not None else tuning_dir(root, tuning_name)
     except ValueError as exc:
         raise TuneError(str(exc)) from None
 

@@ -1,0 +1,339 @@
+"""A store on an object store: ``--out s3://bucket/prefix`` with Dask workers that share
+no filesystem with it.
+
+The test starts its own S3-compatible server (moto's ThreadedMotoServer on a free port
+of 127.0.0.1, stopped at the end) and a real Dask scheduler with two worker processes
+on loopback, runs the fake plant's small campaign into ``s3://`` and checks records,
+traces and ``runs.parquet`` against a local run of the same scenario and seed.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import socket
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from _campaign_common import N_RUNS, SCENARIO, runs_frame, trace_bytes, write_scenario
+
+from fddflight.campaign.runner import run_campaign
+from fddflight.execution.fake import FakePlant
+from fddflight.store import NONDETERMINISTIC_COLUMNS, Store, StoreInUse
+
+moto_server = pytest.importorskip("moto.server")
+boto3 = pytest.importorskip("boto3")
+s3fs = pytest.importorskip("s3fs")
+distributed = pytest.importorskip("distributed")
+
+BUCKET = "fdd-results"
+CREDENTIALS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _forget_clients() -> None:
+    """Drop cached S3 clients: the next call reads the environment again."""
+    s3fs.S3FileSystem.clear_instance_cache()
+
+
+@pytest.fixture(scope="module")
+def endpoint():
+    """moto's S3 on 127.0.0.1:<free port>, with the environment pointing at it."""
+    port = _free_port()
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    url = f"http://127.0.0.1:{port}"
+    with pytest.MonkeyPatch.context() as mp:
+        for key, value in {
+            **CREDENTIALS,
+            "AWS_ENDPOINT_URL": url,
+            "AWS_DEFAULT_REGION": "us-east-1",
+        }.items():
+            mp.setenv(key, value)
+        mp.delenv("AWS_PROFILE", raising=False)
+        _forget_clients()
+        boto3.client("s3").create_bucket(Bucket=BUCKET)
+        yield url
+        _forget_clients()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def cluster(endpoint):
+    """Two Dask worker processes on loopback, started with the S3 environment (and
+    nothing else: they get the store's URL, never a local path)."""
+    import dask
+
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        cluster = distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
+    yield cluster
+    cluster.close()
+
+
+def _s3():
+    return boto3.client("s3")
+
+
+def _objects(prefix: str) -> dict[str, bytes]:
+    """Every object below ``prefix`` of the bucket, by key relative to it."""
+    client = _s3()
+    out: dict[str, bytes] = {}
+    pages = client.get_paginator("list_objects_v2").paginate(Bucket=BUCKET, Prefix=prefix + "/")
+    for page in pages:
+        for item in page.get("Contents", []):
+            key = item["Key"]
+            body = client.get_object(Bucket=BUCKET, Key=key)["Body"].read()
+            out[key[len(prefix) + 1 :]] = body
+    return out
+
+
+def _files_below(path: Path) -> list[Path]:
+    return [p for p in path.rglob("*") if p.is_file()]
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory):
+    return write_scenario(tmp_path_factory.mktemp("scenario"))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, scenario_file):
+    out = tmp_path_factory.mktemp("ref") / "store"
+    t0 = time.perf_counter()
+    assert run_campaign(scenario_file, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    return out, time.perf_counter() - t0
+
+
+def test_dask_campaign_on_s3_equals_local_run(
+    tmp_path, monkeypatch, endpoint, cluster, scenario_file, reference
+):
+    ref, local_s = reference
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)  # a relative path written by mistake would land here
+    url = f"s3://{BUCKET}/mini"
+    t0 = time.perf_counter()
+    summary = run_campaign(
+        scenario_file, url, scheduler=cluster.scheduler_address, quiet=True, simulate=FakePlant()
+    )
+    s3_s = time.perf_counter() - t0
+    print(f"\n10-run fake campaign: local jobs=1 {local_s:.2f} s, s3 + Dask x2 {s3_s:.2f} s")
+    assert summary.exit_code() == 0 and summary.execution.done == N_RUNS
+    assert _files_below(cwd) == [], "nothing of the store may be written locally"
+    assert not Path("s3:").exists()
+
+    objects = _objects("mini")
+    # traces: byte-identical to the local run's
+    remote_traces = {k.split("/", 1)[1]: v for k, v in objects.items() if k.startswith("traces/")}
+    assert remote_traces == trace_bytes(ref)
+    assert len(remote_traces) == N_RUNS
+    # records: identical but for wall time, worker and time of writing
+    drop = set(NONDETERMINISTIC_COLUMNS)
+    for name in (p.name for p in (ref / "runs").glob("*.json")):
+        local = json.loads((ref / "runs" / name).read_text())
+        remote = json.loads(objects[f"runs/{name}"])
+        assert {k: v for k, v in remote.items() if k not in drop} == {
+            k: v for k, v in local.items() if k not in drop
+        }
+    # runs.parquet: the same rows; two Dask workers wrote them
+    frame = pd.read_parquet(io.BytesIO(objects["runs.parquet"]))
+    assert frame.worker.nunique() == 2
+    frame = frame.drop(columns=list(drop)).sort_values("run_id").reset_index(drop=True)
+    pd.testing.assert_frame_equal(frame, runs_frame(ref))
+    # no lock and no temporary object left behind; the manifest names the scenario
+    assert not [k for k in objects if k.rsplit("/", 1)[-1].startswith(".")]
+    assert json.loads(objects["manifest.json"])["name"] == SCENARIO["name"]
+
+    # the evidence layer reads the same arrays from the object store
+    from fddflight.evidence.traces import load_traces
+
+    a, b = load_traces(url), load_traces(ref)
+    assert a.excluded == b.excluded == ()
+    assert a.trace_set.run_ids == b.trace_set.run_ids and a.trace_set.n_fault == 2
+    assert (a.trace_set.y == b.trace_set.y).all() and (a.trace_set.u == b.trace_set.u).all()
+
+    # a rerun resumes: every run is found finished on the object store
+    again = run_campaign(
+        scenario_file, url, scheduler=cluster.scheduler_address, quiet=True, simulate=FakePlant()
+    )
+    assert (again.skipped, again.execution.done) == (N_RUNS, 0)
+
+
+def test_campaign_status_on_s3(endpoint, scenario_file, capsys):
+    from fddflight.cli import main
+
+    url = f"s3://{BUCKET}/status"
+    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    capsys.readouterr()
+    assert main(["campaign", "status", url]) == 0
+    out = capsys.readouterr().out
+    assert f"ok {N_RUNS}" in out and "complete: yes" in out
+    assert main(["campaign", "verify", url]) == 0
+    # a damaged trace is found on the object store as on a disk
+    key = next(k for k in _objects("status") if k.startswith("traces/"))
+    body = bytearray(_objects("status")[key])
+    body[len(body) // 2] ^= 0xFF
+    _s3().put_object(Bucket=BUCKET, Key=f"status/{key}", Body=bytes(body))
+    capsys.readouterr()
+    assert main(["campaign", "verify", url]) == 1
+    assert "does not match its checksum" in capsys.readouterr().out
+
+
+def test_second_campaign_on_the_same_prefix_is_refused(endpoint, scenario_file):
+    url = f"s3://{BUCKET}/locked"
+    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    store = Store.open(url)
+    with store.locked():
+        lock = json.loads(_objects("locked")[".lock"])
+        assert {"owner", "host", "pid", "acquired"} <= set(lock) and lock["pid"] == os.getpid()
+        with pytest.raises(StoreInUse, match=r"s3://fdd-results/locked is in use .* since"):
+            run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+        with pytest.raises(StoreInUse):
+            with Store.open(url).locked():
+                pass
+    assert ".lock" not in _objects("locked")  # released
+
+
+def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, scenario_file):
+    from fddflight.store.lock import _HOST
+
+    url = f"s3://{BUCKET}/stale"
+    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    dead = {"owner": "fddflight campaign", "host": _HOST, "pid": 2**22 + 12345, "acquired": "x"}
+    _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(dead).encode())
+    again = run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+    assert again.skipped == N_RUNS
+    other = {**dead, "host": "another-host"}
+    _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(other).encode())
+    with pytest.raises(StoreInUse, match="another-host.*delete s3://fdd-results/stale/.lock"):
+        run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+
+
+# --------------------------------------------------------------------------- faults
+
+
+def _run_cli(url: str, scenario_file: Path, capsys, monkeypatch) -> tuple[int, str]:
+    from fddflight.cli import main
+
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "1")
+    capsys.readouterr()
+    code = main(["campaign", "run", str(scenario_file), "--out", url, "--quiet"])
+    return code, capsys.readouterr().err
+
+
+def test_unreachable_endpoint_is_one_line_exit_2(
+    tmp_path, endpoint, scenario_file, capsys, monkeypatch
+):
+    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{_free_port()}")
+    monkeypatch.chdir(tmp_path)
+    _forget_clients()
+    try:
+        t0 = time.perf_counter()
+        code, err = _run_cli(f"s3://{BUCKET}/down", scenario_file, capsys, monkeypatch)
+        took = time.perf_counter() - t0
+    finally:
+        monkeypatch.undo()
+        _forget_clients()
+    assert code == 2 and took < 20
+    assert err.count("\n") == 1 and err.startswith(f"fddflight: error: s3://{BUCKET}/down: ")
+    assert "cannot reach the object store's endpoint" in err
+    assert _files_below(tmp_path) == []
+    assert _objects("down") == {}
+
+
+def test_missing_bucket_is_one_line_exit_2(tmp_path, endpoint, scenario_file, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, err = _run_cli("s3://no-such-bucket/x", scenario_file, capsys, monkeypatch)
+    assert code == 2 and err.count("\n") == 1
+    assert "s3://no-such-bucket/x: the bucket 'no-such-bucket' does not exist" in err
+    assert _files_below(tmp_path) == []
+    names = [b["Name"] for b in _s3().list_buckets()["Buckets"]]
+    assert names == [BUCKET]
+
+
+def test_refused_credentials_are_one_line_exit_2(
+    tmp_path, endpoint, scenario_file, capsys, monkeypatch
+):
+    import moto.settings
+
+    # moto checks every request's key against its (empty) IAM: the key is unknown
+    monkeypatch.setattr(moto.settings, "INITIAL_NO_AUTH_ACTION_COUNT", 0)
+    monkeypatch.chdir(tmp_path)
+    _forget_clients()
+    try:
+        code, err = _run_cli(f"s3://{BUCKET}/denied", scenario_file, capsys, monkeypatch)
+    finally:
+        monkeypatch.undo()
+        _forget_clients()
+    assert code == 2 and err.count("\n") == 1
+    assert f"s3://{BUCKET}/denied: access denied: check the credentials" in err
+    assert _files_below(tmp_path) == []
+    assert _objects("denied") == {}
+
+
+# --------------------------------------------------------------------------- later stages
+
+TUNING = {
+    "parameters": {"alpha": [0.001, 1], "beta": [0, 2], "gamma": [0.001, 5]},
+    "maxiter": 3,
+    "popsize": 4,
+    "problems": ["min_crb", "min_cdt"],
+    "workers": 1,
+}
+
+
+def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, capsys):
+    from fddflight.cli import main
+    from fddflight.pipeline import run_pipeline
+
+    scenario = write_scenario(tmp_path, stages=["simulate", "tune"], tuning=TUNING)
+    local = tmp_path / "local"
+    url = f"s3://{BUCKET}/tuned"
+    for out in (local, url):
+        summary = run_pipeline(scenario, out, jobs=1, quiet=True, simulate=FakePlant())
+        assert summary.exit_code() == 0, summary.stages
+        assert summary.stages["tune"].startswith("done"), summary.stages
+    remote = _objects("tuned")
+    for name in ("table1.csv", "pareto.csv"):
+        assert remote[f"tuning/{name}"] == (local / "tuning" / name).read_bytes()
+    for problem in TUNING["problems"]:
+        a = json.loads(remote[f"tuning/{problem}.json"])
+        b = json.loads((local / "tuning" / f"{problem}.json").read_text())
+        assert (a["eta"], a["criteria"]) == (b["eta"], b["criteria"])
+    assert "tuning/stage.json" in remote and "tuning/per_run.parquet" in remote
+    # rerun: every stage up to date on the object store too
+    again = run_pipeline(scenario, url, jobs=1, quiet=True, simulate=FakePlant())
+    assert again.stages["tune"].startswith("skipped (up to date"), again.stages
+    # a named tuning through the CLI, kept beside the first
+    capsys.readouterr()
+    assert main(["tune", url, "--name", "quick", "--problem", "min_crb", "--quiet"]) == 0
+    assert "tunings/quick/min_crb.json" in _objects("tuned")
+    assert main(["campaign", "status", url]) == 0
+    assert "quick/min_crb" in capsys.readouterr().out
+
+
+def test_stages_not_supported_on_s3_are_named_in_one_line(
+    tmp_path, endpoint, capsys, monkeypatch
+):
+    scenario = write_scenario(tmp_path, stages=["simulate", "tune", "report"], tuning=TUNING)
+    code, err = _run_cli(f"s3://{BUCKET}/report", scenario, capsys, monkeypatch)
+    assert code == 2 and err.count("\n") == 1
+    assert "stage(s) report not supported on an object store yet" in err
+    assert "--stages simulate,tune" in err
+    assert _objects("report") == {}
