@@ -328,12 +328,38 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, capsys):
     assert "quick/min_crb" in capsys.readouterr().out
 
 
-def test_stages_not_supported_on_s3_are_named_in_one_line(
-    tmp_path, endpoint, capsys, monkeypatch
-):
+def test_stages_not_supported_on_s3_are_named_in_one_line(tmp_path, endpoint, capsys, monkeypatch):
     scenario = write_scenario(tmp_path, stages=["simulate", "tune", "report"], tuning=TUNING)
     code, err = _run_cli(f"s3://{BUCKET}/report", scenario, capsys, monkeypatch)
     assert code == 2 and err.count("\n") == 1
     assert "stage(s) report not supported on an object store yet" in err
     assert "--stages simulate,tune" in err
     assert _objects("report") == {}
+    from fddflight.cli import main
+
+    for command in (["report", f"s3://{BUCKET}/tuned"], ["worstcase", f"s3://{BUCKET}/tuned"]):
+        capsys.readouterr()
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "does not work on an object store yet" in err
+
+
+def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint):
+    """The C_LF amplitude cache (``clf/`` under the store) on the object store."""
+    from test_tune_support import make_scenario
+
+    from fddflight.store import read_trace
+    from fddflight.tune.batch import CampaignRunBatch
+    from fddflight.tune.clf import clf_runs
+
+    sc = make_scenario()
+    runs = clf_runs(sc, "bias", 0.5, "q1d1")
+    cache = f"s3://{BUCKET}/clf-store/clf"
+    with CampaignRunBatch(jobs=1, simulate=FakePlant(), t_d_s=3.0) as batch:
+        recs = batch(runs, cache)
+        assert {r["status"] for r in recs} == {"ok"} and batch.stats.simulated == len(runs)
+        assert read_trace(cache, runs[0].run_id).num_rows == sc.sim.n_steps
+        batch(runs, cache)
+        assert batch.stats.simulated == len(runs) and batch.stats.reused == len(runs)
+    keys = _objects("clf-store")
+    assert sum(k.startswith("clf/traces/") for k in keys) == len(runs)

@@ -180,12 +180,32 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+#: commands whose results folder must still be local (``campaign``, ``tune``: also
+#: ``s3://...``, see docs/store.md "On an object store")
+LOCAL_ONLY = ("worstcase", "report", "check", "plot", "export", "montecarlo")
+
+
+def _refuse_object_store(args: argparse.Namespace) -> None:
+    """One line for a command given an object-store URL it cannot use yet."""
+    where = getattr(args, "dir", None)
+    if args.group in LOCAL_ONLY and isinstance(where, str) and "://" in where:
+        from fddflight.store import is_remote
+
+        if is_remote(where):
+            raise UserError(
+                f"{where}: `fddflight {args.group}` does not work on an object store yet "
+                "(campaign run with --stages simulate,tune, campaign status/verify and tune "
+                "do); copy the store to a local folder first"
+            )
+
+
 def _main(argv: list[str] | None, interrupted: bool = False) -> int:
     try:
         if interrupted:
             raise KeyboardInterrupt
         parser = build_parser()
         args = parser.parse_args(argv)
+        _refuse_object_store(args)
         code = int(args.handler(args) or 0)
     except UserError as exc:
         print(f"fddflight: error: {exc}", file=sys.stderr)

@@ -43,7 +43,13 @@ def register(subparsers: Any) -> None:
         "runs already finished there; then run the scenario's later stages.",
     )
     run.add_argument("file", metavar="FILE", help="scenario YAML file")
-    run.add_argument("--out", metavar="DIR", help="results folder (default results/<name>)")
+    run.add_argument(
+        "--out",
+        metavar="DIR|URL",
+        help="results folder (default results/<name>), or a prefix on an object store, "
+        "e.g. s3://bucket/prefix (stages simulate and tune; credentials and endpoint from "
+        "AWS_* / FSSPEC_S3_* variables)",
+    )
     run.add_argument(
         "--jobs", type=positive_int, metavar="N", help="worker processes (default: all cores)"
     )
@@ -51,7 +57,8 @@ def register(subparsers: Any) -> None:
         "--scheduler",
         metavar="ADDRESS|local",
         help="run on a Dask cluster: a scheduler address (workers must share the results "
-        "folder's filesystem), or 'local' to start a local Dask cluster of --jobs workers",
+        "folder's filesystem, or --out is an s3:// URL they reach), or 'local' to start a "
+        "local Dask cluster of --jobs workers",
     )
     run.add_argument(
         "--restart",
@@ -78,7 +85,7 @@ def register(subparsers: Any) -> None:
         description="Count the runs of a results folder per status, list the failed ones, "
         "tell whether it is complete, and rebuild runs.parquet from the run records.",
     )
-    status.add_argument("dir", metavar="DIR", help="results folder")
+    status.add_argument("dir", metavar="DIR", help="results folder (or an s3:// URL)")
     status.add_argument("--json", action="store_true", help="machine-readable output")
     status.set_defaults(handler=_status)
 

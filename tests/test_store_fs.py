@@ -1,0 +1,73 @@
+"""The store's filesystem layer: which locations are local, how an ``ObjectPath`` is named,
+and the generic operations on an fsspec filesystem (fsspec's in-memory one; the S3
+server test is tests/test_store_s3.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from fddflight.store import ObjectPath, Store, is_remote, location
+from fddflight.store._fs import (
+    exists,
+    listdir,
+    read_bytes,
+    remove,
+    size,
+    write_bytes_atomic,
+    write_with,
+)
+
+
+def test_locations_local_and_remote(tmp_path):
+    assert location(str(tmp_path)) == tmp_path and location(tmp_path) == tmp_path
+    assert location(f"file://{tmp_path}") == tmp_path
+    assert location("results/x") == Path("results/x")
+    p = location("s3://bucket/pre/fix/")
+    assert isinstance(p, ObjectPath) and str(p) == "s3://bucket/pre/fix" and is_remote(p)
+    assert not is_remote("results/x") and not is_remote(f"file://{tmp_path}")
+    t = p / "traces" / "run-1.parquet"
+    assert (t.name, t.stem, t.suffix, str(t.parent)) == (
+        "run-1.parquet",
+        "run-1",
+        ".parquet",
+        "s3://bucket/pre/fix/traces",
+    )
+    assert t.relative_to(p).as_posix() == "traces/run-1.parquet" and p.bucket == "bucket"
+    assert str(t.with_suffix(".json")) == "s3://bucket/pre/fix/traces/run-1.json"
+    with pytest.raises(ValueError):
+        p.relative_to(t)
+    with pytest.raises(TypeError):
+        Path(p)  # never a local folder named "s3:"
+
+
+def test_operations_on_an_fsspec_filesystem():
+    root = location("memory://fddflight-test/store")
+    assert listdir(root) == [] and not exists(root / "a.json") and size(root / "a.json") is None
+    write_bytes_atomic(root / "runs" / "a.json", b"{}\n")
+    write_bytes_atomic(root / "runs" / ".b.json.tmp", b"x")
+    assert [e.name for e in listdir(root / "runs", suffix=".json")] == ["a.json"]
+    assert size(root / "runs" / "a.json") == 3 and read_bytes(root / "runs" / "a.json") == b"{}\n"
+    table = pa.table({"x": [1.0, 2.0]})
+    write_with(root / "t.parquet", lambda sink: pq.write_table(table, sink))
+    assert pq.read_table(pa.BufferReader(read_bytes(root / "t.parquet"))).equals(table)
+    assert [p.name for p in root.glob("*.parquet")] == ["t.parquet"]
+    remove(root / "t.parquet")
+    remove(root / "t.parquet")  # nothing there: no error
+    assert not exists(root / "t.parquet")
+    with pytest.raises(FileNotFoundError):
+        read_bytes(root / "t.parquet")
+
+
+def test_a_store_on_an_fsspec_filesystem_is_created_and_reopened():
+    url = "memory://fddflight-test/created"
+    store = Store.open_for(url, name="x", scenario={"name": "x"}, scenario_hash="h" * 64)
+    assert isinstance(store.root, ObjectPath)
+    assert Store.open(url).manifest["scenario_hash"] == "h" * 64
+    with store.locked():
+        assert exists(location(url) / ".lock")
+    assert not exists(location(url) / ".lock")
+    assert store.status().expected is None and store.consolidate()[1] == 0
