@@ -68,20 +68,28 @@ def endpoint():
 
 
 @pytest.fixture(scope="module")
-def cluster(endpoint):
-    """Two Dask worker processes on loopback, started with the S3 environment (and
-    nothing else: they get the store's URL, never a local path)."""
+def cluster(endpoint, tmp_path_factory):
+    """Two Dask worker processes on loopback, started with the S3 environment in an
+    empty folder of their own (their working and scratch directory): they get the
+    store's URL, never a local path, and the test checks that folder afterwards."""
     import dask
 
-    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+    home = tmp_path_factory.mktemp("workers")
+    with (
+        dask.config.set({"distributed.scheduler.worker-saturation": 1.0}),
+        pytest.MonkeyPatch.context() as mp,
+    ):
+        mp.chdir(home)
         cluster = distributed.LocalCluster(
             n_workers=2,
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
             dashboard_address=":0",
+            local_directory=str(home / "scratch"),
             silence_logs=logging.ERROR,
         )
+    cluster.home = home
     yield cluster
     cluster.close()
 
@@ -136,7 +144,13 @@ def test_dask_campaign_on_s3_equals_local_run(
     print(f"\n10-run fake campaign: local jobs=1 {local_s:.2f} s, s3 + Dask x2 {s3_s:.2f} s")
     assert summary.exit_code() == 0 and summary.execution.done == N_RUNS
     assert _files_below(cwd) == [], "nothing of the store may be written locally"
-    assert not Path("s3:").exists()
+    # nor by the workers: no trace, record or table of the store in their folder
+    names = {p.name for p in (ref / "traces").iterdir()} | {
+        p.name for p in (ref / "runs").iterdir()
+    }
+    names |= {"runs.parquet", "manifest.json", "run_ids.txt", "s3:"}
+    written = [p for p in cluster.home.rglob("*") if p.name in names or p.suffix == ".parquet"]
+    assert written == [], written
 
     objects = _objects("mini")
     # traces: byte-identical to the local run's

@@ -26,6 +26,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from fddflight.store._atomic import _pid_alive
 from fddflight.store._fs import Location, ObjectPath, remote_errors
 from fddflight.store.errors import StoreError
 from fddflight.store.integrity import disk_errors
@@ -40,16 +41,6 @@ class StoreInUse(StoreError):
 
 def _in_use(root: Location, holder: str) -> StoreInUse:
     return StoreInUse(f"{root} is in use by another fddflight campaign ({holder})")
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - exists, owned by someone else
-        return True
-    return True
 
 
 # --------------------------------------------------------------------------- local
