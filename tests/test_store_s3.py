@@ -377,3 +377,58 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint):
         assert batch.stats.simulated == len(runs) and batch.stats.reused == len(runs)
     keys = _objects("clf-store")
     assert sum(k.startswith("clf/traces/") for k in keys) == len(runs)
+
+
+def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
+    tmp_path, endpoint, scenario_file, monkeypatch
+):
+    """The server goes away while workers write: the campaign stops with one line naming
+    the URL (no run recorded as failed); with the server back, the rerun does the rest."""
+    import threading
+
+    from fddflight.store import ObjectStoreError, StoreError
+
+    port = _free_port()
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{port}")
+    _forget_clients()
+    url = f"s3://{BUCKET}/lost"  # moto's buckets live in this process: the same bucket
+    outcome: list[BaseException | object] = []
+
+    def campaign() -> None:
+        try:
+            plant = FakePlant(delay_s=0.4)
+            outcome.append(run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=plant))
+        except BaseException as exc:  # noqa: BLE001 - handed to the test thread
+            outcome.append(exc)
+
+    thread = threading.Thread(target=campaign)
+    try:
+        thread.start()
+        deadline = time.monotonic() + 60
+        while not any(k.startswith("runs/") for k in _objects("lost")):
+            assert time.monotonic() < deadline and thread.is_alive()
+            time.sleep(0.1)
+        server.stop()
+        thread.join(120)
+        assert not thread.is_alive()
+        (exc,) = outcome
+        assert isinstance(exc, ObjectStoreError) and isinstance(exc, StoreError), exc
+        assert str(exc).startswith(f"{url}/") and "\n" not in str(exc)
+        print(f"\nlost mid-campaign: {exc}")
+        # back up on the same port: the finished runs are there, the rest is done now
+        server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+        server.start()
+        _forget_clients()
+        done = [k for k in _objects("lost") if k.startswith("runs/")]
+        assert 0 < len(done) < N_RUNS
+        assert {json.loads(_objects("lost")[k])["status"] for k in done} == {"ok"}
+        _s3().delete_object(Bucket=BUCKET, Key="lost/.lock")  # its release found no server
+        again = run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+        assert again.all_ok and again.skipped == len(done)
+        assert again.execution.done == N_RUNS - len(done)
+    finally:
+        server.stop()
+        monkeypatch.undo()
+        _forget_clients()
