@@ -111,6 +111,13 @@ def _objects(prefix: str) -> dict[str, bytes]:
     return out
 
 
+def _on(cluster) -> dict:
+    """Run on the module's Dask workers: started with the S3 environment. (A local pool's
+    forkserver keeps the environment of its first start in this pytest process, which
+    may be before the S3 variables were set.)"""
+    return {"scheduler": cluster.scheduler_address, "quiet": True, "simulate": FakePlant()}
+
+
 def _files_below(path: Path) -> list[Path]:
     return [p for p in path.rglob("*") if p.is_file()]
 
@@ -189,11 +196,11 @@ def test_dask_campaign_on_s3_equals_local_run(
     assert (again.skipped, again.execution.done) == (N_RUNS, 0)
 
 
-def test_campaign_status_on_s3(endpoint, scenario_file, capsys):
+def test_campaign_status_on_s3(endpoint, cluster, scenario_file, capsys):
     from fddflight.cli import main
 
     url = f"s3://{BUCKET}/status"
-    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    assert run_campaign(scenario_file, url, **_on(cluster)).all_ok
     capsys.readouterr()
     assert main(["campaign", "status", url]) == 0
     out = capsys.readouterr().out
@@ -209,34 +216,34 @@ def test_campaign_status_on_s3(endpoint, scenario_file, capsys):
     assert "does not match its checksum" in capsys.readouterr().out
 
 
-def test_second_campaign_on_the_same_prefix_is_refused(endpoint, scenario_file):
+def test_second_campaign_on_the_same_prefix_is_refused(endpoint, cluster, scenario_file):
     url = f"s3://{BUCKET}/locked"
-    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    assert run_campaign(scenario_file, url, **_on(cluster)).all_ok
     store = Store.open(url)
     with store.locked():
         lock = json.loads(_objects("locked")[".lock"])
         assert {"owner", "host", "pid", "acquired"} <= set(lock) and lock["pid"] == os.getpid()
         with pytest.raises(StoreInUse, match=r"s3://fdd-results/locked is in use .* since"):
-            run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+            run_campaign(scenario_file, url, **_on(cluster))
         with pytest.raises(StoreInUse):
             with Store.open(url).locked():
                 pass
     assert ".lock" not in _objects("locked")  # released
 
 
-def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, scenario_file):
+def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, cluster, scenario_file):
     from fddflight.store.lock import _HOST
 
     url = f"s3://{BUCKET}/stale"
-    assert run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    assert run_campaign(scenario_file, url, **_on(cluster)).all_ok
     dead = {"owner": "fddflight campaign", "host": _HOST, "pid": 2**22 + 12345, "acquired": "x"}
     _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(dead).encode())
-    again = run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+    again = run_campaign(scenario_file, url, **_on(cluster))
     assert again.skipped == N_RUNS
     other = {**dead, "host": "another-host"}
     _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(other).encode())
     with pytest.raises(StoreInUse, match="another-host.*delete s3://fdd-results/stale/.lock"):
-        run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
+        run_campaign(scenario_file, url, **_on(cluster))
 
 
 # --------------------------------------------------------------------------- faults
@@ -312,7 +319,7 @@ TUNING = {
 }
 
 
-def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, capsys):
+def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, cluster, capsys):
     from fddflight.cli import main
     from fddflight.pipeline import run_pipeline
 
@@ -320,7 +327,7 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, capsys):
     local = tmp_path / "local"
     url = f"s3://{BUCKET}/tuned"
     for out in (local, url):
-        summary = run_pipeline(scenario, out, jobs=1, quiet=True, simulate=FakePlant())
+        summary = run_pipeline(scenario, out, **_on(cluster))
         assert summary.exit_code() == 0, summary.stages
         assert summary.stages["tune"].startswith("done"), summary.stages
     remote = _objects("tuned")
@@ -332,7 +339,7 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, capsys):
         assert (a["eta"], a["criteria"]) == (b["eta"], b["criteria"])
     assert "tuning/stage.json" in remote and "tuning/per_run.parquet" in remote
     # rerun: every stage up to date on the object store too
-    again = run_pipeline(scenario, url, jobs=1, quiet=True, simulate=FakePlant())
+    again = run_pipeline(scenario, url, **_on(cluster))
     assert again.stages["tune"].startswith("skipped (up to date"), again.stages
     # a named tuning through the CLI, kept beside the first
     capsys.readouterr()
@@ -358,7 +365,7 @@ def test_stages_not_supported_on_s3_are_named_in_one_line(tmp_path, endpoint, ca
         assert err.count("\n") == 1 and "does not work on an object store yet" in err
 
 
-def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint):
+def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):
     """The C_LF amplitude cache (``clf/`` under the store) on the object store."""
     from test_tune_support import make_scenario
 
@@ -369,7 +376,9 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint):
     sc = make_scenario()
     runs = clf_runs(sc, "bias", 0.5, "q1d1")
     cache = f"s3://{BUCKET}/clf-store/clf"
-    with CampaignRunBatch(jobs=1, simulate=FakePlant(), t_d_s=3.0) as batch:
+    with CampaignRunBatch(
+        scheduler=cluster.scheduler_address, simulate=FakePlant(), t_d_s=3.0
+    ) as batch:
         recs = batch(runs, cache)
         assert {r["status"] for r in recs} == {"ok"} and batch.stats.simulated == len(runs)
         assert read_trace(cache, runs[0].run_id).num_rows == sc.sim.n_steps
@@ -380,55 +389,51 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint):
 
 
 def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
-    tmp_path, endpoint, scenario_file, monkeypatch
+    tmp_path, endpoint, scenario_file
 ):
-    """The server goes away while workers write: the campaign stops with one line naming
-    the URL (no run recorded as failed); with the server back, the rerun does the rest."""
-    import threading
-
-    from fddflight.store import ObjectStoreError, StoreError
+    """The server goes away while workers write: `campaign run` (its own process, local
+    workers) stops with one line naming the URL, exit 2, no run recorded as failed; with
+    the server back, the rerun does the rest."""
+    import subprocess
+    import sys
 
     port = _free_port()
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
     server.start()
-    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{port}")
-    _forget_clients()
     url = f"s3://{BUCKET}/lost"  # moto's buckets live in this process: the same bucket
-    outcome: list[BaseException | object] = []
-
-    def campaign() -> None:
-        try:
-            plant = FakePlant(delay_s=0.4)
-            outcome.append(run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=plant))
-        except BaseException as exc:  # noqa: BLE001 - handed to the test thread
-            outcome.append(exc)
-
-    thread = threading.Thread(target=campaign)
+    env = {**os.environ, "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}"}
+    cmd = [sys.executable, "-m", "fddflight", "campaign", "run", str(scenario_file)]
+    cmd += ["--out", url, "--jobs", "1", "--quiet"]
+    slow = {**env, "FDDFLIGHT_FAKE_PLANT": json.dumps({"delay_s": 0.4})}
     try:
-        thread.start()
-        deadline = time.monotonic() + 60
+        proc = subprocess.Popen(cmd, env=slow, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 90
         while not any(k.startswith("runs/") for k in _objects("lost")):
-            assert time.monotonic() < deadline and thread.is_alive()
+            assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.1)
         server.stop()
-        thread.join(120)
-        assert not thread.is_alive()
-        (exc,) = outcome
-        assert isinstance(exc, ObjectStoreError) and isinstance(exc, StoreError), exc
-        assert str(exc).startswith(f"{url}/") and "\n" not in str(exc)
-        print(f"\nlost mid-campaign: {exc}")
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, err
+        assert err.count("\n") == 1 and err.startswith(f"fddflight: error: {url}/"), err
+        assert "cannot reach the object store's endpoint" in err
         # back up on the same port: the finished runs are there, the rest is done now
         server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
         server.start()
-        _forget_clients()
         done = [k for k in _objects("lost") if k.startswith("runs/")]
         assert 0 < len(done) < N_RUNS
         assert {json.loads(_objects("lost")[k])["status"] for k in done} == {"ok"}
-        _s3().delete_object(Bucket=BUCKET, Key="lost/.lock")  # its release found no server
-        again = run_campaign(scenario_file, url, jobs=1, quiet=True, simulate=FakePlant())
-        assert again.all_ok and again.skipped == len(done)
-        assert again.execution.done == N_RUNS - len(done)
+        # the lock's release found no server; that campaign's pid is gone: taken over
+        assert ".lock" in _objects("lost")
+        rerun = subprocess.run(
+            cmd[:-1],
+            env={**env, "FDDFLIGHT_FAKE_PLANT": "1"},
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert rerun.returncode == 0, rerun.stderr
+        assert f"{len(done)} already finished, {N_RUNS - len(done)} run now" in rerun.stdout
+        assert _files_below(tmp_path) == []
     finally:
         server.stop()
-        monkeypatch.undo()
-        _forget_clients()
