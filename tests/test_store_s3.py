@@ -23,7 +23,7 @@ from _campaign_common import N_RUNS, SCENARIO, runs_frame, trace_bytes, write_sc
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution.fake import FakePlant
-from fddflight.store import NONDETERMINISTIC_COLUMNS, Store, StoreInUse
+from fddflight.store import NONDETERMINISTIC_COLUMNS, Store, StoreError, StoreInUse
 
 moto_server = pytest.importorskip("moto.server")
 boto3 = pytest.importorskip("boto3")
@@ -229,6 +229,9 @@ def test_second_campaign_on_the_same_prefix_is_refused(endpoint, cluster, scenar
             with Store.open(url).locked():
                 pass
     assert ".lock" not in _objects("locked")  # released
+    with pytest.raises(StoreError, match="--restart cannot move a prefix aside"):
+        run_campaign(scenario_file, url, restart=True, **_on(cluster))
+    assert ".lock" not in _objects("locked")
 
 
 def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, cluster, scenario_file):
