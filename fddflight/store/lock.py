@@ -22,6 +22,7 @@ import json
 import os
 import secrets
 import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,8 @@ from fddflight.store.errors import StoreError
 from fddflight.store.integrity import disk_errors
 
 LOCK = ".lock"
+#: times a refused local flock is asked again, 10 ms apart (see _local_hold)
+_PROBE_RETRIES = 3
 _HOST = socket.gethostname() or "host"
 
 
@@ -72,12 +75,18 @@ def _local_hold(root: Path) -> Iterator[None]:
     path = root / LOCK
     with disk_errors(root, what=LOCK):
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-        os.close(fd)
-        raise _in_use(root, f"pid {holder}") from None
+    for attempt in range(_PROBE_RETRIES + 1):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            # a holder, or another campaign's holder() probe (it keeps the lock for
+            # microseconds): ask again a few times before calling the folder in use
+            if attempt == _PROBE_RETRIES:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                raise _in_use(root, f"pid {holder}") from None
+            time.sleep(0.01)
     try:
         with disk_errors(root, what=LOCK):
             os.ftruncate(fd, 0)
