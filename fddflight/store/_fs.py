@@ -104,9 +104,27 @@ def filesystem(protocol: str, **options: Any) -> Any:
     except ImportError:  # pragma: no cover - fsspec is a dependency
         raise ObjectStoreError(f"{protocol}://", "fsspec is not installed") from None
     try:
-        return fsspec.filesystem(protocol, use_listings_cache=False, **options)
+        fs = fsspec.filesystem(protocol, use_listings_cache=False, **options)
     except (ImportError, ValueError) as exc:
         raise ObjectStoreError(f"{protocol}://", _why(exc)) from None
+    loop = getattr(fs, "loop", None)  # fsspec's event loop of an async filesystem
+    if loop is not None and loop.get_exception_handler() is None:
+        loop.set_exception_handler(_quiet_orphans)
+    return fs
+
+
+def _quiet_orphans(loop: Any, context: dict[str, Any]) -> None:
+    """Drop the connection errors of orphaned upload tasks, report everything else.
+
+    When the server goes away mid-upload, aiohttp leaves a task whose exception nobody
+    awaits, and asyncio prints it with a traceback on stderr; the same failure reaches
+    the store as :class:`ObjectStoreError` (one line) through the awaited request.
+    """
+    exc = context.get("exception")
+    connection = isinstance(exc, OSError) or type(exc).__module__.startswith("aiohttp")
+    if connection and "never retrieved" in str(context.get("message", "")):
+        return
+    loop.default_exception_handler(context)
 
 
 def _why(exc: BaseException) -> str:
