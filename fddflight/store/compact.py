@@ -80,8 +80,14 @@ KILL_ENV = "FDDFLIGHT_COMPACT_KILL_AT"
 ENABLE_ENV = "FDDFLIGHT_COMPACT"
 
 
-def compaction_enabled() -> bool:
-    """Whether stages compact their stores (:data:`ENABLE_ENV` is not ``0``)."""
+def compaction_enabled(root: object = None) -> bool:
+    """Whether stages compact their stores (:data:`ENABLE_ENV` is not ``0``).
+
+    Not on an object store (``root`` not a local path): compaction reads parts with
+    local file operations, and a store there keeps its per-run files for now.
+    """
+    if root is not None and not isinstance(root, Path):
+        return False
     return os.environ.get(ENABLE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
 
 

@@ -19,6 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fddflight.store._fs import location
 from fddflight.store.integrity import CHECKSUM_KEY, digest
 
 PARTS_DIR = "trace_parts"
@@ -79,6 +80,10 @@ def index_dir(store_dir: Path | str) -> Path:
 
 
 def index_files(store_dir: Path | str) -> list[Path]:
+    """The index files of a store, oldest generation first; none on an object store
+    (compaction runs on local stores only: ``compact.compaction_enabled``)."""
+    if not isinstance(location(store_dir), Path):
+        return []
     d = index_dir(store_dir)
     if not d.is_dir():
         return []
