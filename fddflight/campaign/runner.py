@@ -28,7 +28,13 @@ from fddflight.execution.expand import (
     check_unique,
     iter_runs,
 )
-from fddflight.execution.worker import PRELOAD, RunTask, execute_task, lost_record
+from fddflight.execution.worker import (
+    PRELOAD,
+    FinishedRecord,
+    RunTask,
+    execute_task,
+    lost_record,
+)
 from fddflight.store import RETRY_STATUSES, DiskFull, Store, as_disk_full
 
 Simulate = Callable[..., Any]
@@ -204,6 +210,7 @@ def run_campaign(
     *,
     simulate: Simulate | None = None,
     max_in_flight: int | None = None,
+    batch_size: int | None = None,
     stream: TextIO | None = None,
     stages: Mapping[str, StageFn] | None = None,
     only: Sequence[str] | None = None,
@@ -218,7 +225,8 @@ def run_campaign(
 
     ``simulate`` replaces ``fddflight.plant.sim.simulate`` (a picklable callable with
     its signature, e.g. :class:`fddflight.execution.fake.FakePlant`); ``max_in_flight``
-    bounds the tasks submitted at once (default ``2 * jobs``). Local workers are
+    bounds the tasks submitted at once (default ``2 * jobs``); ``batch_size`` is the
+    runs per Dask task (default: automatic, at most 100). Local workers are
     forked from a forkserver that imports the calling script as ``__mp_main__``: as
     with any multiprocessing code, guard a script's entry point with
     ``if __name__ == "__main__":``.
@@ -290,6 +298,8 @@ def run_campaign(
                     desc=name,
                     on_lost=lost_record(store_dir),
                     preload=PRELOAD,
+                    batch_size=batch_size,
+                    recover=FinishedRecord(store_dir),
                 )
             except DiskFull as exc:
                 raise exc.needing(_space_needed(store, ids)) from None

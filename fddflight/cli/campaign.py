@@ -54,6 +54,13 @@ def register(subparsers: Any) -> None:
         "folder's filesystem), or 'local' to start a local Dask cluster of --jobs workers",
     )
     run.add_argument(
+        "--batch-size",
+        type=positive_int,
+        metavar="N",
+        help="Dask only: runs per Dask task (default: enough batches to keep every worker "
+        "busy, at most 100)",
+    )
+    run.add_argument(
         "--restart",
         action="store_true",
         help="start afresh: move an existing results folder aside (to <DIR>.old-<time>)",
@@ -125,6 +132,7 @@ def _run(args: argparse.Namespace) -> int:
             out_dir=args.out,
             jobs=args.jobs,
             scheduler=args.scheduler,
+            batch_size=args.batch_size,
             restart=args.restart,
             quiet=args.quiet,
             simulate=fake,

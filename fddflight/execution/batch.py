@@ -45,6 +45,7 @@ from fddflight.execution.stop import StopRule
 from fddflight.execution.worker import (
     PRELOAD,
     SEARCH_TRACE_COLUMNS,
+    FinishedRecord,
     RunTask,
     execute_task,
     lost_record,
@@ -216,6 +217,7 @@ def run_batch(
                 on_record=keep,
                 on_lost=lost_record(store_dir),
                 preload=PRELOAD,
+                recover=FinishedRecord(store_dir),
             )
     if stats is not None:
         stats.add(summary, len(unique), len(unique) - len(todo))

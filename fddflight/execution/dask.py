@@ -1,14 +1,43 @@
 """The Dask side of :func:`fddflight.execution.executor.execute`: a cluster (an address,
-or ``"local"`` for a LocalCluster) runs the tasks; a worker death retries its task once,
-alone, before the task counts as the crasher."""
+or ``"local"`` for a LocalCluster) runs the tasks, many runs per Dask task.
+
+**Batches.** One Dask task per run costs the scheduler 5-7 ms and the parent 4-5 ms of
+CPU plus a ``result()`` round trip (``docs/scale.md``), which caps a cluster at about 20
+workers of 0.1 s runs. So runs travel in batches: one Dask task flies its runs one
+after the other in the worker (:func:`_run_batch`), each run writing its own trace and
+record as it finishes, and returns their records; the parent collects finished batches
+in the background (``as_completed(with_results=True)``) and delivers each record (the
+progress advances by a batch's runs). The batch size (:func:`batch_size_for`) is
+``batch_size`` when given, else enough batches for every thread to get about
+:data:`BATCHES_PER_THREAD` of them (so the last ones finish close together), at most
+:data:`MAX_BATCH` runs; a batch also stops after :data:`BATCH_TIME_S` s and hands its
+unflown runs back to the parent, which resubmits them (long runs make small batches).
+``max_in_flight`` counts Dask tasks (batches), default 2 per thread.
+
+**Failures.** With ``recover`` (the store's record of a run finished during this
+execution, :class:`fddflight.execution.worker.FinishedRecord`), a worker death loses
+only the run it was flying: the parent delivers the batch's runs whose records are on
+disk (never flown again), the first run without one (runs go in order, so it is the
+one that was flying) is retried once alone on the cluster before it counts as the
+crasher (``worker crashed``), and the runs after it go back to the queue as a new
+batch. A batch retried by the scheduler itself (``allowed-failures``) skips the runs
+already recorded too. Without ``recover`` every run of a dead batch is retried alone.
+An exception that fails a whole batch (e.g. a payload the cluster cannot load) splits
+it into single runs, so each run gets its own record. A full disk (``stops_execution``)
+stops everything, Ctrl-C sets ``interrupted``; a batch already running on an external
+cluster finishes its current runs (each recorded), at most its time budget.
+"""
 
 from __future__ import annotations
 
 import collections
+import itertools
 import logging
+import math
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 from fddflight.execution.executor import (
@@ -22,7 +51,64 @@ from fddflight.execution.executor import (
     stops_execution,
 )
 
-__all__ = ["execute_dask"]
+__all__ = ["BATCHES_PER_THREAD", "BATCH_TIME_S", "MAX_BATCH", "batch_size_for", "execute_dask"]
+
+#: most runs in one Dask task (100 runs pay the scheduler's per-task cost once)
+MAX_BATCH = 100
+#: batches per worker thread the automatic size aims at (a short, even tail)
+BATCHES_PER_THREAD = 16
+#: a batch hands back its unflown runs after this many seconds of flying
+BATCH_TIME_S = 30.0
+
+#: ``recover(run_id, payload, since) -> record | None``: the stored record of a run
+#: finished at or after ``since`` (Unix time), None when there is none
+Recover = Callable[[str, Any, float], Record | None]
+Result = tuple[str, Record | None, str]
+
+
+def batch_size_for(total: int | None, threads: int, requested: int | None = None) -> int:
+    """Runs per Dask task: ``requested``, else ``total / (BATCHES_PER_THREAD * threads)``
+    rounded up, between 1 and :data:`MAX_BATCH` (:data:`MAX_BATCH` when ``total`` is
+    unknown)."""
+    if requested is not None:
+        return max(1, int(requested))
+    if total is None:
+        return MAX_BATCH
+    return max(1, min(MAX_BATCH, math.ceil(total / (BATCHES_PER_THREAD * max(1, threads)))))
+
+
+def _run_batch(
+    fn: Callable[[Any], Record],
+    tasks: list[Task],
+    recover: Recover | None,
+    since: float,
+    budget_s: float,
+) -> list[Result]:
+    """Worker entry: fly ``tasks`` in order; their results, a prefix of ``tasks``.
+
+    A run already recorded since ``since`` (the scheduler retried this batch after a
+    worker death) is not flown again. After ``budget_s`` s the rest is left to the
+    parent. Never raises but for ``stops_execution`` (as :func:`_run_task`).
+    """
+    t0 = time.monotonic()
+    out: list[Result] = []
+    for i, (run_id, payload) in enumerate(tasks):
+        if i and time.monotonic() - t0 > budget_s:
+            break
+        record = None
+        if recover is not None:
+            try:
+                record = recover(run_id, payload, since)
+            except Exception:  # noqa: BLE001 - unreadable: fly it
+                record = None
+        out.append((run_id, record, "") if record is not None else _run_task(fn, run_id, payload))
+    return out
+
+
+@dataclass
+class _Batch:
+    tasks: list[Task]
+    alone: bool = False  # a suspect: runs with nothing else on the cluster
 
 
 def execute_dask(
@@ -34,6 +120,10 @@ def execute_dask(
     summary: ExecSummary,
     deliver: Callable[[Record], None],
     on_lost: Callable[[str, Any, str], Record],
+    *,
+    total: int | None = None,
+    batch_size: int | None = None,
+    recover: Recover | None = None,
 ) -> None:
     import dask
     from distributed import Client, LocalCluster, as_completed
@@ -43,6 +133,7 @@ def execute_dask(
     except ImportError:  # pragma: no cover - older distributed
         from distributed.scheduler import KilledWorker
 
+    since = time.time()  # a record finished before this is not of this execution
     cluster = None
     client = None
     try:
@@ -72,63 +163,96 @@ def execute_dask(
                 ) from None
         threads = sum(client.nthreads().values()) or 1
         limit = max(1, max_in_flight or 2 * (jobs or threads))
-        source = iter(tasks)
-        meta: dict[str, Task] = {}
-        # a KilledWorker may hit a task that merely shared the dying worker: such a
-        # task is retried once, alone on the cluster, before it counts as a crasher
-        suspects: collections.deque[Task] = collections.deque()
-        isolated: set[str] = set()
-        ac = as_completed()
+        size = batch_size_for(total, jobs or threads, batch_size)
+        source: Iterator[Task] = iter(tasks)
+        meta: dict[str, _Batch] = {}
+        pending: collections.deque[_Batch] = collections.deque()  # handed back: first
+        # a KilledWorker may hit a run that merely shared the dying worker: such a run
+        # is retried once, alone on the cluster, before it counts as the crasher
+        suspects: collections.deque[_Batch] = collections.deque()
+        ac = as_completed(with_results=True, raise_errors=False)
         exhausted = False
         token = f"{os.getpid()}-{time.time_ns()}"
+        counter = itertools.count()
 
-        def submit(task: Task, attempt: str = "") -> None:
+        def submit(batch: _Batch) -> None:
+            first = batch.tasks[0][0]
+            key = f"runs-{first}-{token}-{next(counter)}{'-alone' if batch.alone else ''}"
             fut = client.submit(
-                _run_task, fn, task[0], task[1], key=f"run-{task[0]}-{token}{attempt}", pure=False
+                _run_batch, fn, batch.tasks, recover, since, BATCH_TIME_S, key=key, pure=False
             )
-            meta[fut.key] = task
+            meta[fut.key] = batch
             ac.add(fut)
-            summary.submitted += 1
+            summary.submitted += len(batch.tasks)
 
         def fill() -> None:
             nonlocal exhausted
             if suspects:
                 if not meta:
-                    task = suspects.popleft()
-                    isolated.add(task[0])
-                    submit(task, "-alone")
+                    submit(suspects.popleft())
                 return
-            while not exhausted and len(meta) < limit:
-                try:
-                    task = next(source)
-                except StopIteration:
+            while len(meta) < limit:
+                if pending:
+                    submit(pending.popleft())
+                    continue
+                chunk = [] if exhausted else list(itertools.islice(source, size))
+                if not chunk:
                     exhausted = True
                     return
-                submit(task)
+                submit(_Batch(chunk))
+
+        def finished(task: Task) -> Record | None:
+            if recover is None:
+                return None
+            try:
+                return recover(task[0], task[1], since)
+            except Exception:  # noqa: BLE001 - unreadable: not finished
+                return None
+
+        def killed(batch: _Batch) -> None:
+            """A worker died under ``batch``: keep what is recorded, isolate the rest."""
+            summary.crashes += 1
+            rest: list[Task] = []
+            for task in batch.tasks:
+                record = finished(task)
+                if record is not None:
+                    deliver(record)
+                else:
+                    rest.append(task)
+            if not rest:
+                return
+            if batch.alone and len(batch.tasks) == 1:
+                deliver(on_lost(rest[0][0], rest[0][1], WORKER_CRASHED))
+            elif recover is None:  # which runs finished is unknown: each alone
+                suspects.extend(_Batch([task], alone=True) for task in rest)
+            else:  # runs go in order: the first unrecorded one was flying (or raised)
+                suspects.append(_Batch(rest[:1], alone=True))
+                if rest[1:]:
+                    pending.append(_Batch(rest[1:]))
 
         fill()
         while meta:
-            fut = next(ac)
-            task = meta.pop(fut.key)
-            record: Record | None
-            try:
-                _, record, reason = fut.result()
-                if record is None:
-                    record = on_lost(task[0], task[1], reason)
-            except KilledWorker:
-                summary.crashes += 1
-                if task[0] in isolated:
-                    record = on_lost(task[0], task[1], WORKER_CRASHED)
+            fut, result = next(ac)
+            batch = meta.pop(fut.key)
+            if fut.status == "finished":
+                results: list[Result] = result
+                done = batch.tasks[: len(results)]  # a prefix, in order
+                for (run_id, payload), (_, record, reason) in zip(done, results, strict=True):
+                    deliver(record if record is not None else on_lost(run_id, payload, reason))
+                if len(results) < len(batch.tasks):  # the time budget ran out
+                    pending.appendleft(_Batch(batch.tasks[len(results) :], batch.alone))
+            else:
+                exc = result[1] if isinstance(result, tuple) else result
+                if isinstance(exc, KilledWorker):
+                    killed(batch)
+                elif stops_execution(exc):
+                    raise exc
+                elif len(batch.tasks) > 1:  # e.g. a payload the cluster cannot load
+                    pending.extend(_Batch([task]) for task in batch.tasks)
                 else:
-                    record = None
-                    suspects.append(task)
-            except Exception as exc:  # noqa: BLE001 - e.g. a payload the cluster cannot load
-                if stops_execution(exc):
-                    raise
-                record = on_lost(task[0], task[1], one_line(exc))
+                    run_id, payload = batch.tasks[0]
+                    deliver(on_lost(run_id, payload, one_line(exc)))
             fut.release()
-            if record is not None:
-                deliver(record)
             fill()
     except KeyboardInterrupt:
         summary.interrupted = True

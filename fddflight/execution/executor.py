@@ -14,11 +14,8 @@ Failures:
 - a worker process that dies (segfault, ``os._exit``, OOM kill) breaks a local pool:
   the pool is rebuilt and the tasks it held are resubmitted, each alone (so the culprit
   is known); a task that kills its worker twice gets an ``error`` record with reason
-  ``worker crashed``. On Dask the nanny restarts the worker and the scheduler retries
-  the task (``distributed.scheduler.allowed-failures``, set to 1 for ``"local"``);
-  a task that still ends in ``KilledWorker`` is retried once alone on the cluster
-  (a death also makes the tasks queued on that worker suspicious), and a second
-  ``KilledWorker`` records it as ``worker crashed``;
+  ``worker crashed``. On Dask, runs travel in batches and a death loses only the run
+  that was flying, which is retried once alone (:mod:`fddflight.execution.dask`);
 - Ctrl-C stops submitting, kills the workers and returns with ``interrupted`` set;
   every run already finished is on disk (workers write atomically). Pool start-up is
   covered too: the forkserver starts with SIGINT blocked and ignored (so its preload
@@ -282,6 +279,8 @@ def execute(
     on_record: Callable[[Record], None] | None = None,
     on_lost: Callable[[str, Any, str], Record] = default_on_lost,
     preload: tuple[str, ...] = (),
+    batch_size: int | None = None,
+    recover: Callable[[str, Any, float], Record | None] | None = None,
 ) -> ExecSummary:
     """Run every task; return the summary.
 
@@ -301,7 +300,7 @@ def execute(
         of an existing Dask scheduler (workers must share the store's filesystem and
         have fddflight installed).
     max_in_flight : int, optional
-        Tasks submitted but not finished, default ``2 * jobs``.
+        Tasks (on Dask: batches) submitted but not finished, default ``2 * jobs``.
     total : int, optional
         Number of tasks, for the progress bar (``len(tasks)`` when it has one).
     quiet : bool
@@ -314,6 +313,12 @@ def execute(
     preload : tuple of str
         Modules the forkserver imports once, so that each (re)started local worker
         is forked with them loaded (no effect with spawn or Dask).
+    batch_size : int, optional
+        Dask only: runs per Dask task (default: from ``total`` and the cluster's
+        threads, at most 100; :func:`fddflight.execution.dask.batch_size_for`).
+    recover : callable, optional
+        Dask only: ``recover(run_id, payload, since)``, the stored record of a run
+        finished at or after ``since``; what a worker death keeps of a batch.
     """
     if total is None and hasattr(tasks, "__len__"):
         total = len(tasks)  # type: ignore[arg-type]
@@ -333,7 +338,8 @@ def execute(
         else:
             from fddflight.execution.dask import execute_dask
 
-            execute_dask(tasks, fn, jobs, scheduler, max_in_flight, summary, deliver, on_lost)
+            execute_dask(tasks, fn, jobs, scheduler, max_in_flight, summary, deliver, on_lost,
+                         total=total, batch_size=batch_size, recover=recover)  # fmt: skip
     finally:
         summary.wall_time_s = time.perf_counter() - t0
         progress.close()

@@ -21,7 +21,7 @@ from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
 from fddflight.execution.executor import one_line
 from fddflight.execution.stop import StopRule, stop_for, stopped_fields
-from fddflight.store import write_record, write_trace
+from fddflight.store import parse_record, record_path, write_record, write_trace
 
 Simulate = Callable[..., Any]
 
@@ -207,7 +207,32 @@ def lost_record(store_dir: str) -> Callable[[str, Any, str], dict[str, Any]]:
     return on_lost
 
 
+@dataclass(frozen=True)
+class FinishedRecord:
+    """The executor's ``recover`` (Dask batches): the stored record of a run finished
+    at or after ``since`` (Unix time), else None.
+
+    What a worker death mid-batch keeps: a run with such a record is not flown again.
+    A record from before (a failed run that this execution redoes) does not count. The
+    record's ``finished_at`` is the worker's clock, ``since`` the parent's: clocks may
+    differ by less than the time between two executions (NTP keeps them to ms).
+    """
+
+    store_dir: str
+
+    def __call__(self, run_id: str, payload: Any, since: float) -> dict[str, Any] | None:
+        record = parse_record(record_path(self.store_dir, run_id))
+        if record is None:
+            return None
+        try:
+            finished = _dt.datetime.fromisoformat(str(record.get("finished_at")))
+        except ValueError:
+            return None
+        return record if finished.timestamp() >= since - 1e-3 else None  # ms in the file
+
+
 __all__ = [
+    "FinishedRecord",
     "PRELOAD",
     "SEARCH_TRACE_COLUMNS",
     "STOP_FIELDS",
