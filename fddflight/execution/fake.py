@@ -58,6 +58,9 @@ class FakePlant:
         file per run id is left in this directory).
     max_rows : int, optional
         Cap the number of rows (short runs for benchmarks).
+    flights_dir : str, optional
+        With it, every flight leaves an empty file ``<run_id>.<pid>.<ns>`` there (tests
+        count how often each run was flown).
     """
 
     delay_s: float = 0.0
@@ -67,9 +70,12 @@ class FakePlant:
     trim_fail_for: tuple[str, ...] = ()
     crash_once_dir: str | None = None
     max_rows: int | None = None
+    flights_dir: str | None = None
 
     def __call__(self, run: Any, monitor: Any = None, stop: Any = None) -> FakeResult:
         rid = run.run_id
+        if self.flights_dir is not None:
+            (Path(self.flights_dir) / f"{rid}.{os.getpid()}.{time.time_ns()}").touch()
         if self.delay_s:
             time.sleep(self.delay_s)
         if _matches(rid, self.crash_for):
