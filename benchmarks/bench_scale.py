@@ -293,6 +293,8 @@ def measure(n_runs: int, args: argparse.Namespace, work: Path) -> dict[str, Any]
         cmd += ["--scheduler", cluster.address]
         if args.in_flight:
             cmd += ["--jobs", str(max(1, args.in_flight // 2))]  # in flight: 2 x jobs
+        if args.batch_size:
+            cmd += ["--batch-size", str(args.batch_size)]
         log = open(case / "campaign.log", "wb")  # noqa: SIM115
         t0 = time.perf_counter()
         proc = subprocess.Popen([str(BIN / "fddflight"), *cmd], stdout=log, stderr=log, env=env)
@@ -417,7 +419,7 @@ def print_case(r: dict[str, Any]) -> None:
             f"{r['sched_rss_start_MB']:.0f} -> {r['sched_rss_end_MB']:.0f} MB "
             f"(peak {r['sched_rss_peak_MB']:.0f} MB)",
         ),
-        ("scheduler CPU", f"{r['sched_cpu_per_task_ms']:.2f} ms/task"),
+        ("scheduler CPU", f"{r['sched_cpu_per_task_ms']:.2f} ms/run"),
         (
             "workers CPU",
             f"{r['workers_cpu_per_run_ms']:.2f} ms/run (all workers, RSS "
@@ -526,6 +528,9 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=12, help="rows per run (tiny traces)")
     parser.add_argument(
         "--in-flight", type=int, default=0, help="tasks in flight (default 2 x threads)"
+    )
+    parser.add_argument(
+        "--batch-size", type=int, default=0, help="runs per Dask task (default: automatic)"
     )
     parser.add_argument("--period", type=float, default=1.0, help="sampling period [s]")
     parser.add_argument("--work", type=Path, help="scratch folder (default: a temp dir)")

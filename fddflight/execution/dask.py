@@ -35,6 +35,7 @@ import itertools
 import logging
 import math
 import os
+import pickle
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -103,6 +104,18 @@ def _run_batch(
                 record = None
         out.append((run_id, record, "") if record is not None else _run_task(fn, run_id, payload))
     return out
+
+
+def _run_packed(
+    fn: Callable[[Any], Record],
+    packed: bytes,
+    recover: Recover | None,
+    since: float,
+    budget_s: float,
+) -> list[Result]:
+    """:func:`_run_batch` of pickled tasks: the scheduler passes the bytes on unread
+    (it would unpickle every ``RunTask`` of the batch otherwise, about 0.3 ms a run)."""
+    return _run_batch(fn, pickle.loads(packed), recover, since, budget_s)
 
 
 @dataclass
@@ -178,8 +191,9 @@ def execute_dask(
         def submit(batch: _Batch) -> None:
             first = batch.tasks[0][0]
             key = f"runs-{first}-{token}-{next(counter)}{'-alone' if batch.alone else ''}"
+            packed = pickle.dumps(batch.tasks, protocol=pickle.HIGHEST_PROTOCOL)
             fut = client.submit(
-                _run_batch, fn, batch.tasks, recover, since, BATCH_TIME_S, key=key, pure=False
+                _run_packed, fn, packed, recover, since, BATCH_TIME_S, key=key, pure=False
             )
             meta[fut.key] = batch
             ac.add(fut)
