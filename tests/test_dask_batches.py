@@ -255,3 +255,36 @@ def test_ctrl_c_stops_between_batches(cluster):
 
 def _square_ok(payload: int) -> dict:
     return {"run_id": f"r{payload}", "status": "ok", "value": payload * payload}
+
+
+def _fail_to_load() -> None:
+    raise RuntimeError("cannot load this payload")
+
+
+class _Unloadable:
+    """Pickles in the parent, fails to unpickle in the worker."""
+
+    def __reduce__(self):
+        return (_fail_to_load, ())
+
+
+def _value(payload: object) -> dict:
+    return {"run_id": f"r{payload}", "status": "ok", "value": payload}
+
+
+def test_a_payload_the_worker_cannot_load_fails_alone(cluster):
+    """The whole batch fails to load: it is split, and only the bad run is an error."""
+    records: list[dict] = []
+    tasks = [("r0", 0), ("r1", _Unloadable()), ("r2", 2)]
+    summary = execute(
+        tasks,
+        _value,
+        scheduler=cluster.scheduler_address,
+        quiet=True,
+        batch_size=3,
+        on_record=records.append,
+    )
+    by_id = {r["run_id"]: r for r in records}
+    assert summary.counts == {"ok": 2, "error": 1} and len(records) == 3
+    assert by_id["r1"]["reason"] == "RuntimeError: cannot load this payload"
+    assert (by_id["r0"]["value"], by_id["r2"]["value"]) == (0, 2)

@@ -262,7 +262,12 @@ def execute_dask(
                 elif stops_execution(exc):
                     raise exc
                 elif len(batch.tasks) > 1:  # e.g. a payload the cluster cannot load
-                    pending.extend(_Batch([task]) for task in batch.tasks)
+                    for task in batch.tasks:  # one by one, each to its own record
+                        record = finished(task)
+                        if record is not None:
+                            deliver(record)
+                        else:
+                            pending.append(_Batch([task]))
                 else:
                     run_id, payload = batch.tasks[0]
                     deliver(on_lost(run_id, payload, one_line(exc)))
