@@ -34,6 +34,11 @@ BUCKET = "fdd-results"
 CREDENTIALS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
 
 
+#: the local reference keeps per-run trace files (compaction off, tests/conftest.py):
+#: the object store's traces are compared with them byte for byte
+PER_RUN_TRACE_FILES = True
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -372,6 +377,8 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):
     """The C_LF amplitude cache (``clf/`` under the store) on the object store."""
     from test_tune_support import make_scenario
 
+    from fddflight.fdd.criteria import window_samples
+    from fddflight.scenario.timing import onset_row
     from fddflight.store import read_trace
     from fddflight.tune.batch import CampaignRunBatch
     from fddflight.tune.clf import clf_runs
@@ -384,7 +391,9 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):
     ) as batch:
         recs = batch(runs, cache)
         assert {r["status"] for r in recs} == {"ok"} and batch.stats.simulated == len(runs)
-        assert read_trace(cache, runs[0].run_id).num_rows == sc.sim.n_steps
+        # C_LF reads the window only: each run ends at its last row (early stop)
+        last = onset_row(runs[0].fault.onset_s, sc.sim.dt_s) + window_samples(3.0, sc.sim.dt_s)
+        assert read_trace(cache, runs[0].run_id).num_rows == last < sc.sim.n_steps
         batch(runs, cache)
         assert batch.stats.simulated == len(runs) and batch.stats.reused == len(runs)
     keys = _objects("clf-store")
