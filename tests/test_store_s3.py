@@ -166,7 +166,7 @@ def test_dask_campaign_on_s3_equals_local_run(
 
     objects = _objects("mini")
     # traces: byte-identical to the local run's
-    remote_traces = {k.split("/", 1)[1]: v for k, v in objects.items() if k.startswith("traces/")}
+    remote_traces = {k: v for k, v in objects.items() if k.startswith("traces/")}
     assert remote_traces == trace_bytes(ref)
     assert len(remote_traces) == N_RUNS
     # records: identical but for wall time, worker and time of writing
