@@ -4,8 +4,6 @@ for the module (starting one costs a few seconds)."""
 
 from __future__ import annotations
 
-import logging
-
 import pandas as pd
 import pytest
 from _campaign_common import N_RUNS, assert_same_store, write_scenario
@@ -19,20 +17,9 @@ distributed = pytest.importorskip("distributed")
 
 @pytest.fixture(scope="module")
 def cluster():
-    import dask
+    from fddflight.execution.dask import local_cluster
 
-    config = {
-        "distributed.scheduler.allowed-failures": 1,
-        "distributed.scheduler.worker-saturation": 1.0,
-    }
-    with dask.config.set(config):
-        cluster = distributed.LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            silence_logs=logging.ERROR,
-        )
+    cluster = local_cluster(2)  # as --scheduler local starts it
     yield cluster
     cluster.close()
 

@@ -6,7 +6,6 @@ worker every time is isolated within its batch and recorded as ``worker crashed`
 from __future__ import annotations
 
 import collections
-import logging
 from pathlib import Path
 
 import pandas as pd
@@ -28,20 +27,9 @@ distributed = pytest.importorskip("distributed")
 
 @pytest.fixture(scope="module")
 def cluster():
-    import dask
+    from fddflight.execution.dask import local_cluster
 
-    config = {
-        "distributed.scheduler.allowed-failures": 1,
-        "distributed.scheduler.worker-saturation": 1.0,
-    }
-    with dask.config.set(config):
-        cluster = distributed.LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            silence_logs=logging.ERROR,
-        )
+    cluster = local_cluster(2)  # as --scheduler local starts it
     yield cluster
     cluster.close()
 

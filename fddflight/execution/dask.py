@@ -52,7 +52,15 @@ from fddflight.execution.executor import (
     stops_execution,
 )
 
-__all__ = ["BATCHES_PER_THREAD", "BATCH_TIME_S", "MAX_BATCH", "batch_size_for", "execute_dask"]
+__all__ = [
+    "BATCHES_PER_THREAD",
+    "BATCH_TIME_S",
+    "LOCAL_CLUSTER_CONFIG",
+    "MAX_BATCH",
+    "batch_size_for",
+    "execute_dask",
+    "local_cluster",
+]
 
 #: most runs in one Dask task (100 runs pay the scheduler's per-task cost once)
 MAX_BATCH = 100
@@ -124,6 +132,31 @@ class _Batch:
     alone: bool = False  # a suspect: runs with nothing else on the cluster
 
 
+#: the scheduler settings of a ``"local"`` cluster: a worker death retries its task
+#: once; one task per worker at a time (no queueing on workers), so a death only makes
+#: the task that ran suspicious
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.scheduler.allowed-failures": 1,
+    "distributed.scheduler.worker-saturation": 1.0,
+}
+
+
+def local_cluster(n_workers: int) -> Any:
+    """A ``distributed.LocalCluster`` of ``n_workers`` one-thread processes, set up as
+    ``--scheduler local`` runs it (:data:`LOCAL_CLUSTER_CONFIG`)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        return LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
+
+
 def execute_dask(
     tasks: Iterable[Task],
     fn: Callable[[Any], Record],
@@ -138,8 +171,7 @@ def execute_dask(
     batch_size: int | None = None,
     recover: Recover | None = None,
 ) -> None:
-    import dask
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
 
     try:
         from distributed import KilledWorker
@@ -152,20 +184,7 @@ def execute_dask(
     try:
         if scheduler == "local":
             n = max(1, jobs or os.cpu_count() or 1)
-            # a worker death retries its task once; one task per worker at a time (no
-            # queueing on workers) so a death only makes the task that ran suspicious
-            config = {
-                "distributed.scheduler.allowed-failures": 1,
-                "distributed.scheduler.worker-saturation": 1.0,
-            }
-            with dask.config.set(config):
-                cluster = LocalCluster(
-                    n_workers=n,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=":0",
-                    silence_logs=logging.ERROR,
-                )
+            cluster = local_cluster(n)
             client = Client(cluster)
         else:
             try:
