@@ -1,6 +1,7 @@
-"""A resumed campaign holds one copy of the store's records at a time, not two: the
-records of the resume scan are let go before the final count parses them again (at
-about 8 KB a record, the parent's peak at 10^6 runs; docs/scale.md)."""
+"""A campaign's scans of its store keep counts, not records: the resume scan and the
+final status hold a chunk of parsed records at a time (``Store.checked``), not every
+record (about 8 KB each parsed: 8-10 GB at 10^6 runs; docs/scale.md). Before, a
+resume held two copies of every record, then one."""
 
 from __future__ import annotations
 
@@ -30,7 +31,26 @@ def test_resume_peak_is_one_copy_of_the_records(tmp_path):
     first = run_campaign(scenario, out, jobs=2, quiet=True, simulate=plant)
     assert first.exit_code() == 0 and first.expected == 300
     store = Store.open(out)
-    one_copy = _peak(store.status)  # every record parsed once, held in memory
-    resume = _peak(lambda: run_campaign(scenario, out, jobs=1, quiet=True, simulate=plant))
+    one_copy = _peak(store.verify)  # every record parsed once, held in memory
     assert one_copy > 300 * 4000  # the records dominate: several KB each
+    assert store.status().counts["ok"] == 300
+    resume = _peak(lambda: run_campaign(scenario, out, jobs=1, quiet=True, simulate=plant))
     assert resume < 1.4 * one_copy, (resume, one_copy)
+
+
+def test_regression_status_held_every_record(tmp_path, monkeypatch):
+    # a chunk of records at a time: the peak of a status over 300 records with a
+    # 50-record chunk stays far below one copy of the records (per-run trace files:
+    # checking a compacted trace reads its part, a peak of its own)
+    monkeypatch.setattr("fddflight.store.store.CHECK_CHUNK", 50)
+    monkeypatch.setenv("FDDFLIGHT_COMPACT", "0")
+    scenario = write_scenario(tmp_path, sampling={"plan": "lhs", "n": 60})
+    out = tmp_path / "s"
+    assert run_campaign(scenario, out, jobs=2, quiet=True, simulate=FakePlant()).exit_code() == 0
+    store = Store.open(out)
+    one_copy = _peak(store.verify)
+    status = _peak(store.status)
+    finished = _peak(store.finished)
+    assert store.status().counts["ok"] == 300 and len(store.finished()) == 300
+    assert status < 0.4 * one_copy, (status, one_copy)
+    assert finished < 0.4 * one_copy, (finished, one_copy)

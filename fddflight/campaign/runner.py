@@ -294,16 +294,14 @@ def run_campaign(
         store.write_run_ids(ids)
         summary.expected = len(ids)
         if "simulate" in wanted:
-            check = store.verify(ids)  # sizes and checksums: a damaged run is redone
-            finished = {
-                k: r["status"]
-                for k, r in check.records.items()
-                if r["status"] not in RETRY_STATUSES
-            }
-            summary.redone = [b.describe() for b in check.bad]
-            # every record parsed (about 8 KB each): let them go before status() below
-            # parses them all again, or a resume holds two copies (docs/scale.md)
-            del check
+            # sizes and checksums: a damaged run is redone. Only the statuses are kept
+            # (a record is about 8 KB parsed: 8 GB at 10^6 runs; docs/scale.md)
+            finished: dict[str, str] = {}
+            for rid, record, bad in store.checked(ids):
+                if bad is not None:
+                    summary.redone.append(bad.describe())
+                elif record["status"] not in RETRY_STATUSES:
+                    finished[rid] = record["status"]
             summary.skipped = len(finished)
             store_dir = str(root)
             t_d_s = float(scenario.requirements.t_d_s)

@@ -183,21 +183,26 @@ def _verify(args: argparse.Namespace) -> int:
             raise UserError(str(exc)) from None
         store = Store(root, {})  # a search store (worstcase/, clf/) may have no manifest
     n = len(record_files(root))
-    ver = store.verify()
+    intact, damaged = 0, []
+    for _, _, bad in store.checked():  # counts and the damaged runs only
+        if bad is None:
+            intact += 1
+        else:
+            damaged.append(bad)
     if args.json:
         out = {
             "dir": str(root),
             "records": n,
-            "intact": len(ver.records),
+            "intact": intact,
             "damaged": [
-                {"run_id": b.run_id, "reason": b.reason, "label": b.describe()} for b in ver.bad
+                {"run_id": b.run_id, "reason": b.reason, "label": b.describe()} for b in damaged
             ],
         }
         print(json.dumps(out, indent=2))
     else:
-        print(f"{root}: {n} record(s), {len(ver.records)} intact, {len(ver.bad)} damaged")
-        for b in ver.bad:
+        print(f"{root}: {n} record(s), {intact} intact, {len(damaged)} damaged")
+        for b in damaged:
             print(f"  {b.describe()}")
-        if ver.bad:
+        if damaged:
             print("  rerun `fddflight campaign run` to re-simulate them")
-    return 1 if ver.bad else 0
+    return 1 if damaged else 0

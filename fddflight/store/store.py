@@ -66,6 +66,8 @@ FORMAT = "fddflight-store"
 FORMAT_VERSION = 2
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
+#: records checked at once by :meth:`Store.checked` (a bound on what a scan holds)
+CHECK_CHUNK = 2048
 
 
 class ScenarioMismatch(StoreError):
@@ -418,27 +420,46 @@ class Store:
         record, problem = self.check_record(path)
         return record if problem is None else None
 
-    def verify(self, run_ids: Iterable[str] | None = None, *, threads: int = 8) -> Verification:
-        """Check every record (of ``run_ids``, default all) and its trace's checksum.
+    def checked(
+        self, run_ids: Iterable[str] | None = None, *, threads: int = 8
+    ) -> Iterator[tuple[str, dict[str, Any] | None, BadRun | None]]:
+        """``(run_id, record, bad)`` of every record (of ``run_ids``, default all), its
+        trace's checksum checked: ``bad`` is None for an intact run, else the
+        :class:`BadRun` (``record`` None then).
 
-        Files are read and hashed ``threads`` at a time (reading and hashing release the GIL).
+        Files are read and hashed ``threads`` at a time (reading and hashing release the
+        GIL), :data:`CHECK_CHUNK` at once: a caller that keeps only counts holds a chunk
+        of records, never the store's (8-10 KB a record: 10 GB at 10^6 runs).
         """
         files = record_files(self.root)
         if run_ids is not None:
             wanted = set(run_ids)
             files = [p for p in files if p.stem in wanted]
-        out = Verification()
         if not files:
-            return out
+            return
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
-            results = list(pool.map(self.check_record, files))
-        for path, (record, problem) in zip(files, results, strict=True):
-            if record is None:
-                out.bad.append(BadRun(path.stem, self._condition_of(path.stem), str(problem)))
-            elif problem is not None:
-                out.bad.append(BadRun(path.stem, record, f"trace {problem}"))
+            for start in range(0, len(files), CHECK_CHUNK):
+                chunk = files[start : start + CHECK_CHUNK]
+                for path, (record, problem) in zip(
+                    chunk, pool.map(self.check_record, chunk), strict=True
+                ):
+                    if record is None:
+                        bad = BadRun(path.stem, self._condition_of(path.stem), str(problem))
+                        yield path.stem, None, bad
+                    elif problem is not None:
+                        yield path.stem, None, BadRun(path.stem, record, f"trace {problem}")
+                    else:
+                        yield path.stem, record, None
+
+    def verify(self, run_ids: Iterable[str] | None = None, *, threads: int = 8) -> Verification:
+        """Check every record (of ``run_ids``, default all) and its trace's checksum; the
+        intact records and the bad runs (:meth:`checked`, every record kept)."""
+        out = Verification()
+        for rid, record, bad in self.checked(run_ids, threads=threads):
+            if bad is not None:
+                out.bad.append(bad)
             else:
-                out.records[path.stem] = record
+                out.records[rid] = record
         return out
 
     def _condition_of(self, run_id: str) -> dict[str, Any] | None:
@@ -466,8 +487,8 @@ class Store:
         retry = frozenset(retry)
         return {
             rid: rec["status"]
-            for rid, rec in self.verify(run_ids).records.items()
-            if rec["status"] not in retry
+            for rid, rec, bad in self.checked(run_ids)
+            if bad is None and rec["status"] not in retry
         }
 
     def require_intact(self, run_ids: Iterable[str]) -> dict[str, dict[str, Any]]:
@@ -527,8 +548,11 @@ class Store:
         files = record_files(self.root)
         if expected_set is not None:
             extra = sum(1 for p in files if p.stem not in expected_set)
-        ver = self.verify(expected_set)
-        for rid, record in ver.records.items():
+        bad_runs: list[BadRun] = []
+        for rid, record, bad in self.checked(expected_set):  # counts only: records let go
+            if bad is not None:
+                bad_runs.append(bad)
+                continue
             counts[record["status"]] += 1
             if record["status"] != "ok" and len(failed) < max_failed:
                 failed.append(f"{rid}: {record['status']}: {record.get('reason')}")
@@ -541,11 +565,11 @@ class Store:
             expected=None if expected is None else len(expected),
             counts={s: counts.get(s, 0) for s in STATUSES},
             missing=missing,
-            invalid=len(ver.bad),
+            invalid=len(bad_runs),
             extra=extra,
             consolidated=consolidated,
             failed_ids=failed,
-            bad=ver.bad,
+            bad=bad_runs,
         )
 
 
