@@ -199,12 +199,12 @@ def _named_failures(root: Path, failures: list[str]) -> list[str]:
     if not failures:
         return failures
     from fddflight.scenario.naming import run_label
-    from fddflight.store import parse_record, record_path
+    from fddflight.store import find_record, parse_record
 
     out = []
     for line in failures:
         rid, sep, rest = line.partition(": ")
-        record = parse_record(record_path(root, rid))
+        record = parse_record(find_record(root, rid))
         out.append(f"{run_label(record)}{sep}{rest}" if record else line)
     return out
 
@@ -386,5 +386,7 @@ __all__ = [
 
 def _space_needed(store: Store, ids: list[str]) -> int:
     """Bytes the runs not finished yet will take, from the mean of those finished."""
-    done = sum(1 for p in store.runs_dir.glob("*.json"))
+    from fddflight.store.records import record_files
+
+    done = len(record_files(store.root))  # per-run files and compacted records
     return store.bytes_per_run() * max(1, len(ids) - done)

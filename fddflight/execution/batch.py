@@ -49,7 +49,7 @@ from fddflight.execution.worker import (
     execute_task,
     lost_record,
 )
-from fddflight.store import RETRY_STATUSES, Store, location, record_path
+from fddflight.store import RETRY_STATUSES, Store, find_record, location
 
 Record = dict[str, Any]
 
@@ -100,7 +100,7 @@ def finished_records(
     retry = frozenset(retry)
     out: dict[str, Record] = {}
     for run_id in run_ids:
-        path = record_path(store_dir, run_id)
+        path = find_record(store_dir, run_id)  # its per-run file, else its record part
         if not path.exists():
             continue
         record = store.valid_record(path)

@@ -4,18 +4,25 @@ A record is one flat JSON object (see ``docs/store.md`` for the columns). It is 
 atomically and only after the run's trace, so a parsable record is the proof that the
 run finished; ``runs.parquet`` is derived from the records and can always be rebuilt
 (``fddflight campaign status DIR`` does).
+
+After compaction a finished run's record file may live in a record part instead
+(``fddflight.store.record_parts``): :func:`record_files` and :func:`find_record` then
+give a location whose ``read_bytes()`` returns the file's bytes, so every reader still
+goes through the one loader, :func:`parse_record`, and sees the same dict.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from fddflight.store._fs import Location, listdir, location, write_bytes_atomic, write_with
+from fddflight.store.record_parts import CompactedRecord, compacted_records, load_record_index
 from fddflight.store.traces import canonical_json, finite_or_none, json_default
 
 RUNS_DIR = "runs"
@@ -90,8 +97,12 @@ def write_record(store_dir: Location | str, record: Mapping[str, Any]) -> Locati
     return path
 
 
-def parse_record(path: Location) -> dict[str, Any] | None:
-    """The record in ``path``, or None when it is unreadable, unparsable or inconsistent."""
+def parse_record(path: Location | CompactedRecord) -> dict[str, Any] | None:
+    """The record in ``path``, or None when it is unreadable, unparsable or inconsistent.
+
+    ``path`` is a per-run file or a :class:`CompactedRecord` (:func:`record_files`,
+    :func:`find_record`): the same bytes give the same dict.
+    """
     try:
         raw = path.read_bytes()
         record = json.loads(raw)
@@ -104,10 +115,46 @@ def parse_record(path: Location) -> dict[str, Any] | None:
     return record
 
 
-def record_files(store_dir: Location | str) -> list[Location]:
-    """The record files of a store, sorted by run id (temporary files excluded)."""
+def record_problem(path: Location | CompactedRecord) -> str:
+    """Why :func:`parse_record` gives None for ``path`` (one line; a damaged record part
+    is named)."""
+    if isinstance(path, CompactedRecord):
+        return path.problem() or "record does not parse"
+    return "record does not parse"
+
+
+def record_files(
+    store_dir: Location | str, *, compacted: bool = True
+) -> list[Location | CompactedRecord]:
+    """The records of a store, sorted by run id (temporary files excluded).
+
+    The per-run files ``runs/<run_id>.json``, and with ``compacted`` the runs held only
+    in a record part (a per-run file wins over a part: a run flown again after
+    compaction has its new record there).
+    """
     directory = location(store_dir) / RUNS_DIR
-    return [directory / e.name for e in listdir(directory, suffix=".json")]
+    files: list[Location | CompactedRecord] = [
+        directory / e.name for e in listdir(directory, suffix=".json")
+    ]
+    if not compacted:
+        return files
+    held = compacted_records(store_dir)
+    if not held:
+        return files
+    for p in files:
+        held.pop(p.stem, None)
+    return sorted([*files, *held.values()], key=lambda p: p.name)  # as listdir sorts
+
+
+def find_record(store_dir: Location | str, run_id: str) -> Location | CompactedRecord:
+    """Where the record of ``run_id`` is: its per-run file when there is one, else its
+    record part's entry, else the per-run path (which does not exist)."""
+    path = record_path(store_dir, run_id)
+    if isinstance(path, Path) and not path.exists():
+        held = load_record_index(store_dir).get(run_id)
+        if held is not None:
+            return CompactedRecord(store_dir, held)
+    return path
 
 
 def iter_records(store_dir: Location | str) -> Iterator[dict[str, Any]]:
@@ -247,11 +294,13 @@ __all__ = [
     "RecordError",
     "canonical_json",
     "consolidate",
+    "find_record",
     "flatten",
     "iter_records",
     "parse_record",
     "record_files",
     "record_path",
+    "record_problem",
     "records_schema",
     "records_table",
     "write_record",

@@ -54,6 +54,7 @@ from fddflight.store.records import (
     parse_record,
     record_files,
     record_path,
+    record_problem,
 )
 from fddflight.store.traces import TRACES_DIR, canonical_json, trace_path
 
@@ -394,6 +395,7 @@ class Store:
     def check_record(self, path: Location) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
+        ``path`` is a per-run file or a compacted record (``record_files``).
         ``record`` is None when the file does not parse as a record. ``problem`` is
         None when the record and the trace it names are intact: the trace exists with
         the size and checksum the record noted, or is in a compacted part whose bytes
@@ -401,7 +403,7 @@ class Store:
         """
         record = parse_record(path)
         if record is None:
-            return None, "record does not parse"
+            return None, record_problem(path)
         name = record.get("trace_file")
         if not name:
             return record, None

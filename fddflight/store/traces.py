@@ -267,9 +267,9 @@ def write_trace(
 
 
 def _record_of(store_dir: Location | str, run_id: str) -> dict[str, Any] | None:
-    from fddflight.store.records import parse_record, record_path
+    from fddflight.store.records import find_record, parse_record
 
-    return parse_record(record_path(store_dir, run_id))
+    return parse_record(find_record(store_dir, run_id))  # per-run file, else its record part
 
 
 def _parse(data: bytes, columns: Sequence[str] | None = None) -> pa.Table:
