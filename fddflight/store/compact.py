@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,19 @@ from fddflight.store._atomic import (
     atomic_write_with,
     clean_temp_files,
     fsync_dir,
+)
+
+# the kill tests' hook, KILL_ENV = "<step>:<n>": SIGKILL at the n-th time ``step`` is
+# reached (``part``: after a part is written; ``index``: after the index; ``unlink``:
+# after a per-run file is removed; ``record_part``, ``record_index``, ``record_unlink``:
+# the same steps of the record compaction, ``compact_records``)
+from fddflight.store._killpoint import KILL_ENV
+from fddflight.store._killpoint import kill_point as _kill_point
+from fddflight.store.compact_records import (
+    RECORD_PART_MAX_RUNS,
+    RecordCompactResult,
+    compact_records,
+    recover_records,
 )
 from fddflight.store.integrity import ALGORITHM, CHECKSUM_KEY, digest, trace_problem
 from fddflight.store.parts import (
@@ -72,10 +85,6 @@ PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
-#: environment hook for the kill tests: ``<step>:<n>`` kills this process with SIGKILL
-#: at the n-th time it reaches ``step`` (``part``: after a part is written; ``index``:
-#: after the index; ``unlink``: after a per-run file is removed)
-KILL_ENV = "FDDFLIGHT_COMPACT_KILL_AT"
 #: ``0`` turns compaction off (the test suite's per-run-file tests set it; see conftest)
 ENABLE_ENV = "FDDFLIGHT_COMPACT"
 
@@ -93,31 +102,14 @@ def compaction_enabled(root: object = None) -> bool:
 
 @dataclass
 class CompactResult:
-    """What :func:`compact` did: parts written, runs moved, per-run files removed."""
+    """What :func:`compact` did: parts written, runs moved, per-run files removed (traces;
+    ``records`` is what :func:`~fddflight.store.compact_records.compact_records` did)."""
 
     parts: int = 0
     runs: int = 0
     removed: int = 0
     rolled_back: int = 0
-
-
-def _kill_point(step: str) -> None:
-    """The kill tests' hook (:data:`KILL_ENV`); a no-op unless the variable is set."""
-    spec = os.environ.get(KILL_ENV)
-    if not spec:
-        return
-    want, _, n = spec.partition(":")
-    if want != step:
-        return
-    count = _KILL_COUNTS.get(step, 0) + 1
-    _KILL_COUNTS[step] = count
-    if count >= int(n or 1):
-        import signal
-
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
-_KILL_COUNTS: dict[str, int] = {}
+    records: RecordCompactResult = field(default_factory=RecordCompactResult)
 
 
 # --------------------------------------------------------------------------- writing
@@ -270,14 +262,28 @@ def compact(
     run_ids: Iterable[str] | None = None,
     max_runs: int = PART_MAX_RUNS,
     max_bytes: int = PART_MAX_BYTES,
+    record_max_runs: int = RECORD_PART_MAX_RUNS,
 ) -> CompactResult:
-    """Move the finished runs' per-run trace files into parts (the module docstring).
+    """Move the finished runs' per-run trace files into parts (the module docstring), then
+    their record files into record parts (``store.compact_records``).
 
-    ``run_ids`` limits it to those runs. A run is moved when its record has a final
-    status (:data:`FINAL_STATUSES`) and names a trace whose file matches it; runs
-    already in a part are left there. Returns what was done.
+    ``run_ids`` limits it to those runs. A run's trace is moved when its record has a
+    final status (:data:`FINAL_STATUSES`) and names a trace whose file matches it; runs
+    already in a part are left there. ``max_runs``/``max_bytes`` close a trace part,
+    ``record_max_runs`` a record part. Returns what was done.
     """
     store_dir = Path(store_dir)
+    run_ids = None if run_ids is None else list(run_ids)  # read twice: traces, records
+    result = _compact_traces(store_dir, run_ids, max_runs, max_bytes)
+    # records after traces: a record is moved only once its trace is (the traces'
+    # compaction finds the record of each trace it moves, and a part it names)
+    result.records = compact_records(store_dir, run_ids=run_ids, max_runs=record_max_runs)
+    return result
+
+
+def _compact_traces(
+    store_dir: Path, run_ids: Iterable[str] | None, max_runs: int, max_bytes: int
+) -> CompactResult:
     result = CompactResult(rolled_back=recover(store_dir))
     index = load_index(store_dir)
     todo = []
@@ -351,17 +357,18 @@ def recover(store_dir: Path | str) -> int:
     """Finish or roll back an interrupted compaction; return the parts rolled back.
 
     Parts no index names are removed (their runs' per-run files are still there);
-    per-run files an index holds in a part that verifies are removed.
+    per-run files an index holds in a part that verifies are removed. The same for the
+    records (``compact_records.recover_records``; its parts count in the result).
     """
     store_dir = Path(store_dir)
     pdir = parts_dir(store_dir)
+    rolled = recover_records(store_dir)
     if not pdir.is_dir():
-        return 0
+        return rolled
     clean_temp_files(pdir)
     clean_temp_files(index_dir(store_dir))
     index = load_index(store_dir)
     named = {e.part for entries in index.values() for e in entries}
-    rolled = 0
     for p in sorted(pdir.glob("part-*.parquet")):
         if p.name not in named:
             p.unlink()
@@ -387,12 +394,17 @@ def compact_stores(root: Path | str, folders: Iterable[str]) -> CompactResult:
             total.runs += r.runs
             total.removed += r.removed
             total.rolled_back += r.rolled_back
+            for name in ("parts", "runs", "removed", "rolled_back"):
+                setattr(
+                    total.records, name, getattr(total.records, name) + getattr(r.records, name)
+                )
     return total
 
 
 __all__ = [
     "ENABLE_ENV",
     "INDEX_DIR",
+    "KILL_ENV",
     "KEY_COLUMNS",
     "PARTS_DIR",
     "CompactResult",
