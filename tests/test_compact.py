@@ -22,7 +22,14 @@ from _campaign_common import N_RUNS, runs_frame, write_scenario
 from fddflight.campaign.runner import run_campaign
 from fddflight.evidence.traces import load_traces
 from fddflight.execution.fake import FakePlant
-from fddflight.store import Store, StoreError, TraceCorrupt, read_columns, read_trace
+from fddflight.store import (
+    Store,
+    StoreError,
+    TraceCorrupt,
+    find_record,
+    read_columns,
+    read_trace,
+)
 from fddflight.store.compact import (
     ENABLE_ENV,
     KILL_ENV,
@@ -253,8 +260,8 @@ def test_plot_and_a_cut_record_work_on_a_compacted_store(tmp_path, uncompacted, 
     assert main(["plot", str(out), rid, "--out", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 0
     # a record cut short: status names the run by its flight condition (index metadata)
-    rec = out / "runs" / f"{rid}.json"
-    rec.write_bytes(rec.read_bytes()[:20])
+    rec = out / "runs" / f"{rid}.json"  # compacted: a per-run file again wins over its part
+    rec.write_bytes(find_record(out, rid).read_bytes()[:20])
     (bad,) = Store.open(out).status().bad
     assert bad.run_id == rid and "ft" in bad.describe() and "unknown" not in bad.describe()
 
