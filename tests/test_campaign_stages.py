@@ -16,6 +16,7 @@ from _campaign_common import N_RUNS, write_scenario
 from fddflight.campaign.runner import run_campaign
 from fddflight.cli import main
 from fddflight.execution.fake import FakePlant
+from fddflight.store import Store
 
 TUNING = {
     "parameters": {"alpha": [0.001, 1], "beta": [0, 2], "gamma": [0.001, 5]},
@@ -94,8 +95,9 @@ def test_a_new_run_makes_the_later_stages_out_of_date(tmp_path):
     calls: list[str] = []
     _run(path, tmp_path / "s", calls)
     calls.clear()
-    record = sorted((tmp_path / "s" / "runs").glob("*.json"))[0]
-    record.unlink()  # a run lost: the rerun flies it again
+    rid = Store.open(tmp_path / "s").expected_run_ids()[0]
+    # a run lost (its record compacted: a torn per-run record wins), flown again
+    (tmp_path / "s" / "runs" / f"{rid}.json").write_text('{"run_id": "')
     summary = _run(path, tmp_path / "s", calls)
     assert summary.stages["simulate"] == f"done (1 runs flown, {N_RUNS - 1} already finished)"
     assert calls == ["tune", "report"]
