@@ -42,6 +42,7 @@ from fddflight.store.record_parts import (
     record_parts_dir,
 )
 from fddflight.store.records import record_files
+from fddflight.store.store import FORMAT_VERSION
 
 
 def _ids(root):
@@ -211,6 +212,7 @@ def test_campaign_killed_in_its_record_compaction_resumes_flying_nothing(
     env = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}", ENABLE_ENV: "1"}
     killed = subprocess.run(cmd, env={**env, KILL_ENV: kill_at}, capture_output=True)
     assert killed.returncode == -9
+    assert Store.open(out).manifest["format_version"] == FORMAT_VERSION  # said before
     before = _records(out)
     assert len(before) == N_RUNS and all(before.values())
     again = subprocess.run(cmd, env=env, capture_output=True, text=True)

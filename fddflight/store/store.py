@@ -63,8 +63,9 @@ RUN_IDS = "run_ids.txt"
 LOCK = _lock.LOCK
 StoreInUse = _lock.StoreInUse
 FORMAT = "fddflight-store"
-#: 2: float32/derived trace columns and compacted parts; 1 (before) is read as well
-FORMAT_VERSION = 2
+#: 3: compacted records (record_parts/); 2: float32/derived trace columns and compacted
+#: trace parts; 1 and 2 (before) are read as well
+FORMAT_VERSION = 3
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
 
@@ -488,12 +489,13 @@ class Store:
         return consolidate(self.root, **kwargs)
 
     def compact(self) -> Any:
-        """Compact the finished runs' traces (``store.compact``), holding the lock."""
-        with disk_errors(self.root):
-            result = compact(self.root, run_ids=self.expected_run_ids())
-        if result.parts and self.manifest.get("format_version", 1) < FORMAT_VERSION:
+        """Compact the finished runs' traces and records (``store.compact``), holding the
+        lock. The manifest says :data:`FORMAT_VERSION` first: a kill in the middle must
+        not leave parts in a store an older fddflight would read without them."""
+        if self.manifest.get("format_version", 1) < FORMAT_VERSION:
             self.update_manifest(format_version=FORMAT_VERSION)
-        return result
+        with disk_errors(self.root):
+            return compact(self.root, run_ids=self.expected_run_ids())
 
     def _consolidated(self) -> bool:
         """Whether ``runs.parquet`` is newer than every record (on an object store: than
