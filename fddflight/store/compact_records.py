@@ -39,8 +39,8 @@ from fddflight.store._atomic import (
     fsync_dir,
 )
 from fddflight.store._killpoint import kill_point
-from fddflight.store.integrity import digest
-from fddflight.store.parts import entry_for
+from fddflight.store.integrity import CHECKSUM_KEY, digest
+from fddflight.store.parts import load_index
 from fddflight.store.record_parts import (
     PART_SCHEMA,
     RECORD_INDEX_SCHEMA,
@@ -90,6 +90,7 @@ def _candidates(
     """(runs to move: id, status, bytes; entries whose part already holds the file)."""
     keep = None if run_ids is None else set(run_ids)
     index = load_record_index(store_dir)
+    traces = load_index(store_dir)  # once: a lookup per run re-lists the index folder
     todo, redundant = [], []
     for path in record_files(store_dir, compacted=False):
         rid = path.stem
@@ -103,7 +104,8 @@ def _candidates(
         if record is None or record["status"] not in RECORD_STATUSES:
             continue
         if record.get("trace_file") and (
-            trace_path(store_dir, rid).exists() or entry_for(store_dir, rid, record) is None
+            trace_path(store_dir, rid).exists()
+            or not any(e.source_checksum == record.get(CHECKSUM_KEY) for e in traces.get(rid, ()))
         ):
             continue  # its trace is still a per-run file (or missing): keep them together
         held = index.get(rid)

@@ -17,6 +17,7 @@ several generations holding a run the newest wins. See ``docs/store.md``.
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -90,20 +91,33 @@ _LOCK = threading.Lock()
 
 
 def load_record_index(store_dir: Path | str) -> dict[str, RecordEntry]:
-    """The newest entry of every compacted run, by run id (cached per process while the
-    index folder's files are unchanged; a generation is never rewritten)."""
-    files = record_index_files(store_dir)
-    if not files:
+    """The newest entry of every compacted run, by run id.
+
+    Cached per process while the index folder's files are the same (names, inodes,
+    sizes, mtimes: one ``scandir``, no ``pathlib``, as it serves a lookup per run in
+    ``find_record``).
+    """
+    if not isinstance(location(store_dir), Path):
         return {}
-    key = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
-    name = str(Path(store_dir).resolve())
+    d = record_index_dir(store_dir)
+    try:
+        with os.scandir(d) as it:
+            files = [
+                (e.name, (st := e.stat()).st_ino, st.st_size, st.st_mtime_ns)
+                for e in it
+                if e.name.endswith(".parquet") and not e.name.startswith(".")
+            ]
+    except FileNotFoundError:
+        return {}
+    key = tuple(sorted(files))
+    name = os.path.abspath(d)
     with _LOCK:
         hit = _INDEX_CACHE.get(name)
         if hit is not None and hit[0] == key:
             return hit[1]
     out: dict[str, RecordEntry] = {}
-    for p in files:  # oldest first: a later generation's entry replaces an earlier one
-        for row in pq.read_table(p).to_pylist():
+    for f in key:  # oldest first: a later generation's entry wins
+        for row in pq.read_table(d / f[0]).to_pylist():
             out[row["run_id"]] = RecordEntry(**row)
     with _LOCK:
         _INDEX_CACHE[name] = (key, out)
@@ -129,7 +143,7 @@ def part_texts(store_dir: Path | str, part: str, size: int, checksum: str) -> li
     except FileNotFoundError:
         raise RecordPartDamaged(f"record part {rel} is missing") from None
     stamp = (st.st_size, st.st_mtime_ns)
-    key = (str(path.resolve()), checksum)
+    key = (os.path.abspath(path), checksum)
     with _LOCK:
         hit = _ROWS_CACHE.get(key)
         if hit is not None and hit[0] == stamp:
