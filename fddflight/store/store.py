@@ -8,6 +8,7 @@ Layout (``docs/store.md`` documents every file and column)::
         runs/<run_id>.json   one record per finished run (the source of truth)
         runs.parquet         the records consolidated, one row per run
         traces/<run_id>.parquet
+        trace_parts/, record_parts/   the traces and records once compacted
         .lock                held by the campaign writing the store
 
 Every file is written to a temporary name, fsync'd and renamed. Opening a store with
