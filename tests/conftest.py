@@ -14,8 +14,9 @@ from fddflight.store.compact import ENABLE_ENV
 @pytest.fixture(scope="module", autouse=True)
 def _per_run_trace_files(request):
     """A module with ``PER_RUN_TRACE_FILES = True`` runs with compaction off: its tests
-    damage, cut or glob the per-run files ``traces/<id>.parquet`` that a store holds until
-    it is compacted (tests/test_compact.py covers the compacted store)."""
+    damage, cut or glob the per-run files ``traces/<id>.parquet`` and ``runs/<id>.json``
+    that a store holds until it is compacted (tests/test_compact.py and
+    tests/test_compact_records.py cover the compacted store)."""
     if not getattr(request.module, "PER_RUN_TRACE_FILES", False):
         yield
         return
