@@ -17,7 +17,6 @@ other, so a busy machine slows both.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import tempfile
 import time
@@ -26,6 +25,7 @@ from pathlib import Path
 import pandas as pd
 
 from fddflight.campaign.runner import run_campaign
+from fddflight.store import iter_records
 from fddflight.tune.batch import CampaignRunBatch
 from fddflight.tune.run import run_tuning
 from fddflight.worstcase import run_worstcase
@@ -40,8 +40,7 @@ POINT_COLUMNS = ["run_id", "eta", "status", "mach", "window_max", "max_theta_pre
 def simulated_seconds(store: Path) -> tuple[int, float, int]:
     """(runs, simulated seconds, stopped runs) of a search store's records."""
     n, secs, stopped = 0, 0.0, 0
-    for p in (store / "runs").glob("*.json"):
-        rec = json.loads(p.read_text())
+    for rec in iter_records(store):  # per-run files and compacted records alike
         n += 1
         secs += float(rec.get("trace_rows") or 0) * float(rec["sim_dt_s"])
         stopped += rec.get("stopped_at_s") is not None

@@ -338,7 +338,9 @@ def summarise(
     env: dict[str, str],
     case: Path,
 ) -> dict[str, Any]:
-    n = sum(1 for _ in (store / "runs").glob("*.json"))
+    from fddflight.store.records import record_files
+
+    n = len(record_files(store))  # per-run files and compacted records
     first, last, s0 = _at(samples, 0.02, n), _at(samples, 1.0, n), samples[0]
     steady_runs = max(1, last["records"] - first["records"])
     steady_t = max(1e-9, last["t_s"] - first["t_s"])
