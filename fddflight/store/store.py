@@ -8,6 +8,7 @@ Layout (``docs/store.md`` documents every file and column)::
         runs/<run_id>.json   one record per finished run (the source of truth)
         runs.parquet         the records consolidated, one row per run
         traces/<run_id>.parquet
+        trace_parts/, record_parts/   the traces and records once compacted
         .lock                held by the campaign writing the store
 
 Every file is written to a temporary name, fsync'd and renamed. Opening a store with
@@ -54,6 +55,7 @@ from fddflight.store.records import (
     parse_record,
     record_files,
     record_path,
+    record_problem,
 )
 from fddflight.store.traces import TRACES_DIR, canonical_json, trace_path
 
@@ -62,8 +64,9 @@ RUN_IDS = "run_ids.txt"
 LOCK = _lock.LOCK
 StoreInUse = _lock.StoreInUse
 FORMAT = "fddflight-store"
-#: 2: float32/derived trace columns and compacted parts; 1 (before) is read as well
-FORMAT_VERSION = 2
+#: 3: compacted records (record_parts/); 2: float32/derived trace columns and compacted
+#: trace parts; 1 and 2 (before) are read as well
+FORMAT_VERSION = 3
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
 #: records checked at once by :meth:`Store.checked` (a bound on what a scan holds)
@@ -396,6 +399,7 @@ class Store:
     def check_record(self, path: Location) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
+        ``path`` is a per-run file or a compacted record (``record_files``).
         ``record`` is None when the file does not parse as a record. ``problem`` is
         None when the record and the trace it names are intact: the trace exists with
         the size and checksum the record noted, or is in a compacted part whose bytes
@@ -403,7 +407,7 @@ class Store:
         """
         record = parse_record(path)
         if record is None:
-            return None, "record does not parse"
+            return None, record_problem(path)
         name = record.get("trace_file")
         if not name:
             return record, None
@@ -507,12 +511,13 @@ class Store:
         return consolidate(self.root, **kwargs)
 
     def compact(self) -> Any:
-        """Compact the finished runs' traces (``store.compact``), holding the lock."""
-        with disk_errors(self.root):
-            result = compact(self.root, run_ids=self.expected_run_ids())
-        if result.parts and self.manifest.get("format_version", 1) < FORMAT_VERSION:
+        """Compact the finished runs' traces and records (``store.compact``), holding the
+        lock. The manifest says :data:`FORMAT_VERSION` first: a kill in the middle must
+        not leave parts in a store an older fddflight would read without them."""
+        if self.manifest.get("format_version", 1) < FORMAT_VERSION:
             self.update_manifest(format_version=FORMAT_VERSION)
-        return result
+        with disk_errors(self.root):
+            return compact(self.root, run_ids=self.expected_run_ids())
 
     def _consolidated(self) -> bool:
         """Whether ``runs.parquet`` is newer than every record (on an object store: than
