@@ -22,19 +22,17 @@ import contextlib
 import datetime as _dt
 import json
 import os
-import platform
-import sys
 from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from importlib import metadata as _md
 from pathlib import Path
 from typing import Any
 
 from fddflight.store import lock as _lock
 from fddflight.store._atomic import clean_temp_files
 from fddflight.store._fs import Location, ObjectPath, listdir, location, write_bytes_atomic
+from fddflight.store._versions import software_versions, utc_now
 from fddflight.store.compact import compact
 from fddflight.store.errors import StoreError
 from fddflight.store.integrity import (
@@ -75,31 +73,6 @@ CHECK_CHUNK = 2048
 
 class ScenarioMismatch(StoreError):
     """The store holds results of another scenario (a different scenario hash)."""
-
-
-def utc_now() -> str:
-    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-
-
-def _version(dist: str) -> str | None:
-    try:
-        return _md.version(dist)
-    except _md.PackageNotFoundError:
-        return None
-
-
-def software_versions() -> dict[str, str | None]:
-    """fddflight, jsbsim, python and the store libraries' versions (no jsbsim import)."""
-    from fddflight import __version__
-
-    return {
-        "fddflight": __version__,
-        "jsbsim": _version("jsbsim"),
-        "python": platform.python_version(),
-        "numpy": _version("numpy"),
-        "pyarrow": _version("pyarrow"),
-        "platform": f"{sys.platform}-{platform.machine()}",
-    }
 
 
 def _aside_name(root: Path) -> Path:
