@@ -13,50 +13,48 @@ import io
 import json
 import logging
 import os
-import socket
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
 from _campaign_common import N_RUNS, SCENARIO, runs_frame, trace_bytes, write_scenario
+from _s3_common import (
+    BUCKET,
+    CREDENTIALS,
+    boto3,
+    bucket_objects,
+    files_below,
+    forget_clients,
+    free_port,
+    local_files,
+    s3_client,
+    same_records,
+    start_server,
+)
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution.fake import FakePlant
 from fddflight.store import NONDETERMINISTIC_COLUMNS, Store, StoreError, StoreInUse
 
-moto_server = pytest.importorskip("moto.server")
-boto3 = pytest.importorskip("boto3")
-s3fs = pytest.importorskip("s3fs")
 distributed = pytest.importorskip("distributed")
-
-BUCKET = "fdd-results"
-CREDENTIALS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
-
 
 #: the local reference keeps per-run trace files (compaction off, tests/conftest.py):
 #: the object store's traces are compared with them byte for byte
 PER_RUN_TRACE_FILES = True
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _forget_clients() -> None:
-    """Drop cached S3 clients: the next call reads the environment again."""
-    s3fs.S3FileSystem.clear_instance_cache()
+#: the module's S3 server by endpoint URL (a fault test stops it and starts another)
+SERVERS: dict[str, Any] = {}
 
 
 @pytest.fixture(scope="module")
 def endpoint():
     """moto's S3 on 127.0.0.1:<free port>, with the environment pointing at it."""
-    port = _free_port()
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
+    SERVERS[url] = start_server(port)
     with pytest.MonkeyPatch.context() as mp:
         for key, value in {
             **CREDENTIALS,
@@ -65,11 +63,11 @@ def endpoint():
         }.items():
             mp.setenv(key, value)
         mp.delenv("AWS_PROFILE", raising=False)
-        _forget_clients()
+        forget_clients()
         boto3.client("s3").create_bucket(Bucket=BUCKET)
         yield url
-        _forget_clients()
-    server.stop()
+        forget_clients()
+    SERVERS.pop(url).stop()  # the one serving now (a test may have restarted it)
 
 
 @pytest.fixture(scope="module")
@@ -99,32 +97,11 @@ def cluster(endpoint, tmp_path_factory):
     cluster.close()
 
 
-def _s3():
-    return boto3.client("s3")
-
-
-def _objects(prefix: str) -> dict[str, bytes]:
-    """Every object below ``prefix`` of the bucket, by key relative to it."""
-    client = _s3()
-    out: dict[str, bytes] = {}
-    pages = client.get_paginator("list_objects_v2").paginate(Bucket=BUCKET, Prefix=prefix + "/")
-    for page in pages:
-        for item in page.get("Contents", []):
-            key = item["Key"]
-            body = client.get_object(Bucket=BUCKET, Key=key)["Body"].read()
-            out[key[len(prefix) + 1 :]] = body
-    return out
-
-
 def _on(cluster) -> dict:
     """Run on the module's Dask workers: started with the S3 environment. (A local pool's
     forkserver keeps the environment of its first start in this pytest process, which
     may be before the S3 variables were set.)"""
     return {"scheduler": cluster.scheduler_address, "quiet": True, "simulate": FakePlant()}
-
-
-def _files_below(path: Path) -> list[Path]:
-    return [p for p in path.rglob("*") if p.is_file()]
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +132,7 @@ def test_dask_campaign_on_s3_equals_local_run(
     s3_s = time.perf_counter() - t0
     print(f"\n10-run fake campaign: local jobs=1 {local_s:.2f} s, s3 + Dask x2 {s3_s:.2f} s")
     assert summary.exit_code() == 0 and summary.execution.done == N_RUNS
-    assert _files_below(cwd) == [], "nothing of the store may be written locally"
+    assert files_below(cwd) == [], "nothing of the store may be written locally"
     # nor by the workers: no trace, record or table of the store in their folder
     names = {p.name for p in (ref / "traces").iterdir()} | {
         p.name for p in (ref / "runs").iterdir()
@@ -164,7 +141,7 @@ def test_dask_campaign_on_s3_equals_local_run(
     written = [p for p in cluster.home.rglob("*") if p.name in names or p.suffix == ".parquet"]
     assert written == [], written
 
-    objects = _objects("mini")
+    objects = bucket_objects("mini")
     # traces: byte-identical to the local run's
     remote_traces = {k: v for k, v in objects.items() if k.startswith("traces/")}
     assert remote_traces == trace_bytes(ref)
@@ -212,10 +189,10 @@ def test_campaign_status_on_s3(endpoint, cluster, scenario_file, capsys):
     assert f"ok {N_RUNS}" in out and "complete: yes" in out
     assert main(["campaign", "verify", url]) == 0
     # a damaged trace is found on the object store as on a disk
-    key = next(k for k in _objects("status") if k.startswith("traces/"))
-    body = bytearray(_objects("status")[key])
+    key = next(k for k in bucket_objects("status") if k.startswith("traces/"))
+    body = bytearray(bucket_objects("status")[key])
     body[len(body) // 2] ^= 0xFF
-    _s3().put_object(Bucket=BUCKET, Key=f"status/{key}", Body=bytes(body))
+    s3_client().put_object(Bucket=BUCKET, Key=f"status/{key}", Body=bytes(body))
     capsys.readouterr()
     assert main(["campaign", "verify", url]) == 1
     assert "does not match its checksum" in capsys.readouterr().out
@@ -226,17 +203,17 @@ def test_second_campaign_on_the_same_prefix_is_refused(endpoint, cluster, scenar
     assert run_campaign(scenario_file, url, **_on(cluster)).all_ok
     store = Store.open(url)
     with store.locked():
-        lock = json.loads(_objects("locked")[".lock"])
+        lock = json.loads(bucket_objects("locked")[".lock"])
         assert {"owner", "host", "pid", "acquired"} <= set(lock) and lock["pid"] == os.getpid()
         with pytest.raises(StoreInUse, match=r"s3://fdd-results/locked is in use .* since"):
             run_campaign(scenario_file, url, **_on(cluster))
         with pytest.raises(StoreInUse):
             with Store.open(url).locked():
                 pass
-    assert ".lock" not in _objects("locked")  # released
+    assert ".lock" not in bucket_objects("locked")  # released
     with pytest.raises(StoreError, match="--restart cannot move a prefix aside"):
         run_campaign(scenario_file, url, restart=True, **_on(cluster))
-    assert ".lock" not in _objects("locked")
+    assert ".lock" not in bucket_objects("locked")
 
 
 def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, cluster, scenario_file):
@@ -245,11 +222,11 @@ def test_lock_of_a_dead_process_on_this_host_is_taken_over(endpoint, cluster, sc
     url = f"s3://{BUCKET}/stale"
     assert run_campaign(scenario_file, url, **_on(cluster)).all_ok
     dead = {"owner": "fddflight campaign", "host": _HOST, "pid": 2**22 + 12345, "acquired": "x"}
-    _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(dead).encode())
+    s3_client().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(dead).encode())
     again = run_campaign(scenario_file, url, **_on(cluster))
     assert again.skipped == N_RUNS
     other = {**dead, "host": "another-host"}
-    _s3().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(other).encode())
+    s3_client().put_object(Bucket=BUCKET, Key="stale/.lock", Body=json.dumps(other).encode())
     with pytest.raises(StoreInUse, match="another-host.*delete s3://fdd-results/stale/.lock"):
         run_campaign(scenario_file, url, **_on(cluster))
 
@@ -269,21 +246,21 @@ def _run_cli(url: str, scenario_file: Path, capsys, monkeypatch) -> tuple[int, s
 def test_unreachable_endpoint_is_one_line_exit_2(
     tmp_path, endpoint, scenario_file, capsys, monkeypatch
 ):
-    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{_free_port()}")
+    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{free_port()}")
     monkeypatch.chdir(tmp_path)
-    _forget_clients()
+    forget_clients()
     try:
         t0 = time.perf_counter()
         code, err = _run_cli(f"s3://{BUCKET}/down", scenario_file, capsys, monkeypatch)
         took = time.perf_counter() - t0
     finally:
         monkeypatch.undo()
-        _forget_clients()
+        forget_clients()
     assert code == 2 and took < 20
     assert err.count("\n") == 1 and err.startswith(f"fddflight: error: s3://{BUCKET}/down: ")
     assert "cannot reach the object store's endpoint" in err
-    assert _files_below(tmp_path) == []
-    assert _objects("down") == {}
+    assert files_below(tmp_path) == []
+    assert bucket_objects("down") == {}
 
 
 def test_missing_bucket_is_one_line_exit_2(tmp_path, endpoint, scenario_file, capsys, monkeypatch):
@@ -291,8 +268,8 @@ def test_missing_bucket_is_one_line_exit_2(tmp_path, endpoint, scenario_file, ca
     code, err = _run_cli("s3://no-such-bucket/x", scenario_file, capsys, monkeypatch)
     assert code == 2 and err.count("\n") == 1
     assert "s3://no-such-bucket/x: the bucket 'no-such-bucket' does not exist" in err
-    assert _files_below(tmp_path) == []
-    names = [b["Name"] for b in _s3().list_buckets()["Buckets"]]
+    assert files_below(tmp_path) == []
+    names = [b["Name"] for b in s3_client().list_buckets()["Buckets"]]
     assert names == [BUCKET]
 
 
@@ -304,16 +281,16 @@ def test_refused_credentials_are_one_line_exit_2(
     # moto checks every request's key against its (empty) IAM: the key is unknown
     monkeypatch.setattr(moto.settings, "INITIAL_NO_AUTH_ACTION_COUNT", 0)
     monkeypatch.chdir(tmp_path)
-    _forget_clients()
+    forget_clients()
     try:
         code, err = _run_cli(f"s3://{BUCKET}/denied", scenario_file, capsys, monkeypatch)
     finally:
         monkeypatch.undo()
-        _forget_clients()
+        forget_clients()
     assert code == 2 and err.count("\n") == 1
     assert f"s3://{BUCKET}/denied: access denied: check the credentials" in err
-    assert _files_below(tmp_path) == []
-    assert _objects("denied") == {}
+    assert files_below(tmp_path) == []
+    assert bucket_objects("denied") == {}
 
 
 # --------------------------------------------------------------------------- later stages
@@ -338,7 +315,7 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, cluster, ca
         summary = run_pipeline(scenario, out, **_on(cluster))
         assert summary.exit_code() == 0, summary.stages
         assert summary.stages["tune"].startswith("done"), summary.stages
-    remote = _objects("tuned")
+    remote = bucket_objects("tuned")
     for name in ("table1.csv", "pareto.csv"):
         assert remote[f"tuning/{name}"] == (local / "tuning" / name).read_bytes()
     for problem in TUNING["problems"]:
@@ -352,9 +329,160 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, cluster, ca
     # a named tuning through the CLI, kept beside the first
     capsys.readouterr()
     assert main(["tune", url, "--name", "quick", "--problem", "min_crb", "--quiet"]) == 0
-    assert "tunings/quick/min_crb.json" in _objects("tuned")
+    assert "tunings/quick/min_crb.json" in bucket_objects("tuned")
     assert main(["campaign", "status", url]) == 0
     assert "quick/min_crb" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- search stages
+
+#: the smallest worst case and Monte Carlo that still fly new runs (a few seconds each)
+WORSTCASE = {"maxiter": 1, "popsize": 2, "refine": False}
+MONTECARLO = {"draws": 1, "bootstrap_resamples": 100}
+SEARCH_STAGES = ["simulate", "tune", "worstcase", "montecarlo"]
+#: what differs between two executions of a stage: times, hosts, where it ran
+VOLATILE = {"seconds", "wall_time_s", "parent_cpu_s", "simulation_wall_time_s", "jobs"}
+#: files of a stage's folder compared without their volatile fields (all others: bytes)
+NOT_BYTES = {"summary.json", "manifest.json", "stage.json", "runs.parquet"}
+
+
+def _steady(obj: Any) -> Any:
+    """``obj`` without the :data:`VOLATILE` keys, at any depth."""
+    if isinstance(obj, dict):
+        return {k: _steady(v) for k, v in obj.items() if k not in VOLATILE}
+    if isinstance(obj, list):
+        return [_steady(v) for v in obj]
+    return obj
+
+
+def _same_stage_folder(remote: dict[str, bytes], local: Path, stage: str) -> int:
+    """The folder ``stage/`` of the object store equals the local store's: the same
+    files; traces, tables and per-eta JSON byte for byte (etas/*.json but for the
+    searches' seconds), records and summaries but for times and workers. Its runs."""
+    mine = local_files(local, stage)
+    theirs = {k: v for k, v in remote.items() if k.startswith(f"{stage}/")}
+    assert sorted(theirs) == sorted(mine)
+    drop = set(NONDETERMINISTIC_COLUMNS)
+    n = same_records(theirs, mine, drop)
+    for key, body in mine.items():
+        name = key.rsplit("/", 1)[-1]
+        if f"{stage}/runs/" in key:
+            continue
+        if name == "runs.parquet":
+            a, b = (
+                pd.read_parquet(io.BytesIO(x)).drop(columns=list(drop)) for x in (theirs[key], body)
+            )
+            pd.testing.assert_frame_equal(a, b)
+        elif name in NOT_BYTES or f"{stage}/etas/" in key:
+            if name not in ("manifest.json", "stage.json"):  # times of writing
+                assert _steady(json.loads(theirs[key])) == _steady(json.loads(body)), key
+        else:
+            assert theirs[key] == body, key
+    return n
+
+
+@pytest.fixture(scope="module")
+def searched(tmp_path_factory, endpoint, cluster):
+    """One campaign with every stage, on a local folder and on the object store (the
+    same Dask workers fly both): ``(local folder, URL)``."""
+    from fddflight.pipeline import run_pipeline
+
+    tmp = tmp_path_factory.mktemp("searched")
+    scenario = write_scenario(
+        tmp,
+        stages=SEARCH_STAGES,
+        tuning={**TUNING, "problems": ["min_crb"]},
+        worstcase=WORSTCASE,
+        montecarlo=MONTECARLO,
+    )
+    local, url = tmp / "local", f"s3://{BUCKET}/searched"
+    for out in (local, url):
+        t0 = time.perf_counter()
+        summary = run_pipeline(scenario, out, **_on(cluster))
+        print(f"\n{out}: every stage in {time.perf_counter() - t0:.1f} s")
+        assert summary.exit_code() == 0, summary.stages
+        assert all(summary.stages[s].startswith("done") for s in SEARCH_STAGES[1:]), summary.stages
+    return scenario, local, url
+
+
+def test_worstcase_and_montecarlo_on_s3_equal_a_local_store(searched, cluster):
+    """The Dask workers fly the worst-case and Monte Carlo runs into the object store;
+    tables, traces and records equal those of the same campaign on a local folder."""
+    from fddflight.pipeline import run_pipeline
+
+    scenario, local, url = searched
+    remote = bucket_objects("searched")
+    assert _same_stage_folder(remote, local, "worstcase") > 0  # new runs were flown
+    assert _same_stage_folder(remote, local, "montecarlo") == N_RUNS  # one draw per case
+    assert json.loads(remote["worstcase/summary.json"])["simulated"] > 0
+    # rerun: every stage up to date on the object store
+    again = run_pipeline(scenario, url, **_on(cluster))
+    for stage in SEARCH_STAGES[1:]:
+        assert again.stages[stage].startswith("skipped (up to date"), again.stages
+
+
+def _stop_when_written(url: str, prefix: str) -> threading.Thread:
+    """A thread that stops the S3 server at ``url`` once a key below ``prefix`` exists."""
+    client = s3_client()
+
+    def watch() -> None:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if client.list_objects_v2(Bucket=BUCKET, Prefix=prefix, MaxKeys=1).get("KeyCount"):
+                break
+            time.sleep(0.05)
+        SERVERS[url].stop()
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
+    tmp_path, endpoint, cluster, capsys, monkeypatch
+):
+    """The server goes away while the Dask workers fly worst-case runs: `campaign run`
+    stops with one line, exit 2; with it back the rerun keeps every finished run and
+    ends with the Table 2 of an uninterrupted run."""
+    from fddflight.cli import main
+    from fddflight.pipeline import run_pipeline
+
+    scenario = write_scenario(
+        tmp_path, stages=["simulate", "worstcase"], worstcase={**WORSTCASE, "popsize": 3}
+    )
+    url, local = f"s3://{BUCKET}/lost-wc", tmp_path / "local"
+    for out in (url, local):
+        assert run_campaign(scenario, out, only=["simulate"], **_on(cluster)).all_ok
+    cmd = ["campaign", "run", str(scenario), "--out", url, "--stages", "worstcase"]
+    cmd += ["--scheduler", cluster.scheduler_address, "--quiet"]
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", json.dumps({"delay_s": 0.3}))
+    watcher = _stop_when_written(endpoint, "lost-wc/worstcase/runs/")
+    capsys.readouterr()
+    try:
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        watcher.join()
+        assert err.count("\n") == 1 and err.startswith(f"fddflight: error: {url}/"), err
+        assert "cannot reach the object store's endpoint" in err
+    finally:
+        SERVERS[endpoint] = start_server(int(endpoint.rsplit(":", 1)[1]))  # back, same port
+    left = bucket_objects("lost-wc")
+    done = {k: v for k, v in left.items() if "worstcase/runs/" in k}
+    assert done and {json.loads(v)["status"] for v in done.values()} == {"ok"}
+    # the locks the release could not remove name this process, which lives on: delete
+    # them as the message says (a new process takes them over itself, test above)
+    locks = sorted(k for k in left if k.endswith(".lock"))
+    assert locks == [".lock", "worstcase/.lock"], locks
+    for key in locks:
+        s3_client().delete_object(Bucket=BUCKET, Key=f"lost-wc/{key}")
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "1")
+    assert main(cmd) == 0, capsys.readouterr().err
+    after = bucket_objects("lost-wc")
+    assert {k: after[k] for k in done} == done  # reused, not flown again
+    assert json.loads(after["worstcase/summary.json"])["reused_from_store"] >= len(done)
+    assert run_pipeline(scenario, local, only=["worstcase"], **_on(cluster)).exit_code() == 0
+    for name in ("table2.csv", "table2.md", "points.parquet"):
+        assert after[f"worstcase/{name}"] == (local / "worstcase" / name).read_bytes(), name
 
 
 def test_stages_not_supported_on_s3_are_named_in_one_line(tmp_path, endpoint, capsys, monkeypatch):
@@ -363,10 +491,10 @@ def test_stages_not_supported_on_s3_are_named_in_one_line(tmp_path, endpoint, ca
     assert code == 2 and err.count("\n") == 1
     assert "stage(s) report not supported on an object store yet" in err
     assert "--stages simulate,tune" in err
-    assert _objects("report") == {}
+    assert bucket_objects("report") == {}
     from fddflight.cli import main
 
-    for command in (["report", f"s3://{BUCKET}/tuned"], ["worstcase", f"s3://{BUCKET}/tuned"]):
+    for command in (["report", f"s3://{BUCKET}/tuned"], ["check", f"s3://{BUCKET}/tuned"]):
         capsys.readouterr()
         assert main(command) == 2
         err = capsys.readouterr().err
@@ -396,7 +524,7 @@ def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):
         assert read_trace(cache, runs[0].run_id).num_rows == last < sc.sim.n_steps
         batch(runs, cache)
         assert batch.stats.simulated == len(runs) and batch.stats.reused == len(runs)
-    keys = _objects("clf-store")
+    keys = bucket_objects("clf-store")
     assert sum(k.startswith("clf/traces/") for k in keys) == len(runs)
 
 
@@ -409,9 +537,8 @@ def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
     import subprocess
     import sys
 
-    port = _free_port()
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
+    port = free_port()
+    server = start_server(port)
     url = f"s3://{BUCKET}/lost"  # moto's buckets live in this process: the same bucket
     env = {**os.environ, "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}"}
     cmd = [sys.executable, "-m", "fddflight", "campaign", "run", str(scenario_file)]
@@ -420,7 +547,7 @@ def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
     try:
         proc = subprocess.Popen(cmd, env=slow, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 90
-        while not any(k.startswith("runs/") for k in _objects("lost")):
+        while not any(k.startswith("runs/") for k in bucket_objects("lost")):
             assert time.monotonic() < deadline and proc.poll() is None
             time.sleep(0.1)
         server.stop()
@@ -429,13 +556,12 @@ def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
         assert err.count("\n") == 1 and err.startswith(f"fddflight: error: {url}/"), err
         assert "cannot reach the object store's endpoint" in err
         # back up on the same port: the finished runs are there, the rest is done now
-        server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-        server.start()
-        done = [k for k in _objects("lost") if k.startswith("runs/")]
+        server = start_server(port)
+        done = [k for k in bucket_objects("lost") if k.startswith("runs/")]
         assert 0 < len(done) < N_RUNS
-        assert {json.loads(_objects("lost")[k])["status"] for k in done} == {"ok"}
+        assert {json.loads(bucket_objects("lost")[k])["status"] for k in done} == {"ok"}
         # the lock's release found no server; that campaign's pid is gone: taken over
-        assert ".lock" in _objects("lost")
+        assert ".lock" in bucket_objects("lost")
         rerun = subprocess.run(
             cmd[:-1],
             env={**env, "FDDFLIGHT_FAKE_PLANT": "1"},
@@ -446,6 +572,6 @@ def test_object_store_lost_mid_campaign_stops_it_and_a_rerun_resumes(
         )
         assert rerun.returncode == 0, rerun.stderr
         assert f"{len(done)} already finished, {N_RUNS - len(done)} run now" in rerun.stdout
-        assert _files_below(tmp_path) == []
+        assert files_below(tmp_path) == []
     finally:
         server.stop()

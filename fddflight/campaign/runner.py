@@ -58,8 +58,8 @@ StageFn = Callable[["StageContext"], Any]
 SEARCH_STORES = ("worstcase", "clf", "montecarlo")
 
 #: the stages that run on a store on an object store (``--out s3://...``); the others
-#: (worst case, Monte Carlo, report) still need a local results folder
-OBJECT_STORE_STAGES = ("simulate", "tune")
+#: (report) still need a local results folder
+OBJECT_STORE_STAGES = ("simulate", "tune", "worstcase", "montecarlo")
 
 #: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
 STAGE_EXCLUDED = "EXCLUDED"
@@ -186,6 +186,8 @@ def run_stages(
             full = as_disk_full(exc)
             if full is not None:
                 raise full from None  # a full disk stops the campaign, one line
+            if getattr(exc, "stop_execution", False):
+                raise  # the store is gone (object store unreachable): no later stage can run
             out[name] = f"failed ({one_line(exc)})"
             continue
         why = f"out of date: {reason}" if not force else reason

@@ -180,9 +180,9 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-#: commands whose results folder must still be local (``campaign``, ``tune``: also
-#: ``s3://...``, see docs/store.md "On an object store")
-LOCAL_ONLY = ("worstcase", "report", "check", "plot", "export", "montecarlo")
+#: commands whose results folder must still be local (``campaign``, ``tune``,
+#: ``worstcase``, ``montecarlo``: also ``s3://...``, see docs/store.md "On an object store")
+LOCAL_ONLY = ("report", "check", "plot", "export")
 
 
 def _refuse_object_store(args: argparse.Namespace) -> None:
@@ -194,8 +194,8 @@ def _refuse_object_store(args: argparse.Namespace) -> None:
         if is_remote(where):
             raise UserError(
                 f"{where}: `fddflight {args.group}` does not work on an object store yet "
-                "(campaign run with --stages simulate,tune, campaign status/verify and tune "
-                "do); copy the store to a local folder first"
+                "(campaign run without the report stage, campaign status/verify, tune, "
+                "worstcase and montecarlo do); copy the store to a local folder first"
             )
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 from fddflight.cli import UserError, plain, positive_int
@@ -27,7 +26,9 @@ def register(subparsers: Any) -> None:
         help="worst case over the continuous envelope for the nominal and tuned etas (Table 2)",
         description=plain(__doc__.split("\n\n")[1].replace("\n", " ")),
     )
-    parser.add_argument("dir", metavar="DIR", help="a campaign's results folder")
+    parser.add_argument(
+        "dir", metavar="DIR", help="a campaign's results folder (or its s3://bucket/prefix)"
+    )
     parser.add_argument(
         "--eta",
         action="append",
@@ -56,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
     from fddflight.evidence import EvidenceError
     from fddflight.execution.fake import from_env
     from fddflight.scenario import ScenarioError
-    from fddflight.store import StoreError
+    from fddflight.store import StoreError, location
     from fddflight.worstcase import run_worstcase, scenario_of_store
 
     try:
@@ -64,7 +65,7 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
     try:
-        scenario = scenario_of_store(Path(args.dir))
+        scenario = scenario_of_store(location(args.dir))
         options = scenario.worstcase_options
         update = {}
         if args.maxiter:
@@ -88,6 +89,6 @@ def _run(args: argparse.Namespace) -> int:
     except (EvidenceError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
     if not args.quiet:
-        print(Path(result.paths["table2_md"]).read_text(), end="")
+        print(location(result.paths["table2_md"]).read_text(), end="")
         print(f"written: {result.paths['table2_md']}, {result.paths['points']}", file=sys.stderr)
     return 0

@@ -21,8 +21,7 @@ import io
 import math
 import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -32,6 +31,9 @@ from fddflight.evidence.etas import LabelledEta
 from fddflight.evidence.metrics import RunMetrics
 from fddflight.fdd.criteria import robustness
 from fddflight.scenario.naming import run_name
+
+if TYPE_CHECKING:
+    from fddflight.store import Location
 
 __all__ = [
     "RESULT_COLUMNS",
@@ -153,14 +155,16 @@ def _typed(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
-def write_results_table(df: pd.DataFrame, out_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
+def write_results_table(
+    df: pd.DataFrame, out_dir: str | os.PathLike[str] | Location
+) -> tuple[Location, Location]:
     """``per_run.parquet`` (data) and ``per_run.csv`` (the same, one encoding) in ``out_dir``."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from fddflight.store import atomic_write_bytes, atomic_write_with
+    from fddflight.store import atomic_write_bytes, atomic_write_with, location
 
-    out = Path(out_dir)
+    out = location(out_dir)  # a folder or an object-store prefix
     out.mkdir(parents=True, exist_ok=True)
     df = _typed(df)
     table = pa.Table.from_pandas(df, preserve_index=False)

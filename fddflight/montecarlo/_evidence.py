@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 from fddflight.evidence import (
@@ -25,6 +24,7 @@ from fddflight.evidence import (
 )
 from fddflight.evidence import run_metrics as _eta_metrics
 from fddflight.scenario import Scenario
+from fddflight.store import Location
 
 __all__ = [
     "EvidenceError",
@@ -39,17 +39,17 @@ __all__ = [
 ]
 
 
-def scenario_of(root: str | Path) -> Scenario:
+def scenario_of(root: str | Location) -> Scenario:
     """The scenario a campaign folder was run with (refused if made by another plant)."""
-    return scenario_of_results(Path(root))
+    return scenario_of_results(root)
 
 
-def etas_of(scenario: Scenario, root: str | Path) -> list[LabelledEta]:
+def etas_of(scenario: Scenario, root: str | Location) -> list[LabelledEta]:
     """The folder's etas in the one order of :func:`fddflight.evidence.discover_etas`."""
     return discover_etas(root, scenario)
 
 
-def load_runs(root: str | Path, run_ids: Iterable[str], scenario: Scenario) -> Traces:
+def load_runs(root: str | Location, run_ids: Iterable[str], scenario: Scenario) -> Traces:
     """The usable runs among ``run_ids`` of the store at ``root``; the others reported."""
     return load_traces(root, scenario, run_ids=list(run_ids))
 
@@ -79,7 +79,7 @@ def run_metrics(
 
 
 def metrics_of_runs(
-    root: str | Path,
+    root: str | Location,
     records: Mapping[str, Mapping[str, Any]],
     etas: Sequence[LabelledEta],
     jth: Mapping[str, float],
@@ -107,7 +107,7 @@ def metrics_of_runs(
 
 
 def grid_thresholds(
-    root: str | Path, scenario: Scenario, etas: Sequence[LabelledEta]
+    root: str | Location, scenario: Scenario, etas: Sequence[LabelledEta]
 ) -> tuple[dict[str, float], dict[str, Any]]:
     """``J_th`` of every eta as the grid gives it, and how it was found.
 

@@ -32,7 +32,6 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, TextIO
 
 import pandas as pd
@@ -44,7 +43,7 @@ from fddflight.montecarlo import _evidence as ev
 from fddflight.montecarlo.estimates import Settings, estimate, flat_rows
 from fddflight.montecarlo.expand import MC_DIR, MC_VERSION, Draw, mc_draws, mc_points
 from fddflight.scenario import Scenario
-from fddflight.store import Store, atomic_write_bytes, atomic_write_with
+from fddflight.store import Location, Store, atomic_write_bytes, atomic_write_with, location
 
 __all__ = ["MonteCarloError", "MonteCarloResult", "run_montecarlo", "run_stage"]
 
@@ -60,7 +59,7 @@ class MonteCarloError(ValueError):
 class MonteCarloResult:
     """What :func:`run_montecarlo` did."""
 
-    root: Path
+    root: Location
     draws: int
     simulated: int
     reused: int
@@ -126,7 +125,7 @@ def draws_table(
 
 
 def run_montecarlo(
-    store_dir: str | os.PathLike[str],
+    store_dir: str | os.PathLike[str] | Location,
     *,
     scenario: Scenario | None = None,
     jobs: int | None = None,
@@ -140,8 +139,9 @@ def run_montecarlo(
 
     Parameters
     ----------
-    store_dir : path
-        The campaign's results folder (its grid runs set ``J_th``).
+    store_dir : path or URL
+        The campaign's results folder (its grid runs set ``J_th``), local or on an
+        object store (``s3://bucket/prefix``): the draws and estimates go below it.
     scenario : Scenario, optional
         Default: the one in the folder's manifest. Must have a ``montecarlo`` section.
     jobs, scheduler : optional
@@ -166,7 +166,7 @@ def run_montecarlo(
     from fddflight.store import StoreError
 
     t0 = time.perf_counter()
-    root = Path(store_dir)
+    root = location(store_dir)
     out = stream or sys.stderr
 
     def log(msg: str) -> None:
@@ -319,7 +319,7 @@ def run_montecarlo(
 
 
 def _write(
-    mc_root: Path, payload: dict[str, Any], estimates: list[dict[str, Any]], table: pd.DataFrame
+    mc_root: Location, payload: dict[str, Any], estimates: list[dict[str, Any]], table: pd.DataFrame
 ) -> dict[str, str]:
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -382,7 +382,7 @@ def _s(v: Any) -> str:
 def run_stage(ctx: Any) -> str:
     """The ``montecarlo`` stage of ``fddflight campaign run`` (``ctx``: a StageContext)."""
     result = run_montecarlo(
-        Path(ctx.store.root),
+        ctx.store.root,
         scenario=ctx.scenario,
         jobs=ctx.jobs,
         scheduler=ctx.scheduler,

@@ -11,7 +11,6 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Protocol
 
 from fddflight.evidence import LabelledEta, Traces, load_traces, run_metrics
@@ -23,6 +22,7 @@ from fddflight.execution.batch import (
 )
 from fddflight.execution.stop import StopRule
 from fddflight.scenario import RunSpec, Scenario
+from fddflight.store import Location, location
 from fddflight.worstcase.errors import WorstCaseError
 
 # --------------------------------------------------------------------------- measuring points
@@ -100,8 +100,8 @@ class StoreBackend:
     def __init__(
         self,
         scenario: Scenario,
-        main_root: str | os.PathLike[str],
-        wc_root: str | os.PathLike[str],
+        main_root: str | os.PathLike[str] | Location,
+        wc_root: str | os.PathLike[str] | Location,
         *,
         jobs: int | None = None,
         scheduler: str | None = None,
@@ -114,8 +114,8 @@ class StoreBackend:
         self.scenario = scenario
         self.early_stop = early_stop
         self.pool = pool
-        self.main_root = Path(main_root)
-        self.wc_root = Path(wc_root)
+        self.main_root = location(main_root)
+        self.wc_root = location(wc_root)
         self.jobs = jobs
         self.scheduler = scheduler
         self.quiet = quiet

@@ -6,11 +6,11 @@ import csv
 import io
 import math
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from fddflight.evidence.encoding import csv_cell, dumps, fmt_num, fmt_seconds
 from fddflight.scenario import ENVELOPE_AXES, Scenario
+from fddflight.store import Location
 from fddflight.worstcase.algorithm import SearchLog, WorstCaseResult
 from fddflight.worstcase.space import CRITERIA
 
@@ -284,9 +284,10 @@ def _finite_or_none(v: Any) -> float | None:
 
 
 def write_outputs(
-    result: WorstCaseResult, scenario: Scenario, out_dir: Path, summary: Mapping[str, Any]
+    result: WorstCaseResult, scenario: Scenario, out_dir: Location, summary: Mapping[str, Any]
 ) -> dict[str, str]:
-    """table2.md/csv, points.parquet, etas/<label>.json and summary.json (atomically)."""
+    """table2.md/csv, points.parquet, etas/<label>.json and summary.json (atomically;
+    ``out_dir`` a folder or an object-store prefix: one PUT per file there)."""
     import pyarrow.parquet as pq
 
     from fddflight.store import atomic_write_bytes, atomic_write_with

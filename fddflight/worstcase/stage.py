@@ -8,7 +8,6 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any, TextIO
 
 from fddflight.evidence import EvidenceError, discover_etas, load_eta_file
@@ -19,6 +18,7 @@ from fddflight.execution.batch import (
 )
 from fddflight.execution.expand import EXPAND_VERSION, iter_runs
 from fddflight.scenario import RunSpec, Scenario, WorstCaseOptions
+from fddflight.store import Location, location
 from fddflight.worstcase.algorithm import (
     DE_MUTATION,
     DE_RECOMBINATION,
@@ -66,11 +66,15 @@ def _stored_points(scenario: Scenario, backend: StoreBackend) -> Callable[[Archi
     return add
 
 
-def _previous_tags(path: Path) -> dict[str, str]:
+def _previous_tags(path: Location) -> dict[str, str]:
     try:
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        t = pq.read_table(path, columns=["run_id", "found_by"])
+        # through the store's reader: the same call on a folder and on an object store
+        t = pq.read_table(
+            pa.BufferReader(location(path).read_bytes()), columns=["run_id", "found_by"]
+        )
     except Exception:  # noqa: BLE001 - no or unreadable earlier table: no tags
         return {}
     return {
@@ -98,11 +102,12 @@ def _run_from_record(
         return None
 
 
-def scenario_of_store(root: Path) -> Scenario:
+def scenario_of_store(root: str | os.PathLike[str] | Location) -> Scenario:
     """The scenario a campaign folder was run with; refused if made by another plant."""
     from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store, StoreError
 
+    root = location(root)
     try:
         store = Store.open(root)
         scenario = store.scenario()
@@ -117,7 +122,7 @@ def scenario_of_store(root: Path) -> Scenario:
 
 
 def run_worstcase(
-    store_dir: str | os.PathLike[str],
+    store_dir: str | os.PathLike[str] | Location,
     *,
     scenario: Scenario | None = None,
     etas: Sequence[str | os.PathLike[str]] | None = None,
@@ -134,8 +139,9 @@ def run_worstcase(
 
     Parameters
     ----------
-    store_dir : path
-        The campaign's results folder (its grid runs must be there).
+    store_dir : path or URL
+        The campaign's results folder (its grid runs must be there), local or on an
+        object store (``s3://bucket/prefix``): the new runs and the tables go below it.
     scenario : Scenario, optional
         Default: the one in the folder's manifest.
     etas : sequence of str or path, optional
@@ -163,7 +169,7 @@ def run_worstcase(
     from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store
 
-    root = Path(store_dir)
+    root = location(store_dir)
     if scenario is None:
         scenario = scenario_of_store(root)
     options = options or scenario.worstcase_options
@@ -318,7 +324,7 @@ def _dask_address(stack: contextlib.ExitStack, scheduler: str | None, jobs: int 
     return cluster.scheduler_address
 
 
-def _merge_earlier_searches(result: WorstCaseResult, wc_root: Path) -> None:
+def _merge_earlier_searches(result: WorstCaseResult, wc_root: Location) -> None:
     """Keep the search logs of etas not searched now from their earlier etas/<label>.json."""
     searched = {s.label for s in result.searches}
     for row in result.rows:
@@ -343,7 +349,7 @@ def _merge_earlier_searches(result: WorstCaseResult, wc_root: Path) -> None:
 
 def run_stage(ctx: Any) -> str:
     """The ``worstcase`` stage of ``fddflight campaign run`` (``ctx``: a StageContext)."""
-    root = Path(ctx.store.root)
+    root = ctx.store.root
     result = run_worstcase(
         root,
         scenario=ctx.scenario,
@@ -354,9 +360,9 @@ def run_stage(ctx: Any) -> str:
         lock_main=False,
     )
     if not ctx.quiet:
-        print(Path(result.paths["table2_md"]).read_text(), end="", flush=True)
+        print(location(result.paths["table2_md"]).read_text(), end="", flush=True)
     stats = result.stats or BatchStats()
     return (
         f"{len(result.rows)} etas, {stats.simulated} new runs, "
-        f"{result.seconds:.0f} s: {Path(result.paths['table2_md']).relative_to(root)}"
+        f"{result.seconds:.0f} s: {location(result.paths['table2_md']).relative_to(root)}"
     )
