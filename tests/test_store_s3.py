@@ -60,6 +60,9 @@ def endpoint():
             **CREDENTIALS,
             "AWS_ENDPOINT_URL": url,
             "AWS_DEFAULT_REGION": "us-east-1",
+            # botocore: one attempt per call (s3fs still retries its own few): a stopped
+            # server ends the fault tests in seconds, not after a minute of back-off
+            "AWS_MAX_ATTEMPTS": "1",
         }.items():
             mp.setenv(key, value)
         mp.delenv("AWS_PROFILE", raising=False)
@@ -439,20 +442,17 @@ def _stop_when_written(url: str, prefix: str) -> threading.Thread:
 
 
 def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
-    tmp_path, endpoint, cluster, capsys, monkeypatch
+    endpoint, cluster, searched, capsys, monkeypatch
 ):
     """The server goes away while the Dask workers fly worst-case runs: `campaign run`
     stops with one line, exit 2; with it back the rerun keeps every finished run and
-    ends with the Table 2 of an uninterrupted run."""
+    ends with the Table 2 of the uninterrupted run (``searched``'s local folder)."""
     from fddflight.cli import main
     from fddflight.pipeline import run_pipeline
 
-    scenario = write_scenario(
-        tmp_path, stages=["simulate", "worstcase"], worstcase={**WORSTCASE, "popsize": 3}
-    )
-    url, local = f"s3://{BUCKET}/lost-wc", tmp_path / "local"
-    for out in (url, local):
-        assert run_campaign(scenario, out, only=["simulate"], **_on(cluster)).all_ok
+    scenario, local, _ = searched
+    url = f"s3://{BUCKET}/lost-wc"
+    assert run_pipeline(scenario, url, only=["simulate", "tune"], **_on(cluster)).exit_code() == 0
     cmd = ["campaign", "run", str(scenario), "--out", url, "--stages", "worstcase"]
     cmd += ["--scheduler", cluster.scheduler_address, "--quiet"]
     monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", json.dumps({"delay_s": 0.3}))
@@ -480,7 +480,6 @@ def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
     after = bucket_objects("lost-wc")
     assert {k: after[k] for k in done} == done  # reused, not flown again
     assert json.loads(after["worstcase/summary.json"])["reused_from_store"] >= len(done)
-    assert run_pipeline(scenario, local, only=["worstcase"], **_on(cluster)).exit_code() == 0
     for name in ("table2.csv", "table2.md", "points.parquet"):
         assert after[f"worstcase/{name}"] == (local / "worstcase" / name).read_bytes(), name
 
