@@ -13,7 +13,6 @@ import io
 import json
 import logging
 import os
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -31,8 +30,10 @@ from _s3_common import (
     free_port,
     local_files,
     s3_client,
-    same_records,
+    same_stage_folder,
     start_server,
+    stop_when_written,
+    without_names,
 )
 
 from fddflight.campaign.runner import run_campaign
@@ -342,46 +343,7 @@ def test_tune_on_s3_equals_tune_on_a_local_store(tmp_path, endpoint, cluster, ca
 #: the smallest worst case and Monte Carlo that still fly new runs (a few seconds each)
 WORSTCASE = {"maxiter": 1, "popsize": 2, "refine": False}
 MONTECARLO = {"draws": 1, "bootstrap_resamples": 100}
-SEARCH_STAGES = ["simulate", "tune", "worstcase", "montecarlo"]
-#: what differs between two executions of a stage: times, hosts, where it ran
-VOLATILE = {"seconds", "wall_time_s", "parent_cpu_s", "simulation_wall_time_s", "jobs"}
-#: files of a stage's folder compared without their volatile fields (all others: bytes)
-NOT_BYTES = {"summary.json", "manifest.json", "stage.json", "runs.parquet"}
-
-
-def _steady(obj: Any) -> Any:
-    """``obj`` without the :data:`VOLATILE` keys, at any depth."""
-    if isinstance(obj, dict):
-        return {k: _steady(v) for k, v in obj.items() if k not in VOLATILE}
-    if isinstance(obj, list):
-        return [_steady(v) for v in obj]
-    return obj
-
-
-def _same_stage_folder(remote: dict[str, bytes], local: Path, stage: str) -> int:
-    """The folder ``stage/`` of the object store equals the local store's: the same
-    files; traces, tables and per-eta JSON byte for byte (etas/*.json but for the
-    searches' seconds), records and summaries but for times and workers. Its runs."""
-    mine = local_files(local, stage)
-    theirs = {k: v for k, v in remote.items() if k.startswith(f"{stage}/")}
-    assert sorted(theirs) == sorted(mine)
-    drop = set(NONDETERMINISTIC_COLUMNS)
-    n = same_records(theirs, mine, drop)
-    for key, body in mine.items():
-        name = key.rsplit("/", 1)[-1]
-        if f"{stage}/runs/" in key:
-            continue
-        if name == "runs.parquet":
-            a, b = (
-                pd.read_parquet(io.BytesIO(x)).drop(columns=list(drop)) for x in (theirs[key], body)
-            )
-            pd.testing.assert_frame_equal(a, b)
-        elif name in NOT_BYTES or f"{stage}/etas/" in key:
-            if name not in ("manifest.json", "stage.json"):  # times of writing
-                assert _steady(json.loads(theirs[key])) == _steady(json.loads(body)), key
-        else:
-            assert theirs[key] == body, key
-    return n
+SEARCH_STAGES = ["simulate", "tune", "worstcase", "montecarlo", "report"]
 
 
 @pytest.fixture(scope="module")
@@ -415,30 +377,13 @@ def test_worstcase_and_montecarlo_on_s3_equal_a_local_store(searched, cluster):
 
     scenario, local, url = searched
     remote = bucket_objects("searched")
-    assert _same_stage_folder(remote, local, "worstcase") > 0  # new runs were flown
-    assert _same_stage_folder(remote, local, "montecarlo") == N_RUNS  # one draw per case
+    assert same_stage_folder(remote, local, "worstcase") > 0  # new runs were flown
+    assert same_stage_folder(remote, local, "montecarlo") == N_RUNS  # one draw per case
     assert json.loads(remote["worstcase/summary.json"])["simulated"] > 0
     # rerun: every stage up to date on the object store
     again = run_pipeline(scenario, url, **_on(cluster))
     for stage in SEARCH_STAGES[1:]:
         assert again.stages[stage].startswith("skipped (up to date"), again.stages
-
-
-def _stop_when_written(url: str, prefix: str) -> threading.Thread:
-    """A thread that stops the S3 server at ``url`` once a key below ``prefix`` exists."""
-    client = s3_client()
-
-    def watch() -> None:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if client.list_objects_v2(Bucket=BUCKET, Prefix=prefix, MaxKeys=1).get("KeyCount"):
-                break
-            time.sleep(0.05)
-        SERVERS[url].stop()
-
-    thread = threading.Thread(target=watch, daemon=True)
-    thread.start()
-    return thread
 
 
 def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
@@ -456,7 +401,7 @@ def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
     cmd = ["campaign", "run", str(scenario), "--out", url, "--stages", "worstcase"]
     cmd += ["--scheduler", cluster.scheduler_address, "--quiet"]
     monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", json.dumps({"delay_s": 0.3}))
-    watcher = _stop_when_written(endpoint, "lost-wc/worstcase/runs/")
+    watcher = stop_when_written(SERVERS, endpoint, "lost-wc/worstcase/runs/")
     capsys.readouterr()
     try:
         assert main(cmd) == 2
@@ -484,20 +429,59 @@ def test_object_store_lost_during_the_worstcase_stage_and_a_rerun_resumes(
         assert after[f"worstcase/{name}"] == (local / "worstcase" / name).read_bytes(), name
 
 
-def test_stages_not_supported_on_s3_are_named_in_one_line(tmp_path, endpoint, capsys, monkeypatch):
-    scenario = write_scenario(tmp_path, stages=["simulate", "tune", "report"], tuning=TUNING)
-    code, err = _run_cli(f"s3://{BUCKET}/report", scenario, capsys, monkeypatch)
-    assert code == 2 and err.count("\n") == 1
-    assert "stage(s) report not supported on an object store yet" in err
-    assert "--stages simulate,tune" in err
-    assert bucket_objects("report") == {}
+def test_report_check_plot_export_read_the_object_store(tmp_path, searched, capsys):
+    """The read-only commands take the URL as a folder: figures, plots and the export
+    go below it as below a folder (the report stage's too); the JUnit file where --junit
+    says; all equal to the local folder's."""
     from fddflight.cli import main
 
-    for command in (["report", f"s3://{BUCKET}/tuned"], ["check", f"s3://{BUCKET}/tuned"]):
+    _, local, url = searched
+    remote = bucket_objects("searched")
+    # the campaign's report stage: the same page and byte-identical figures
+    figures = {k: v for k, v in local_files(local, "report").items() if "stage.json" not in k}
+    assert figures and {k: remote[k] for k in figures} == figures
+    assert without_names(remote["report.html"], url) == without_names(
+        (local / "report.html").read_bytes(), local
+    )
+    records = [json.loads(v) for k, v in sorted(remote.items()) if k.startswith("runs/")]
+    run_id = next(r["run_id"] for r in records if r.get("fault_id"))
+    for where in (local, url):
         capsys.readouterr()
-        assert main(command) == 2
+        junit = tmp_path / f"junit-{Path(str(where)).name}.xml"
+        codes = (
+            main(["check", str(where), "--junit", str(junit)]),
+            main(["plot", str(where), run_id]),
+            main(["export", str(where), "--eta", "min_crb"]),
+        )
+        assert codes[1:] == (0, 0), capsys.readouterr()
+        out = without_names(capsys.readouterr().out, where)
+        if where == local:
+            first, first_codes = out, codes
+    assert (out, codes) == (first, first_codes)
+    assert without_names(junit.read_text(), url) == without_names(
+        (tmp_path / "junit-local.xml").read_text(), local
+    )
+    remote = bucket_objects("searched")
+    assert remote[f"plots/{run_id}.png"] == (local / "plots" / f"{run_id}.png").read_bytes()
+    exported = local_files(local, "export")
+    assert len(exported) == 3 and {k: without_names(remote[k], url) for k in exported} == {
+        k: without_names(v, local) for k, v in exported.items()
+    }
+
+
+def test_report_on_a_lost_object_store_is_one_line_exit_2(searched, capsys, monkeypatch):
+    from fddflight.cli import main
+
+    monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{free_port()}")
+    forget_clients()
+    try:
+        capsys.readouterr()
+        assert main(["report", searched[2]]) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "does not work on an object store yet" in err
+    finally:
+        monkeypatch.undo()
+        forget_clients()
+    assert err.count("\n") == 1 and "cannot reach the object store's endpoint" in err
 
 
 def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):

@@ -38,9 +38,7 @@ from fddflight.execution.worker import (
 from fddflight.store import (
     RETRY_STATUSES,
     DiskFull,
-    ObjectPath,
     Store,
-    StoreError,
     as_disk_full,
     location,
 )
@@ -56,10 +54,6 @@ StageFn = Callable[["StageContext"], Any]
 #: the stores of search runs later stages write below the results folder (worst case,
 #: C_LF amplitude cache, Monte Carlo draws): compacted after each stage
 SEARCH_STORES = ("worstcase", "clf", "montecarlo")
-
-#: the stages that run on a store on an object store (``--out s3://...``); the others
-#: (report) still need a local results folder
-OBJECT_STORE_STAGES = ("simulate", "tune", "worstcase", "montecarlo")
 
 #: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
 STAGE_EXCLUDED = "EXCLUDED"
@@ -270,13 +264,6 @@ def run_campaign(
             "campaign through fddflight.pipeline.run_pipeline (or pass stages=)"
         )
     root = location(out_dir) if out_dir is not None else Path("results") / scenario.name
-    not_there = [s for s in wanted if s not in OBJECT_STORE_STAGES]
-    if isinstance(root, ObjectPath) and not_there:
-        raise StoreError(
-            f"{root}: stage(s) {', '.join(not_there)} not supported on an object store yet "
-            f"(supported: {', '.join(OBJECT_STORE_STAGES)}); pass --stages "
-            f"{','.join(s for s in wanted if s in OBJECT_STORE_STAGES) or 'simulate'}"
-        )
     name, data, digest = campaign_identity(scenario)
     check_scheduler(scheduler)  # before anything is created
     store = Store.open_for(

@@ -180,32 +180,12 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-#: commands whose results folder must still be local (``campaign``, ``tune``,
-#: ``worstcase``, ``montecarlo``: also ``s3://...``, see docs/store.md "On an object store")
-LOCAL_ONLY = ("report", "check", "plot", "export")
-
-
-def _refuse_object_store(args: argparse.Namespace) -> None:
-    """One line for a command given an object-store URL it cannot use yet."""
-    where = getattr(args, "dir", None)
-    if args.group in LOCAL_ONLY and isinstance(where, str) and "://" in where:
-        from fddflight.store import is_remote
-
-        if is_remote(where):
-            raise UserError(
-                f"{where}: `fddflight {args.group}` does not work on an object store yet "
-                "(campaign run without the report stage, campaign status/verify, tune, "
-                "worstcase and montecarlo do); copy the store to a local folder first"
-            )
-
-
 def _main(argv: list[str] | None, interrupted: bool = False) -> int:
     try:
         if interrupted:
             raise KeyboardInterrupt
         parser = build_parser()
         args = parser.parse_args(argv)
-        _refuse_object_store(args)
         code = int(args.handler(args) or 0)
     except UserError as exc:
         print(f"fddflight: error: {exc}", file=sys.stderr)
@@ -218,6 +198,14 @@ def _main(argv: list[str] | None, interrupted: bool = False) -> int:
             raise
         print(f"fddflight: error: {disk_message(exc)}", file=sys.stderr)
         return EXIT_DISK
+    except Exception as exc:
+        # an object store lost mid-command (fddflight.store.errors.ObjectStoreError, whose
+        # module is loaded once one is raised; not imported here: it would slow start-up)
+        errors = sys.modules.get("fddflight.store.errors")
+        if errors is None or not isinstance(exc, errors.ObjectStoreError):
+            raise
+        print(f"fddflight: error: {exc}", file=sys.stderr)
+        return 2
     if code == 130:
         _forget_caught_interrupt()
     return code

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 from typing import Any
 
 from fddflight.cli import UserError
@@ -46,7 +45,7 @@ def register(subparsers: Any) -> None:
 def _check(args: argparse.Namespace) -> int:
     from fddflight.report.data import ReportInputError, load_results
     from fddflight.report.requirements import check_requirements, junit_xml
-    from fddflight.store import atomic_write_bytes
+    from fddflight.store import atomic_write_bytes, location
 
     t0 = time.perf_counter()
     try:
@@ -55,7 +54,7 @@ def _check(args: argparse.Namespace) -> int:
     except ReportInputError as exc:
         raise UserError(str(exc)) from None
     if args.junit:
-        path = Path(args.junit)
+        path = location(args.junit)  # a local file (CI) or a key on an object store
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(path, junit_xml(report, time.perf_counter() - t0).encode())

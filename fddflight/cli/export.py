@@ -25,9 +25,12 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fddflight.cli import UserError, plain
+
+if TYPE_CHECKING:
+    from fddflight.store import Location
 
 #: where the tuning stage writes its per-problem results, relative to the results folder
 
@@ -59,7 +62,7 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=_export)
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def _read_json(path: Location) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -71,7 +74,7 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def _eta_of(data: dict[str, Any], path: Path) -> dict[str, float | None]:
+def _eta_of(data: dict[str, Any], path: Location) -> dict[str, float | None]:
     """``{alpha, beta, gamma, a}`` of a tuning document (``gamma_1ps``/``a_1ps`` accepted)."""
     eta = data.get("eta")
     if not isinstance(eta, dict):
@@ -99,7 +102,7 @@ def _threshold_of(data: dict[str, Any]) -> float | None:
 
 
 def resolve_eta(
-    root: Path, name: str, scenario: Any
+    root: Location, name: str, scenario: Any
 ) -> tuple[str, dict[str, Any], float | None, str]:
     """``(label, eta, J_th, source)`` for ``--eta NAME`` on results folder ``root``.
 
@@ -148,9 +151,9 @@ def build_exported_detector(scenario: Any, eta: dict[str, Any], threshold: float
 
 def _export(args: argparse.Namespace) -> int:
     from fddflight.fdd.export import detector_document, export_files
-    from fddflight.store import Store, StoreError, atomic_write_bytes
+    from fddflight.store import Store, StoreError, atomic_write_bytes, location
 
-    root = Path(args.dir)
+    root = location(args.dir)  # a folder or an object-store prefix; the export goes below it
     try:
         store = Store.open(root)
         scenario = store.scenario()
@@ -189,7 +192,7 @@ def _export(args: argparse.Namespace) -> int:
         files = export_files(doc, args.prefix)
     except ValueError as exc:
         raise UserError(f"export: {exc}") from None
-    out = Path(args.out) if args.out else root / "export" / label
+    out = location(args.out) if args.out else root / "export" / label
     try:
         out.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():

@@ -15,7 +15,6 @@ unknown eta, no trace).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from fddflight.cli import UserError, plain
@@ -52,8 +51,10 @@ def _plot(args: argparse.Namespace) -> int:
     except ReportInputError as exc:
         raise UserError(str(exc)) from None
     from fddflight.report.mapdraw import save_figure
+    from fddflight.store import location
 
-    out = Path(args.out) if args.out else Path(args.dir) / "plots" / f"{data.run_id}.png"
+    # beside the store's other files by default (also on an object store), or --out
+    out = location(args.out) if args.out else results.root / "plots" / f"{data.run_id}.png"
     stem = out.with_suffix("")
     try:
         (path,) = save_figure(draw_run_plot(data), stem, ("png",))

@@ -16,11 +16,12 @@ Imports: evidence, fdd, store (never plant, execution or another stage).
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,7 +41,7 @@ from fddflight.evidence import (
 from fddflight.evidence import evaluate_eta as evidence_evaluate
 from fddflight.evidence.table import read_results_table, results_rows
 from fddflight.fdd import Criteria, Eta
-from fddflight.store import Store, StoreError, iter_records
+from fddflight.store import Location, Store, StoreError, iter_records, location
 
 __all__ = [
     "TUNING_PREFERENCE",
@@ -69,25 +70,28 @@ class ReportInputError(ValueError):
 # --------------------------------------------------------------------------- results
 
 
-def _read_json(path: Path) -> Any | None:
+# The readers take the bytes through the store's location (a folder or an object-store
+# prefix alike) and parse them from memory: pandas never opens a URL by itself. A file
+# that is absent or unreadable is None; an unreachable object store raises (one line).
+
+
+def _read_json(path: Location) -> Any | None:
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
 
 
-def _read_csv(path: Path) -> pd.DataFrame | None:
+def _read_csv(path: Location) -> pd.DataFrame | None:
     try:
-        return pd.read_csv(path)
+        return pd.read_csv(io.BytesIO(path.read_bytes()))
     except (OSError, ValueError, pd.errors.EmptyDataError):
         return None
 
 
-def _read_parquet(path: Path) -> pd.DataFrame | None:
-    if not path.exists():
-        return None
+def _read_parquet(path: Location) -> pd.DataFrame | None:
     try:
-        return pd.read_parquet(path)
+        return pd.read_parquet(io.BytesIO(path.read_bytes()))
     except (OSError, ValueError):
         return None
 
@@ -98,7 +102,7 @@ class TuningFolder:
     ``tunings/<name>/``, with its Table 1, Pareto front and per-run table."""
 
     name: str | None
-    path: Path
+    path: Location
     table1: pd.DataFrame | None = None
     pareto: pd.DataFrame | None = None
     runs: pd.DataFrame | None = None
@@ -112,7 +116,7 @@ class TuningFolder:
         return "tuning" if self.name is None else f"tunings/{self.name}"
 
 
-def _tuning_folder(name: str | None, path: Path) -> TuningFolder:
+def _tuning_folder(name: str | None, path: Location) -> TuningFolder:
     return TuningFolder(
         name,
         path,
@@ -128,8 +132,8 @@ class Results:
 
     Attributes
     ----------
-    root : Path
-        The folder.
+    root : Path or ObjectPath
+        The folder, or its prefix on an object store.
     manifest : dict
         ``manifest.json``.
     scenario : fddflight.scenario.Scenario
@@ -155,7 +159,7 @@ class Results:
         ``worstcase/per_run.parquet``; :mod:`fddflight.evidence.table`).
     """
 
-    root: Path
+    root: Location
     manifest: dict[str, Any]
     scenario: Any
     runs: pd.DataFrame
@@ -190,7 +194,7 @@ class Results:
         return self._traces
 
 
-def _runs_frame(root: Path) -> pd.DataFrame:
+def _runs_frame(root: Location) -> pd.DataFrame:
     df = _read_parquet(root / "runs.parquet")
     if df is None:
         records = list(iter_records(root))
@@ -201,15 +205,15 @@ def _runs_frame(root: Path) -> pd.DataFrame:
     return df.sort_values("run_id").reset_index(drop=True) if len(df) else df
 
 
-def load_results(root: str | Path) -> Results:
-    """Read a results folder (see :class:`Results`).
+def load_results(root: str | os.PathLike[str] | Location) -> Results:
+    """Read a results folder, or a store on an object store (see :class:`Results`).
 
     Raises
     ------
     ReportInputError
         The folder is not a fddflight store or its manifest holds no valid scenario.
     """
-    root = Path(root)
+    root = location(root)
     try:
         store = Store.open(root)
         scenario = store.scenario()

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -53,7 +53,7 @@ from fddflight.report.sections import (
     _verdict_section,
     _versions_section,
 )
-from fddflight.store import as_disk_full
+from fddflight.store import Location, as_disk_full, location
 
 __all__ = ["ReportOutput", "build_report", "render_html", "report_etas"]
 
@@ -65,8 +65,8 @@ FIG_DIR = "report"
 class ReportOutput:
     """What :func:`build_report` wrote."""
 
-    html: Path
-    figures: list[Path] = field(default_factory=list)
+    html: Location
+    figures: list[Location] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # parts not drawn, and why
     excluded: list[str] = field(default_factory=list)  # runs left out of the criteria, why
 
@@ -83,6 +83,8 @@ def _raise_if_disk_full(exc: BaseException) -> None:
     full = as_disk_full(exc)
     if full is not None:
         raise full from None
+    if getattr(exc, "stop_execution", False):
+        raise exc  # the store cannot be reached (object store): nothing more can be drawn
 
 
 #: the columns of a stage's CSV table the report shows first (all columns follow,
@@ -159,8 +161,8 @@ def _criteria_table(evals: Sequence[EtaEvaluation], n_free: int, n_fault: int) -
 
 
 def build_report(
-    root: str | Path,
-    out: str | Path | None = None,
+    root: str | os.PathLike[str] | Location,
+    out: str | os.PathLike[str] | Location | None = None,
     *,
     problem: str | None = None,
     eta: str | None = None,
@@ -212,7 +214,7 @@ def build_report(
     results = load_results(root)
     root = results.root
     figdir = root / FIG_DIR
-    output = ReportOutput(Path(out) if out is not None else root / REPORT_FILE)
+    output = ReportOutput(location(out) if out is not None else root / REPORT_FILE)
     sc = results.scenario
     traces = results.traces()
     output.excluded = [e.text() for e in traces.excluded]
@@ -291,7 +293,7 @@ def build_report(
     n_figs = 2 * len(evals) + (n_kinds if n_kinds > 1 else 0) + 3 + len(results.tunings)
     bar = Progress(n_figs, f"report {results.name}", unit="figure", quiet=quiet)
 
-    def _saved(files: list[Path]) -> None:
+    def _saved(files: list[Location]) -> None:
         output.figures.extend(files)
         bar.update(1)
 

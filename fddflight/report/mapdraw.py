@@ -10,9 +10,10 @@ once per format (one drawing, every format saved from it).
 
 from __future__ import annotations
 
+import io
 import math
+import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ from fddflight.report.maps import (
     dodge,
     map_panels,
 )
+from fddflight.store import Location, location
 
 __all__ = [
     "draw_detection_time_map",
@@ -262,16 +264,20 @@ def figure_png(fig: Any, dpi: int = 110, colors: int = 256) -> bytes:
 
 
 def save_figure(
-    fig: Any, stem: str | Path, formats: Sequence[str] = ("png",), dpi: int = 110
-) -> list[Path]:
+    fig: Any,
+    stem: str | os.PathLike[str] | Location,
+    formats: Sequence[str] = ("png",),
+    dpi: int = 110,
+) -> list[Location]:
     """Write ``fig`` as ``<stem>.<fmt>`` for each format (atomically); return the paths.
 
+    ``stem`` is a local path or a key on an object store (:func:`fddflight.store.location`).
     The figure is built once and each format is one rendering of it (PNG through
     :func:`figure_png`; SVG, vector, only when asked: the report embeds PNG, and an SVG
-    of a map costs as much again as its PNG)."""
-    from fddflight.store import atomic_write_bytes, atomic_write_with
+    of a map costs as much again as its PNG), rendered in memory and published whole."""
+    from fddflight.store import atomic_write_bytes
 
-    stem = Path(stem)
+    stem = location(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     out = []
     for fmt in formats:
@@ -279,12 +285,8 @@ def save_figure(
         if fmt == "png":
             atomic_write_bytes(path, figure_png(fig, dpi), durable=False)
         else:
-
-            def write(tmp: Path, fmt: str = fmt) -> None:
-                fig.savefig(
-                    tmp, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None
-                )
-
-            atomic_write_with(path, write, durable=False)
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None)
+            atomic_write_bytes(path, buf.getvalue(), durable=False)
         out.append(path)
     return out

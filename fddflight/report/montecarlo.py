@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import base64
 import html
+import io
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -23,6 +23,7 @@ from fddflight.report.montecarlo_plots import (
     draw_max_theta,
     max_theta_data,
 )
+from fddflight.store import Location, atomic_write_bytes, location
 
 __all__ = ["montecarlo_section", "overall_table"]
 
@@ -75,15 +76,15 @@ def _table(df: pd.DataFrame) -> str:
 
 
 def montecarlo_section(
-    root: str | Path, scenario: Any, figdir: Path, dpi: int = 110
-) -> tuple[str, list[Path], list[str]]:
+    root: str | Location, scenario: Any, figdir: Location, dpi: int = 110
+) -> tuple[str, list[Location], list[str]]:
     """(HTML, figure files, notes) of the Monte Carlo section of the report."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    mc_root = Path(root) / MC_DIR
+    mc_root = location(root) / MC_DIR
     path = mc_root / "estimates.json"
     if not path.exists():
         return (
@@ -93,11 +94,12 @@ def montecarlo_section(
             [],
         )
     notes: list[str] = []
-    files: list[Path] = []
+    files: list[Location] = []
     data = json.loads(path.read_text())
     estimates = data["estimates"]
-    draws = pd.read_parquet(mc_root / "draws.parquet")
-    flat = pd.read_parquet(mc_root / "estimates.parquet")
+    # parsed from the bytes the store's location reads (a folder or an object store)
+    draws = pd.read_parquet(io.BytesIO((mc_root / "draws.parquet").read_bytes()))
+    flat = pd.read_parquet(io.BytesIO((mc_root / "estimates.parquet").read_bytes()))
     mc = data["montecarlo"]
     conf = 100 * float(mc["confidence"])
     req = scenario.requirements
@@ -136,10 +138,12 @@ def montecarlo_section(
             )
             fig.tight_layout()
             out = figdir / f"montecarlo_{label}.png"
-            fig.savefig(out, dpi=dpi)
+            png = io.BytesIO()
+            fig.savefig(png, format="png", dpi=dpi)
             plt.close(fig)
+            atomic_write_bytes(out, png.getvalue(), durable=False)
             files.append(out)
-            b64 = base64.b64encode(out.read_bytes()).decode("ascii")
+            b64 = base64.b64encode(png.getvalue()).decode("ascii")
             parts.append(
                 f"<figure><img src='data:image/png;base64,{b64}' alt='Monte Carlo {label}'>"
                 f"<figcaption>eta {html.escape(label)}: max theta of the fault-free draws "

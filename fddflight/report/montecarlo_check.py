@@ -16,10 +16,10 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 from fddflight.evidence.layout import MONTECARLO_DIR as MC_DIR
+from fddflight.store import Location, location
 
 __all__ = ["montecarlo_verdicts"]
 
@@ -40,7 +40,7 @@ def _same_eta(entry: dict[str, Any], eta: Any) -> bool:
     )
 
 
-def _load(root: Path, scenario: Any, labels: Sequence[str], eta: Any) -> tuple[Any, str]:
+def _load(root: Location, scenario: Any, labels: Sequence[str], eta: Any) -> tuple[Any, str]:
     """(estimates of the eta's groups, "") or (None, why not)."""
     path = root / MC_DIR / "estimates.json"
     if scenario.montecarlo is None:
@@ -67,7 +67,7 @@ def _load(root: Path, scenario: Any, labels: Sequence[str], eta: Any) -> tuple[A
 
 
 def montecarlo_verdicts(
-    root: str | Path, scenario: Any, labels: Sequence[str], eta: Any
+    root: str | Location, scenario: Any, labels: Sequence[str], eta: Any
 ) -> list[dict[str, Any]]:
     """Verdicts of the stated Monte Carlo requirements for the eta in use.
 
@@ -89,7 +89,7 @@ def montecarlo_verdicts(
         wanted.append(("mc_missed", float(req.max_missed_probability)))
     if not wanted:
         return []
-    groups, why = _load(Path(root), scenario, labels, eta)
+    groups, why = _load(location(root), scenario, labels, eta)
     out = []
     for rid, limit in wanted:
         if rid == "mc_false_alarm":
