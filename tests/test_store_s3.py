@@ -469,19 +469,22 @@ def test_report_check_plot_export_read_the_object_store(tmp_path, searched, caps
     }
 
 
-def test_report_on_a_lost_object_store_is_one_line_exit_2(searched, capsys, monkeypatch):
+def test_commands_on_a_lost_object_store_are_one_line_exit_2(searched, capsys, monkeypatch):
     from fddflight.cli import main
 
     monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{free_port()}")
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "1")
     forget_clients()
     try:
-        capsys.readouterr()
-        assert main(["report", searched[2]]) == 2
-        err = capsys.readouterr().err
+        for command in ("report", "check", "worstcase", "montecarlo"):
+            capsys.readouterr()
+            assert main([command, searched[2]]) == 2, command
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1, (command, err)
+            assert "cannot reach the object store's endpoint" in err, (command, err)
     finally:
         monkeypatch.undo()
         forget_clients()
-    assert err.count("\n") == 1 and "cannot reach the object store's endpoint" in err
 
 
 def test_clf_batch_runs_are_stored_and_reused_on_s3(endpoint, cluster):
