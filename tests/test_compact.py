@@ -195,6 +195,39 @@ def test_a_damaged_part_is_named_and_the_campaign_flies_the_run_again(
     assert Store.open(out).status().complete
 
 
+def test_regression_a_scan_read_a_parts_footer_once_per_run(
+    tmp_path, uncompacted, compacting, monkeypatch
+):
+    # a scan checks each part's footer once (it was read and hashed again for every run
+    # of the part: 1 ms a run), and a damaged footer still fails every run of the part
+    from fddflight.store import parts
+
+    out = _copy(uncompacted, tmp_path)
+    compact(out)
+    ids = _ids(out)
+    (part,) = _parts(out)
+    reads = []
+    real = parts.digest
+
+    def counting(data):
+        reads.append(len(data))
+        return real(data)
+
+    monkeypatch.setattr(parts, "digest", counting)
+    entries = [e for rid in ids for e in load_index(out)[rid]]
+    footer = entries[0].footer_length
+    assert Store.open(out).status().complete
+    assert reads.count(footer) == 1 and len(reads) == len(ids) + 1  # + each row group
+    path = parts_dir(out) / part
+    data = bytearray(path.read_bytes())
+    at = entries[0].footer_offset + entries[0].footer_length // 2
+    data[at : at + 8] = bytes(8)  # 8 zero bytes in the footer, size kept
+    path.write_bytes(bytes(data))
+    status = Store.open(out).status()
+    assert sorted(b.run_id for b in status.bad) == sorted(ids)
+    assert all("footer does not match its checksum" in b.reason for b in status.bad)
+
+
 def test_new_runs_after_compaction_go_to_a_new_part(
     tmp_path, scenario_file, uncompacted, compacting
 ):

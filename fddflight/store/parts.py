@@ -230,21 +230,30 @@ _FOOTERS: dict[tuple[str, str], pq.FileMetaData] = {}
 
 
 def read_entry_bytes(
-    store_dir: Path | str, e: Entry, *, cached: bool = True
+    store_dir: Path | str, e: Entry, *, cached: bool = True, scan: dict | None = None
 ) -> tuple[pq.FileMetaData | None, bytes] | str:
     """(part footer, row group bytes) of an entry, checked against the index, or why not.
 
     A part's footer is read, checked and parsed once per process (then cached by its
-    checksum); ``cached=False`` reads and checks it again (and does not parse it).
+    checksum); ``cached=False`` reads and checks it again (and does not parse it), but
+    only once per ``scan`` (a dict a scan of many runs passes to every call, part ->
+    its footer's problem or None: a part's footer, 1-3 MB for 1000 runs, was read and
+    hashed again for each of its runs).
     """
     path = parts_dir(store_dir) / e.part
     key = (str(path.resolve()), e.footer_checksum)
     meta = _FOOTERS.get(key) if cached else None
+    if meta is None and scan is not None and key in scan:
+        if scan[key] is not None:  # this scan found the part's footer damaged
+            return scan[key]
+        check_footer = False
+    else:
+        check_footer = meta is None
     try:
         with open(path, "rb") as f:
             if os.fstat(f.fileno()).st_size != e.part_bytes:
                 return f"part {e.part} has another size than its index says"
-            if meta is None:
+            if check_footer:
                 f.seek(e.footer_offset)
                 footer = f.read(e.footer_length)
             f.seek(e.range_offset)
@@ -253,9 +262,14 @@ def read_entry_bytes(
         return f"is missing (its part {e.part} is gone)"
     except OSError as exc:
         return f"part {e.part} unreadable ({exc.strerror or exc})"
-    if meta is None:
+    if check_footer:
+        damaged = None
         if digest(footer) != e.footer_checksum:
-            return f"part {e.part}: footer does not match its checksum (corrupted on disk)"
+            damaged = f"part {e.part}: footer does not match its checksum (corrupted on disk)"
+        if scan is not None:
+            scan[key] = damaged
+        if damaged:
+            return damaged
         if cached:
             src = _Ranges(e.part_bytes, [(e.footer_offset, footer)])
             meta = _FOOTERS[key] = pq.read_metadata(pa.PythonFile(src, mode="r"))
@@ -280,22 +294,25 @@ def parse_entry(
     return table.replace_schema_metadata(meta_kv)
 
 
-def entry_problem(store_dir: Path | str, e: Entry) -> str | None:
+def entry_problem(store_dir: Path | str, e: Entry, scan: dict | None = None) -> str | None:
     """Why the run of ``e`` cannot be read from its part (None: its bytes are intact).
 
-    Reads the part's footer and the run's row group from disk and checks both against
-    the index: what every read checks (a read caches the footer once checked).
+    Reads the part's footer (once per ``scan``, see :func:`read_entry_bytes`) and the
+    run's row group from disk and checks both against the index: what every read checks
+    (a read caches the footer once checked).
     """
-    got = read_entry_bytes(store_dir, e, cached=False)
+    got = read_entry_bytes(store_dir, e, cached=False, scan=scan)
     return got if isinstance(got, str) else None
 
 
-def compacted_problem(store_dir: Path | str, run_id: str, record: Mapping[str, Any]) -> str | None:
+def compacted_problem(
+    store_dir: Path | str, run_id: str, record: Mapping[str, Any], scan: dict | None = None
+) -> str | None:
     """Why the compacted trace ``record`` names is not intact (None: it is)."""
     entry = entry_for(store_dir, run_id, record)
     if entry is None:
         return "is missing"
-    return entry_problem(store_dir, entry)
+    return entry_problem(store_dir, entry, scan)
 
 
 __all__ = [

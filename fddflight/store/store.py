@@ -369,7 +369,9 @@ class Store:
         return [line for line in text.splitlines() if line]
 
     # ------------------------------------------------------------------ records
-    def check_record(self, path: Location) -> tuple[dict[str, Any] | None, str | None]:
+    def check_record(
+        self, path: Location, scan: dict | None = None
+    ) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
         ``path`` is a per-run file or a compacted record (``record_files``).
@@ -377,6 +379,7 @@ class Store:
         None when the record and the trace it names are intact: the trace exists with
         the size and checksum the record noted, or is in a compacted part whose bytes
         match the index (``fddflight.store.compact``); else one line saying why.
+        ``scan`` (a dict shared by the checks of one scan) checks a part's footer once.
         """
         record = parse_record(path)
         if record is None:
@@ -387,7 +390,7 @@ class Store:
         try:
             data = (self.root / name).read_bytes()
         except FileNotFoundError:
-            return record, compacted_problem(self.root, path.stem, record)
+            return record, compacted_problem(self.root, path.stem, record, scan)
         except OSError as exc:
             return record, f"trace unreadable ({exc.strerror or exc})"
         return record, trace_problem(data, record)
@@ -414,12 +417,15 @@ class Store:
             files = [p for p in files if p.stem in wanted]
         if not files:
             return
+        scan: dict = {}  # the parts whose footer this scan has checked, and its problem
+
+        def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
+            return self.check_record(path, scan)
+
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
             for start in range(0, len(files), CHECK_CHUNK):
                 chunk = files[start : start + CHECK_CHUNK]
-                for path, (record, problem) in zip(
-                    chunk, pool.map(self.check_record, chunk), strict=True
-                ):
+                for path, (record, problem) in zip(chunk, pool.map(check, chunk), strict=True):
                     if record is None:
                         bad = BadRun(path.stem, self._condition_of(path.stem), str(problem))
                         yield path.stem, None, bad
