@@ -232,9 +232,13 @@ def _candidates(store_dir: Path, run_ids: Iterable[str] | None) -> list[tuple[st
         ):
             continue
         data = _verified_source(store_dir, path.stem, record)
-        if data is not None:
-            out.append((path.stem, record, len(data)))
+        if data is not None:  # only what compaction reads: a parsed record is 8 KB
+            out.append((path.stem, {k: record.get(k) for k in _KEPT}, len(data)))
     return out
+
+
+#: the record fields compaction reads (the trace's size and checksum, the key columns)
+_KEPT = ("status", "trace_file", "trace_bytes", CHECKSUM_KEY, *KEY_COLUMNS)
 
 
 def _verified_source(store_dir: Path, run_id: str, record: Mapping[str, Any]) -> bytes | None:
