@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, assert_same_store, write_scenario
+from _campaign_common import N_RUNS, assert_same_store, healthy_cluster, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution.executor import WORKER_CRASHED
@@ -16,12 +16,20 @@ distributed = pytest.importorskip("distributed")
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def _clusters():
+    held: list = []
+    yield held
+    for c in held:
+        c.close()
+
+
+@pytest.fixture
+def cluster(_clusters):
+    """The module's LocalCluster with both workers (as --scheduler local starts it); a
+    fresh one when a test's killed workers were not brought back by their nannies."""
     from fddflight.execution.dask import local_cluster
 
-    cluster = local_cluster(2)  # as --scheduler local starts it
-    yield cluster
-    cluster.close()
+    return healthy_cluster(_clusters, local_cluster, 2)
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,12 @@ worker every time is isolated within its batch and recorded as ``worker crashed`
 from __future__ import annotations
 
 import collections
+import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, assert_same_store, write_scenario
+from _campaign_common import N_RUNS, assert_same_store, healthy_cluster, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution import dask as dask_exec
@@ -26,12 +27,20 @@ distributed = pytest.importorskip("distributed")
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def _clusters():
+    held: list = []
+    yield held
+    for c in held:
+        c.close()
+
+
+@pytest.fixture
+def cluster(_clusters):
+    """The module's LocalCluster with both workers (as --scheduler local starts it); a
+    fresh one when a test's killed workers were not brought back by their nannies."""
     from fddflight.execution.dask import local_cluster
 
-    cluster = local_cluster(2)  # as --scheduler local starts it
-    yield cluster
-    cluster.close()
+    return healthy_cluster(_clusters, local_cluster, 2)
 
 
 @pytest.fixture(scope="module")
@@ -187,6 +196,28 @@ def test_without_recover_every_run_of_a_dead_batch_is_retried_alone(cluster):
     assert by_id["r3"] == {"run_id": "r3", "status": "error", "reason": WORKER_CRASHED}
     assert all(by_id[f"r{i}"]["value"] == i * i for i in range(6) if i != 3)
     assert summary.counts == {"ok": 5, "error": 1}
+
+
+def test_regression_a_cluster_without_workers_waited_for_ever(monkeypatch):
+    # every worker gone (nannies that did not bring them back, seen in CI): the
+    # execution stops with one line after NO_WORKERS_S instead of hanging
+    from distributed import LocalCluster
+
+    from fddflight.execution.executor import ExecutorError
+
+    monkeypatch.setattr(dask_exec, "NO_WORKERS_S", 1.0)
+    monkeypatch.setattr(dask_exec, "WORKER_CHECK_S", 0.2)
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as empty:
+        t0 = time.monotonic()
+        with pytest.raises(ExecutorError, match=r"no worker for 1 s with 2 run\(s\) in flight"):
+            execute(
+                [(f"r{i}", i) for i in range(2)],
+                _square,
+                scheduler=empty.scheduler_address,
+                quiet=True,
+                batch_size=1,
+            )
+        assert time.monotonic() - t0 < 30
 
 
 def test_finished_record_ignores_records_from_before(tmp_path):

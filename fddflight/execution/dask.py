@@ -68,6 +68,11 @@ MAX_BATCH = 100
 BATCHES_PER_THREAD = 16
 #: a batch hands back its unflown runs after this many seconds of flying
 BATCH_TIME_S = 30.0
+#: a cluster without a worker for this long, with runs left, stops the execution (one
+#: line) instead of waiting for ever: every nanny gone, or a scheduler left alone
+NO_WORKERS_S = 120.0
+#: how often the scheduler is asked for its workers while no batch is ready
+WORKER_CHECK_S = 5.0
 
 #: ``recover(run_id, payload, since) -> record | None``: the stored record of a run
 #: finished at or after ``since`` (Unix time), None when there is none
@@ -263,9 +268,35 @@ def execute_dask(
                 if rest[1:]:
                     pending.append(_Batch(rest[1:]))
 
+        def next_done() -> tuple[Any, Any]:
+            """The next finished batch; an ExecutorError when the cluster has had no
+            worker for :data:`NO_WORKERS_S` (asked every :data:`WORKER_CHECK_S` while no
+            batch is ready)."""
+            alone_since = None
+            next_check = time.monotonic() + WORKER_CHECK_S
+            while not ac.has_ready():
+                with ac.thread_condition:
+                    ac.thread_condition.wait(timeout=0.1)
+                now = time.monotonic()
+                if now < next_check:
+                    continue
+                next_check = now + WORKER_CHECK_S
+                if client.scheduler_info(n_workers=1).get("workers"):
+                    alone_since = None
+                elif alone_since is None:
+                    alone_since = now
+                elif now - alone_since > NO_WORKERS_S:
+                    left = sum(len(b.tasks) for b in meta.values())
+                    raise ExecutorError(
+                        f"the Dask cluster at {scheduler!r} has had no worker for "
+                        f"{NO_WORKERS_S:g} s with {left} run(s) in flight: start workers "
+                        "and rerun (finished runs are kept)"
+                    )
+            return next(ac)
+
         fill()
         while meta:
-            fut, result = next(ac)
+            fut, result = next_done()
             batch = meta.pop(fut.key)
             if fut.status == "finished":
                 results: list[Result] = result
