@@ -177,6 +177,7 @@ def _square(payload: int) -> dict:
     if payload == 3:
         import os
 
+        time.sleep(0.5)  # as FakePlant's crash: let a restarted worker finish starting
         os._exit(13)
     return {"run_id": f"r{payload}", "status": "ok", "value": payload * payload}
 

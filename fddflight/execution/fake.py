@@ -28,6 +28,9 @@ import numpy as np
 
 ENV_VAR = "FDDFLIGHT_FAKE_PLANT"
 
+#: how long a crashing fake run lives before it kills its worker (see its use)
+CRASH_AFTER_S = 0.5
+
 
 @dataclass(frozen=True)
 class FakeResult:
@@ -84,6 +87,10 @@ class FakePlant:
                 if marker is not None:
                     marker.parent.mkdir(parents=True, exist_ok=True)
                     marker.touch()
+                # a Dask nanny whose worker dies while it is still starting it never
+                # restarts it (distributed's Nanny._on_worker_exit): a crashing run
+                # lets a just restarted worker finish starting first
+                time.sleep(CRASH_AFTER_S)
                 os._exit(13)
         if _matches(rid, self.raise_for):
             raise RuntimeError(f"fake plant failure for {rid}")
