@@ -32,6 +32,17 @@ def cluster(_clusters):
     return healthy_cluster(_clusters, local_cluster, 2)
 
 
+@pytest.fixture
+def killable_cluster():
+    """A cluster of its own with four workers, for a test whose runs kill four or more
+    workers: in CI a nanny brought its killed worker back once at most, and a shared
+    cluster of two was left without workers."""
+    from fddflight.execution.dask import local_cluster
+
+    with local_cluster(4) as own:
+        yield own
+
+
 @pytest.fixture(scope="module")
 def scenario_file(tmp_path_factory):
     return write_scenario(tmp_path_factory.mktemp("scenario"))
@@ -58,11 +69,11 @@ def test_dask_cluster_equals_local_pool(tmp_path, cluster, scenario_file, refere
     assert (again.skipped, again.execution.done) == (N_RUNS, 0)
 
 
-def test_dask_failures_are_recorded(tmp_path, cluster, scenario_file):
+def test_dask_failures_are_recorded(tmp_path, killable_cluster, scenario_file):
     out = tmp_path / "s"
     plant = FakePlant(raise_for=("ff-level-noisy",), crash_for=("f-jam",))
     summary = run_campaign(
-        scenario_file, out, scheduler=cluster.scheduler_address, quiet=True, simulate=plant
+        scenario_file, out, scheduler=killable_cluster.scheduler_address, quiet=True, simulate=plant
     )
     assert summary.exit_code() == 1
     df = pd.read_parquet(out / "runs.parquet").set_index("run_id")

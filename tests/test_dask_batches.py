@@ -43,6 +43,17 @@ def cluster(_clusters):
     return healthy_cluster(_clusters, local_cluster, 2)
 
 
+@pytest.fixture
+def killable_cluster():
+    """A cluster of its own with four workers, for a test whose runs kill four or more
+    workers: in CI a nanny brought its killed worker back once at most, and a shared
+    cluster of two was left without workers."""
+    from fddflight.execution.dask import local_cluster
+
+    with local_cluster(4) as own:
+        yield own
+
+
 @pytest.fixture(scope="module")
 def scenario_file(tmp_path_factory):
     return write_scenario(tmp_path_factory.mktemp("scenario"))
@@ -122,7 +133,7 @@ def test_worker_killed_mid_batch_loses_nothing(tmp_path, cluster, scenario_file,
     )
 
 
-def test_crasher_is_isolated_in_its_batch(tmp_path, cluster, scenario_file, reference):
+def test_crasher_is_isolated_in_its_batch(tmp_path, killable_cluster, scenario_file, reference):
     """Both fault runs kill their worker every time: they alone are ``worker crashed``;
     every other run is flown once and equals the reference."""
     order = run_order(scenario_file)
@@ -132,7 +143,7 @@ def test_crasher_is_isolated_in_its_batch(tmp_path, cluster, scenario_file, refe
     summary = run_campaign(
         scenario_file,
         out,
-        scheduler=cluster.scheduler_address,
+        scheduler=killable_cluster.scheduler_address,
         quiet=True,
         simulate=plant,
         batch_size=5,
@@ -182,16 +193,22 @@ def _square(payload: int) -> dict:
     return {"run_id": f"r{payload}", "status": "ok", "value": payload * payload}
 
 
-def test_without_recover_every_run_of_a_dead_batch_is_retried_alone(cluster):
+def test_without_recover_every_run_of_a_dead_batch_is_retried_alone():
+    # r3 kills four workers (its batch twice, then alone twice): on a cluster of its
+    # own with four, since in CI a nanny brought its killed worker back once at most
+    # and a shared cluster of two was left without workers (the Dask watchdog's case)
+    from fddflight.execution.dask import local_cluster
+
     records: list[dict] = []
-    summary = execute(
-        [(f"r{i}", i) for i in range(6)],
-        _square,
-        scheduler=cluster.scheduler_address,
-        quiet=True,
-        batch_size=6,
-        on_record=records.append,
-    )
+    with local_cluster(4) as own:
+        summary = execute(
+            [(f"r{i}", i) for i in range(6)],
+            _square,
+            scheduler=own.scheduler_address,
+            quiet=True,
+            batch_size=6,
+            on_record=records.append,
+        )
     by_id = {r["run_id"]: r for r in records}
     assert sorted(by_id) == [f"r{i}" for i in range(6)] and len(records) == 6
     assert by_id["r3"] == {"run_id": "r3", "status": "error", "reason": WORKER_CRASHED}
