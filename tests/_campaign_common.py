@@ -90,19 +90,3 @@ def assert_same_store(a: Path, b: Path) -> None:
 def probe_stage(ctx: Any) -> str:
     """A later stage for the stage-hook test: sees the finished simulation and the store."""
     return f"saw {ctx.simulation.totals.get('ok', 0)} ok runs in {ctx.store.root.name}"
-
-
-def healthy_cluster(held: list, make: Any, n_workers: int, wait_s: float = 30.0) -> Any:
-    """The last cluster in ``held`` once it has ``n_workers`` workers again (the nannies
-    restart killed ones); else a new one from ``make(n_workers)``, appended to ``held``.
-    Tests that kill workers share a module's cluster; a nanny that does not bring its
-    worker back (seen under load in CI) must not leave the next test a cluster without
-    workers."""
-    if held:
-        try:
-            held[-1].wait_for_workers(n_workers, timeout=wait_s)
-            return held[-1]
-        except Exception:  # noqa: BLE001 - timed out: start afresh
-            held.pop().close()
-    held.append(make(n_workers))
-    return held[-1]

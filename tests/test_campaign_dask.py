@@ -6,41 +6,13 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, assert_same_store, healthy_cluster, write_scenario
+from _campaign_common import N_RUNS, assert_same_store, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution.executor import WORKER_CRASHED
 from fddflight.execution.fake import FakePlant
 
 distributed = pytest.importorskip("distributed")
-
-
-@pytest.fixture(scope="module")
-def _clusters():
-    held: list = []
-    yield held
-    for c in held:
-        c.close()
-
-
-@pytest.fixture
-def cluster(_clusters):
-    """The module's LocalCluster with both workers (as --scheduler local starts it); a
-    fresh one when a test's killed workers were not brought back by their nannies."""
-    from fddflight.execution.dask import local_cluster
-
-    return healthy_cluster(_clusters, local_cluster, 2)
-
-
-@pytest.fixture
-def killable_cluster():
-    """A cluster of its own with four workers, for a test whose runs kill four or more
-    workers: in CI a nanny brought its killed worker back once at most, and a shared
-    cluster of two was left without workers."""
-    from fddflight.execution.dask import local_cluster
-
-    with local_cluster(4) as own:
-        yield own
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, assert_same_store, healthy_cluster, write_scenario
+from _campaign_common import N_RUNS, assert_same_store, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution import dask as dask_exec
@@ -24,34 +24,6 @@ from fddflight.scenario.loader import load_scenario
 from fddflight.store import write_record
 
 distributed = pytest.importorskip("distributed")
-
-
-@pytest.fixture(scope="module")
-def _clusters():
-    held: list = []
-    yield held
-    for c in held:
-        c.close()
-
-
-@pytest.fixture
-def cluster(_clusters):
-    """The module's LocalCluster with both workers (as --scheduler local starts it); a
-    fresh one when a test's killed workers were not brought back by their nannies."""
-    from fddflight.execution.dask import local_cluster
-
-    return healthy_cluster(_clusters, local_cluster, 2)
-
-
-@pytest.fixture
-def killable_cluster():
-    """A cluster of its own with four workers, for a test whose runs kill four or more
-    workers: in CI a nanny brought its killed worker back once at most, and a shared
-    cluster of two was left without workers."""
-    from fddflight.execution.dask import local_cluster
-
-    with local_cluster(4) as own:
-        yield own
 
 
 @pytest.fixture(scope="module")
@@ -193,22 +165,17 @@ def _square(payload: int) -> dict:
     return {"run_id": f"r{payload}", "status": "ok", "value": payload * payload}
 
 
-def test_without_recover_every_run_of_a_dead_batch_is_retried_alone():
-    # r3 kills four workers (its batch twice, then alone twice): on a cluster of its
-    # own with four, since in CI a nanny brought its killed worker back once at most
-    # and a shared cluster of two was left without workers (the Dask watchdog's case)
-    from fddflight.execution.dask import local_cluster
-
+def test_without_recover_every_run_of_a_dead_batch_is_retried_alone(killable_cluster):
+    # r3 kills four workers (its batch twice, then alone twice)
     records: list[dict] = []
-    with local_cluster(4) as own:
-        summary = execute(
-            [(f"r{i}", i) for i in range(6)],
-            _square,
-            scheduler=own.scheduler_address,
-            quiet=True,
-            batch_size=6,
-            on_record=records.append,
-        )
+    summary = execute(
+        [(f"r{i}", i) for i in range(6)],
+        _square,
+        scheduler=killable_cluster.scheduler_address,
+        quiet=True,
+        batch_size=6,
+        on_record=records.append,
+    )
     by_id = {r["run_id"]: r for r in records}
     assert sorted(by_id) == [f"r{i}" for i in range(6)] and len(records) == 6
     assert by_id["r3"] == {"run_id": "r3", "status": "error", "reason": WORKER_CRASHED}

@@ -13,10 +13,11 @@ import os
 import secrets
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from fddflight.store.integrity import disk_errors
+from fddflight.store._killpoint import kill_point
+from fddflight.store.integrity import digest, disk_errors
 
 TEMP_SUFFIX = ".tmp"
 _HOST = socket.gethostname().replace(".", "_") or "host"
@@ -126,4 +127,25 @@ def clean_temp_files(directory: Path, *, stale_after_s: float = 600.0) -> int:
                     removed += 1
                 except FileNotFoundError:
                     pass
+    return removed
+
+
+def remove_unchanged(folder: Path, files: Iterable[tuple[Path, str]], step: str) -> int:
+    """Remove each file of ``folder`` whose bytes still have the checksum given with it
+    (a file written again since holds a newer result and stays), then make the removals
+    durable; the number removed. ``step`` names one removal for the kill tests
+    (:func:`~fddflight.store._killpoint.kill_point`)."""
+    removed = 0
+    for path, checksum in files:
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            continue
+        if digest(data) != checksum:
+            continue
+        path.unlink()
+        removed += 1
+        kill_point(step)
+    if removed:
+        fsync_dir(folder)
     return removed

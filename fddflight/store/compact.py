@@ -41,6 +41,7 @@ from fddflight.store._atomic import (
     atomic_write_with,
     clean_temp_files,
     fsync_dir,
+    remove_unchanged,
 )
 
 # the kill tests' hook, KILL_ENV = "<step>:<n>": SIGKILL at the n-th time ``step`` is
@@ -339,22 +340,10 @@ def _write_index(store_dir: Path, gen: int, entries: list[Entry]) -> None:
 
 
 def _remove_sources(store_dir: Path, entries: Iterable[Entry]) -> int:
-    """Remove the per-run files the entries hold (only a file with the entry's checksum)."""
-    removed = 0
-    for e in entries:
-        path = trace_path(store_dir, e.run_id)
-        try:
-            data = path.read_bytes()
-        except FileNotFoundError:
-            continue
-        if digest(data) != e.source_checksum:
-            continue  # the run was flown again since: its new file is the trace
-        path.unlink()
-        removed += 1
-        _kill_point("unlink")
-    if removed:
-        fsync_dir(Path(store_dir) / TRACES_DIR)
-    return removed
+    """Remove the per-run files the entries hold (only a file with the entry's checksum:
+    a run flown again since has a new file, which is its trace)."""
+    files = ((trace_path(store_dir, e.run_id), e.source_checksum) for e in entries)
+    return remove_unchanged(Path(store_dir) / TRACES_DIR, files, "unlink")
 
 
 def recover(store_dir: Path | str) -> int:

@@ -37,6 +37,7 @@ from fddflight.store._atomic import (
     atomic_write_with,
     clean_temp_files,
     fsync_dir,
+    remove_unchanged,
 )
 from fddflight.store._killpoint import kill_point
 from fddflight.store.integrity import CHECKSUM_KEY, digest
@@ -212,21 +213,8 @@ def _is_utf8(data: bytes) -> bool:
 def _remove_sources(store_dir: Path, entries: Iterable[RecordEntry]) -> int:
     """Remove the per-run files the entries hold (only a file with the entry's bytes: a
     run flown again since has another record, which stays and wins)."""
-    removed = 0
-    for e in entries:
-        path = record_path(store_dir, e.run_id)
-        try:
-            data = path.read_bytes()
-        except FileNotFoundError:
-            continue
-        if digest(data) != e.checksum:
-            continue
-        path.unlink()
-        removed += 1
-        kill_point("record_unlink")
-    if removed:
-        fsync_dir(store_dir / RUNS_DIR)
-    return removed
+    files = ((record_path(store_dir, e.run_id), e.checksum) for e in entries)
+    return remove_unchanged(store_dir / RUNS_DIR, files, "record_unlink")
 
 
 def _named_parts(store_dir: Path) -> set[str]:
