@@ -227,6 +227,23 @@ class _Ranges:
 
 
 _FOOTERS: dict[tuple[str, str], pq.FileMetaData] = {}
+_SCAN_LOCK = threading.Lock()
+_FOOTER_DAMAGED = "part {part}: footer does not match its checksum (corrupted on disk)"
+
+
+def _footer_problem(path: Path, e: Entry) -> str | None:
+    """Why the footer of the part at ``path`` does not match the index (None: it does)."""
+    try:
+        with open(path, "rb") as f:
+            if os.fstat(f.fileno()).st_size != e.part_bytes:
+                return f"part {e.part} has another size than its index says"
+            f.seek(e.footer_offset)
+            footer = f.read(e.footer_length)
+    except FileNotFoundError:
+        return f"is missing (its part {e.part} is gone)"
+    except OSError as exc:
+        return f"part {e.part} unreadable ({exc.strerror or exc})"
+    return None if digest(footer) == e.footer_checksum else _FOOTER_DAMAGED.format(part=e.part)
 
 
 def read_entry_bytes(
@@ -243,12 +260,14 @@ def read_entry_bytes(
     path = parts_dir(store_dir) / e.part
     key = (str(path.resolve()), e.footer_checksum)
     meta = _FOOTERS.get(key) if cached else None
-    if meta is None and scan is not None and key in scan:
+    check_footer = meta is None
+    if check_footer and scan is not None:
+        with _SCAN_LOCK:  # the first check of a part in this scan, by one thread only
+            if key not in scan:
+                scan[key] = _footer_problem(path, e)
         if scan[key] is not None:  # this scan found the part's footer damaged
             return scan[key]
         check_footer = False
-    else:
-        check_footer = meta is None
     try:
         with open(path, "rb") as f:
             if os.fstat(f.fileno()).st_size != e.part_bytes:
@@ -263,13 +282,8 @@ def read_entry_bytes(
     except OSError as exc:
         return f"part {e.part} unreadable ({exc.strerror or exc})"
     if check_footer:
-        damaged = None
         if digest(footer) != e.footer_checksum:
-            damaged = f"part {e.part}: footer does not match its checksum (corrupted on disk)"
-        if scan is not None:
-            scan[key] = damaged
-        if damaged:
-            return damaged
+            return _FOOTER_DAMAGED.format(part=e.part)
         if cached:
             src = _Ranges(e.part_bytes, [(e.footer_offset, footer)])
             meta = _FOOTERS[key] = pq.read_metadata(pa.PythonFile(src, mode="r"))
