@@ -212,7 +212,7 @@ class HydraulicActuator:
     (0.122636, 15.7)
     """
 
-    __slots__ = ("params", "fault", "advance", "_state", "_set_pressure")
+    __slots__ = ("params", "fault", "advance", "_state", "_set_pressure", "folded")
     _linear = False  # LinearActuator: eq. 24's constant gain
 
     def __init__(
@@ -280,6 +280,11 @@ class HydraulicActuator:
     @pressure_Pa.setter
     def pressure_Pa(self, value: float) -> None:
         self._set_pressure(float(value))
+
+    def restore(self, state: tuple) -> None:
+        """Continue from ``state`` (the 9-tuple of ``_state()``): the compiled loop
+        hands its final actuator state back, so the attributes read as after ``advance``."""
+        self._build(*state)
 
     def step(self, u_deg: float, load_N: float, dt: float) -> float:
         """Advance ``x_n -> x_{n+1}`` with ``u_n`` held over ``dt``; returns ``x_{n+1}``."""
@@ -410,7 +415,24 @@ class HydraulicActuator:
             nonlocal pressure, p_rel
             pressure, p_rel = value, value / dP0
 
+        def folded() -> dict[str, Any]:
+            """The step's constants and the fault, for the compiled loop
+            (:mod:`fddflight.plant._cloop`), which steps exactly as ``advance``."""
+            return {
+                "linear": self._linear,
+                "k0": k0,
+                "p_rel": p_rel,
+                "c_load": c_load,
+                "c_damp": c_damp,
+                "xmin": xmin,
+                "xmax": xmax,
+                "rmax": rmax,
+                "onset": onset,
+                "apply": apply,
+            }
+
         self.advance = advance_linear if self._linear else advance
+        self.folded = folded
         self._state = state
         self._set_pressure = set_pressure
 

@@ -122,7 +122,7 @@ class ControlLaw:
         The step, for the integrators.
     """
 
-    __slots__ = ("gains", "outer", "inner", "outer_every")
+    __slots__ = ("gains", "outer", "inner", "outer_every", "folded")
 
     def __init__(
         self,
@@ -161,6 +161,32 @@ class ControlLaw:
         cos, sin = math.cos, math.sin
         g0 = G_FPS2
         i_gamma = i_bank = i_beta = i_cas = 0.0
+        # The same constants for the compiled loop (fddflight.plant._cloop), which must
+        # compute every step exactly as the closures below do.
+        self.folded = {
+            "k_vs": k_vs,
+            "vs_max": vs_max,
+            "k_gamma": k_gamma,
+            "ki_gamma_dt": ki_gamma_dt,
+            "pitch_lim": pitch_lim,
+            "k_pitch": k_pitch,
+            "k_q": k_q,
+            "elim_lo": elim_lo,
+            "elim_hi": elim_hi,
+            "k_bank": k_bank,
+            "ki_bank_dt": ki_bank_dt,
+            "k_bank_rate": k_bank_rate,
+            "k_beta": k_beta,
+            "ki_beta_dt": ki_beta_dt,
+            "k_cas": k_cas,
+            "ki_cas_dt": ki_cas_dt,
+            "pitch_trim": pitch_trim,
+            "elev_trim": elev_trim,
+            "thr_trim": thr_trim,
+            "pitch_step": pitch_step,
+            "alpha_trim": alpha_trim,
+            "g0": g0,
+        }
 
         def outer(
             h_err_ft: float,

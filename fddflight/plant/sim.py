@@ -39,6 +39,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from fddflight.plant import disturbances as dist
+from fddflight.plant._loop import LoopInputs, fly_python, loop_function
 from fddflight.plant.actuator import HydraulicActuator
 from fddflight.plant.aircraft import create_fdm, load_aircraft
 from fddflight.plant.control import ControlGains, ControlLaw
@@ -116,6 +117,27 @@ PLANT_COLUMNS: tuple[tuple[str, float], ...] = (
     ("speedbrake_pos_norm", 1.0),
 )
 MONITOR_COLUMNS = ("r_deg", "theta", "alarm")
+#: the flight state the loop reads every step, in the order of ``LoopInputs.getters``
+STATE_PROPERTIES = (
+    "position/h-sl-ft",
+    "velocities/h-dot-fps",
+    "velocities/vt-fps",
+    "velocities/vc-kts",
+    "velocities/mach",
+    "aero/qbar-psf",
+    "aero/alpha-rad",
+    "aero/beta-rad",
+    "attitude/theta-rad",
+    "attitude/phi-rad",
+    "attitude/psi-rad",
+    "accelerations/Nx",
+    "accelerations/Ny",
+    "accelerations/Nz",
+    "velocities/phidot-rad_sec",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+)
 BOOL_COLUMNS = ("pos_limited", "rate_limited", "alarm")
 #: one logged row packed as C doubles into a preallocated buffer (the plant columns,
 #: then the monitor's three; flags as 0.0/1.0): no float objects kept alive per row
@@ -236,10 +258,6 @@ def _stopped(
     return RunStatus.OK, "", keep + 1
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def simulate(
     run,
     monitor: Monitor | None = None,
@@ -330,6 +348,7 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
         gust_last = max(0, min(n_steps, int(math.ceil((gust.start_s + gust.duration_s) / dt)) + 1))
     else:
         gust_first = gust_last = -1
+        gust_values = []
 
     prof = reference_profiles(
         run.maneuver, n_steps, dt, tr.altitude_ft, tr.cas_kt, 0.0, patch.aileron_deg_per_norm
@@ -356,11 +375,8 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
             frequency_hz=getattr(fault, "frequency_hz", None),
         )
     )
-    hinge_load = aircraft.hinge.rod_load_function()
     x = tr.elevator_rad * RAD2DEG
     act.reset(x)
-    if with_monitor:
-        monitor_step = monitor.step
 
     pm = fdm.get_property_manager()
 
@@ -370,198 +386,72 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
     def setter(name: str):
         return pm.get_node(name).set_double_value
 
-    get_h = getter("position/h-sl-ft")
-    get_hdot = getter("velocities/h-dot-fps")
-    get_vt = getter("velocities/vt-fps")
-    get_cas = getter("velocities/vc-kts")
-    get_mach = getter("velocities/mach")
-    get_qbar = getter("aero/qbar-psf")
-    get_alpha = getter("aero/alpha-rad")
-    get_beta = getter("aero/beta-rad")
-    get_theta = getter("attitude/theta-rad")
-    get_phi = getter("attitude/phi-rad")
-    get_psi = getter("attitude/psi-rad")
-    get_nx = getter("accelerations/Nx")
-    get_ny = getter("accelerations/Ny")
-    get_nz = getter("accelerations/Nz")
-    get_phidot = getter("velocities/phidot-rad_sec")
-    get_p = getter("velocities/p-rad_sec")
-    get_q = getter("velocities/q-rad_sec")
-    get_r = getter("velocities/r-rad_sec")
-    (gear_c, get_gear, gear_v), (flap_c, get_flap, flap_v), (sb_c, get_sb, sb_v) = (
-        (c.column, getter(c.position), c.value) for c in patch.configuration
-    )
     set_elevator = setter(patch.external_input)
-    set_aileron = setter("fcs/aileron-cmd-norm")
-    set_rudder = setter("fcs/rudder-cmd-norm")
-    # every engine's throttle (two on the 737 and A320, three on the MD-11)
-    set_throttles = tuple(
-        setter(f"fcs/throttle-cmd-norm[{i}]") for i in range(fdm.get_propulsion().get_num_engines())
-    )
-    set_gust = setter(gust_name) if gust is not None else None
     # Hand over to the external elevator path at the trim value (bumpless).
     set_elevator(x * DEG)
     fdm[patch.select] = 1.0
-
     limits = sim.health
-    h_min = fdm["position/terrain-elevation-asl-ft"] + limits.min_altitude_agl_ft
-    a_max = limits.max_alpha_deg * DEG
-    nz_lo, nz_hi = limits.min_nz_g, limits.max_nz_g
-    w_max = limits.max_rate_dps * DEG
-    heading_ref, heading_start = prof.heading_rad, prof.heading_start
-    max_bank = prof.max_bank_rad
-    heading_gain = gains.heading_to_bank
-    max_roll_step = gains.max_roll_rate_rps * dt
-    law_outer, law_inner, outer_every = law.outer, law.inner, law.outer_every
-    act_advance = act.advance
-    run_fdm = fdm.run
-    row_size = ROW.size
-    buf = bytearray(n_steps * row_size)
-    pack_row = ROW.pack_into
-    offset = 0  # of row n in buf
-    r_fdd = theta_fdd = 0.0  # the monitor's outputs (not stored without a monitor)
-    alarm_fdd = False
-    status, reason = RunStatus.OK, ""
-    bank_cmd = 0.0
-    inv_dt = 1.0 / dt
-    stop_at = n_steps if stop is None else stop.next_row  # search runs: see _stopped
-    loop_start = time.process_time()
-    refs = zip(
-        range(n_steps),
-        prof.bank_rad,
-        prof.altitude_ft,
-        prof.hdot_fps,
-        prof.cas_kt,
-        prof.elevator_pilot_deg,
-        prof.aileron_pilot_norm,
-        noise,
-        strict=True,
+    inp = LoopInputs(
+        n_steps=n_steps,
+        dt=dt,
+        bank_rad=prof.bank_rad,
+        altitude_ft=prof.altitude_ft,
+        hdot_fps=prof.hdot_fps,
+        cas_kt=prof.cas_kt,
+        elevator_pilot_deg=prof.elevator_pilot_deg,
+        aileron_pilot_norm=prof.aileron_pilot_norm,
+        noise=noise,
+        getters=tuple(getter(name) for name in STATE_PROPERTIES),
+        configuration=tuple((c.column, getter(c.position), c.value) for c in patch.configuration),
+        set_elevator=set_elevator,
+        set_aileron=setter("fcs/aileron-cmd-norm"),
+        set_rudder=setter("fcs/rudder-cmd-norm"),
+        # every engine's throttle (two on the 737 and A320, three on the MD-11)
+        set_throttles=tuple(
+            setter(f"fcs/throttle-cmd-norm[{i}]")
+            for i in range(fdm.get_propulsion().get_num_engines())
+        ),
+        run_fdm=fdm.run,
+        h_min=fdm["position/terrain-elevation-asl-ft"] + limits.min_altitude_agl_ft,
+        a_max=limits.max_alpha_deg * DEG,
+        nz_lo=limits.min_nz_g,
+        nz_hi=limits.max_nz_g,
+        w_max=limits.max_rate_dps * DEG,
+        heading_ref=prof.heading_rad,
+        heading_start=prof.heading_start,
+        heading_gain=gains.heading_to_bank,
+        max_bank=prof.max_bank_rad,
+        max_roll_step=gains.max_roll_rate_rps * dt,
+        law=law,
+        actuator=act,
+        hinge=aircraft.hinge,
+        x0=x,
+        monitor=monitor,
+        stop=stop,
+        gust_first=gust_first,
+        gust_last=gust_last,
+        gust_values=gust_values,
+        set_gust=setter(gust_name) if gust is not None else None,
+        buf=bytearray(n_steps * ROW.size),
+        pack_row=ROW.pack_into,
+        row_size=ROW.size,
     )
-    for n, bank_r, alt_r, hdot_r, cas_r, elev_p, ail_p, noise_n in refs:
-        h = get_h()
-        alpha = get_alpha()
-        nz = get_nz()
-        q = get_q()
-        p = get_p()
-        r = get_r()
-        is_outer = n % outer_every == 0
-        if is_outer:  # the configuration, sampled with the outer loops (30 Hz) and held
-            gear = get_gear()
-            flap = get_flap()
-            sb = get_sb()
-        # Health: chained comparisons are False for NaN, so this also catches NaN (a NaN
-        # rod position, clamped to its limits otherwise, makes the state NaN a step on).
-        if not (
-            h > h_min
-            and -a_max < alpha < a_max
-            and nz_lo < nz < nz_hi
-            and -w_max < q < w_max
-            and -w_max < p < w_max
-            and -w_max < r < w_max
-            and gear == gear_v
-            and flap == flap_v
-            and sb == sb_v
-        ):
-            status = RunStatus.DIVERGED
-            config = ((gear_c, gear, gear_v), (flap_c, flap, flap_v), (sb_c, sb, sb_v))
-            reason = _divergence_reason(limits, h_min, h, alpha, nz, q, p, r, x, n * dt, config)
-            break
-        theta = get_theta()
-        phi = get_phi()
-        psi = get_psi()
-        beta = get_beta()
-        vt = get_vt()
-        cas = get_cas()
-        qbar = get_qbar()
-        hdot = get_hdot()
-        bank_prev = bank_cmd
-        if n >= heading_start:  # heading mode: heading error -> rate-limited bank command
-            target = heading_gain * _wrap(heading_ref - psi)
-            if target > max_bank:
-                target = max_bank
-            elif target < -max_bank:
-                target = -max_bank
-            step_ = target - bank_cmd
-            step_ = (
-                max_roll_step
-                if step_ > max_roll_step
-                else (-max_roll_step if step_ < -max_roll_step else step_)
-            )
-            bank_cmd += step_
-        else:
-            bank_cmd = bank_r
-        if is_outer:
-            rudder, throttle = law_outer(alt_r - h, hdot, hdot_r, vt, beta, cas_r - cas)
-            set_rudder(rudder)
-            for set_thr in set_throttles:
-                set_thr(throttle)
-        # The roll damping acts on the bank-rate error: a ramped bank command is
-        # followed without the overshoot that damping the bare rate builds up.
-        bank_rate_err = get_phidot() - (bank_cmd - bank_prev) * inv_dt
-        u, aileron = law_inner(theta, q, bank_cmd - phi, bank_rate_err, phi, qbar, vt)
-        u += elev_p
-        aileron += ail_p
-        y = x + noise_n
-        load = hinge_load(qbar, alpha, q, vt, x)
-        x_next, pos_limited, rate_limited, gain = act_advance(u, load, dt)
-        if with_monitor:
-            if n == 0:  # start the detector in the steady state of row 0, as offline
-                monitor.reset(y, u)
-            r_fdd, theta_fdd, alarm_fdd = monitor_step(y, u)
-        pack_row(
-            buf,
-            offset,
-            u,
-            x,
-            y,
-            pos_limited,
-            rate_limited,
-            gain,
-            load,
-            h,
-            cas,
-            get_mach(),
-            qbar,
-            alpha,
-            theta,
-            phi,
-            beta,
-            psi,
-            get_nx(),
-            get_ny(),
-            nz,
-            q,
-            p,
-            r,
-            hdot,
-            aileron,
-            rudder,
-            throttle,
-            gear,
-            flap,
-            sb,
-            r_fdd,
-            theta_fdd,
-            alarm_fdd,
-        )
-        offset += row_size
-        if n >= stop_at:  # a search run: are its criteria complete?
-            if stop.keep_row(n) >= 0:
-                break
-            stop_at = stop.next_row
-        x = x_next
-        set_elevator(x * DEG)
-        set_aileron(aileron)
-        if gust_first <= n < gust_last:
-            set_gust(gust_values[n])
-        run_fdm()
+    fly = loop_function(inp)
+    meta["loop"] = "compiled" if fly is not fly_python else "python"
+    loop_start = time.process_time()
+    end = fly(inp)
     loop_time = time.process_time() - loop_start
-    n_rows = offset // row_size
+    n_rows = end.n_rows
+    status, reason = RunStatus.OK, ""
+    if end.diverged is not None:
+        *state, config = end.diverged
+        status = RunStatus.DIVERGED
+        reason = _divergence_reason(limits, inp.h_min, *state, config)
     if stop is not None:
         status, reason, n_rows = _stopped(stop, n_rows, status, reason, n_steps, dt, meta)
     meta["status"] = status.value
     meta["reason"] = reason
-    columns = _columns(buf, n_rows, dt, with_monitor)
+    columns = _columns(inp.buf, n_rows, dt, with_monitor)
     return SimResult(
         run.run_id, status, reason, columns, meta, tr, time.perf_counter() - start, loop_time
     )

@@ -1,0 +1,190 @@
+"""The compiled loop (fddflight.plant._cloop) flies bit for bit as the Python reference.
+
+Every run here is flown twice, once by each loop (``FDDFLIGHT_PURE_PYTHON=1`` selects
+the reference), and every trace column must be byte-identical, with the same status,
+reason, rows and final actuator state: tolerance zero. ``test_plant_golden.py`` pins
+the default (compiled) loop to the digests frozen before any speed work.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fddflight.plant
+from fddflight.evidence.detector import build_detector
+from fddflight.plant import _loop
+from fddflight.plant import sim as sim_module
+from fddflight.plant.actuator import HydraulicActuator, LinearActuator
+from fddflight.plant.aircraft import load_aircraft
+from fddflight.plant.sim import RunStatus, simulate
+from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions
+from fddflight.scenario.sets import Disturbance, Gust, HeadingChange, Jam, Level, Turn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import golden_traces  # noqa: E402
+
+CENTRE = EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
+
+
+def _both(monkeypatch, fly):
+    """``fly()`` under the compiled loop, then under the reference: (compiled, python)."""
+    monkeypatch.delenv(_loop.PURE_PYTHON_ENV, raising=False)
+    compiled = fly()
+    monkeypatch.setenv(_loop.PURE_PYTHON_ENV, "1")
+    python = fly()
+    monkeypatch.delenv(_loop.PURE_PYTHON_ENV)
+    return compiled, python
+
+
+def _assert_same(compiled, python):
+    assert compiled.metadata["loop"] == "compiled" and python.metadata["loop"] == "python"
+    assert (compiled.status, compiled.reason) == (python.status, python.reason)
+    assert list(compiled.columns) == list(python.columns)
+    for name, col in python.columns.items():
+        other = compiled.columns[name]
+        assert other.dtype == col.dtype and other.tobytes() == col.tobytes(), name
+    strip = {"loop"}
+    assert {k: v for k, v in compiled.metadata.items() if k not in strip} == {
+        k: v for k, v in python.metadata.items() if k not in strip
+    }
+
+
+def _run(maneuver, disturbance=None, fault=None, duration=12.0, seed=3):
+    return RunSpec(
+        aircraft="fdd737",
+        run_id="t",
+        seed=seed,
+        point=CENTRE,
+        maneuver=maneuver,
+        disturbance=disturbance or Disturbance(id="calm"),
+        fault=fault,
+        sim=SimOptions(duration_s=duration),
+    )
+
+
+def test_the_compiled_loop_is_built_from_the_source_beside_it():
+    assert _loop.compiled_loop() is not None, "fddflight.plant._cloop is not built"
+
+
+@pytest.mark.parametrize("with_monitor", [True, False])
+def test_every_golden_run_is_bit_identical_under_both_loops(monkeypatch, with_monitor):
+    scenario, runs = golden_traces.golden_runs()
+    statuses = set()
+    for run in runs:
+
+        def fly(run=run):
+            monitor = build_detector(scenario.fdd, run.sim.dt_s) if with_monitor else None
+            return simulate(run, monitor=monitor)
+
+        compiled, python = _both(monkeypatch, fly)
+        _assert_same(compiled, python)
+        statuses.add(python.status)
+    assert statuses == {RunStatus.OK, RunStatus.DIVERGED}  # the hardover diverges
+
+
+@pytest.mark.parametrize("cls", [HydraulicActuator, LinearActuator])
+def test_an_actuator_passed_in_ends_in_the_same_state(monkeypatch, cls):
+    params = load_aircraft("fdd737").actuator
+    run = _run(Turn(id="turn", bank_deg=30, direction="right", start_s=1.0), fault=None)
+    acts = []
+
+    def fly():
+        acts.append(cls(params))
+        return simulate(run, actuator=acts[-1])
+
+    _assert_same(*_both(monkeypatch, fly))
+    compiled_state, python_state = (a._state() for a in acts)
+    assert compiled_state == python_state
+    assert acts[0].n == 12 * 120 and isinstance(acts[0].pos_limited, bool)
+    # and it steps on from there as the reference's does
+    assert acts[0].step(1.0, 100.0, 1 / 120) == acts[1].step(1.0, 100.0, 1 / 120)
+
+
+def test_a_heading_change_through_south_wraps_the_heading_error_as_python(monkeypatch):
+    # -170 deg from north: psi crosses -pi, where Python's % (sign of the divisor)
+    # and C's fmod differ
+    run = _run(HeadingChange(id="hc", delta_deg=-170, start_s=0.5), duration=40.0)
+    compiled, python = _both(monkeypatch, lambda: simulate(run))
+    _assert_same(compiled, python)
+    psi = python.columns["heading_deg"]
+    assert np.min(psi) < -160.0 or np.max(psi) > 160.0, "the turn did not reach south"
+
+
+def test_a_non_finite_gust_diverges_at_the_same_row(monkeypatch):
+    nan_gust = Disturbance.model_construct(
+        id="nan",
+        turbulence=None,
+        sensor_noise_deg=0.0,
+        gust=Gust.model_construct(
+            start_s=1.0,
+            duration_s=1.0,
+            amplitude_fps=math.nan,
+            axis="vertical",
+            shape="one_minus_cosine",
+        ),
+    )
+    run = _run(Level(id="level"), nan_gust, duration=5.0)
+    compiled, python = _both(monkeypatch, lambda: simulate(run))
+    _assert_same(compiled, python)
+    assert python.status is RunStatus.DIVERGED and "non-finite" in python.reason
+
+
+class _Stop:
+    """A search run's stop (fddflight.execution.stop's protocol): complete at row 700,
+    asked every 64 rows, keeps rows up to 650."""
+
+    reason = "test"
+
+    def __init__(self):
+        self.next_row = 64
+
+    def keep_row(self, n):
+        if n >= 700:
+            return 650
+        self.next_row = n + 64
+        return -1
+
+
+def test_a_stopped_run_keeps_the_same_rows(monkeypatch):
+    run = _run(Turn(id="turn", bank_deg=30, direction="left", start_s=1.0))
+    compiled, python = _both(monkeypatch, lambda: simulate(run, stop=_Stop()))
+    _assert_same(compiled, python)
+    assert python.n_rows == 651 and python.metadata["stopped_at_s"] == 650 / 120
+
+
+def test_an_exception_inside_the_loop_ends_the_run_with_the_same_error(monkeypatch):
+    real_make_fault = sim_module.make_fault
+
+    class Exploding:
+        def __init__(self, inner):
+            self.inner, self.onset_s = inner, inner.onset_s
+
+        def apply(self, t, u, x):
+            if t >= 3.0:
+                raise RuntimeError(f"fault model failed at t = {t:.3f} s")
+            return self.inner.apply(t, u, x)
+
+    monkeypatch.setattr(
+        sim_module, "make_fault", lambda *a, **k: Exploding(real_make_fault(*a, **k))
+    )
+    run = _run(Level(id="level"), fault=Jam(id="jam", onset_s=2.0, maneuver="level"))
+    compiled, python = _both(monkeypatch, lambda: simulate(run))
+    assert compiled.status is python.status is RunStatus.ERROR
+    assert compiled.reason == python.reason == "RuntimeError: fault model failed at t = 3.000 s"
+
+
+def test_a_stale_build_is_refused_with_a_warning(monkeypatch):
+    stale = types.ModuleType("fddflight.plant._cloop")
+    stale.SOURCE_SHA256 = "0" * 64
+    stale.fly = lambda inp: pytest.fail("a stale build flew")
+    stale.__file__ = "/somewhere/_cloop.so"
+    monkeypatch.setitem(sys.modules, "fddflight.plant._cloop", stale)
+    monkeypatch.setattr(fddflight.plant, "_cloop", stale, raising=False)
+    with pytest.warns(RuntimeWarning, match="built from another _cloop.pyx"):
+        assert _loop.compiled_loop.__wrapped__() is None
