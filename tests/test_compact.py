@@ -388,3 +388,19 @@ def test_a_full_disk_during_compaction_keeps_every_run_and_a_rerun_finishes(
     mod.compact(out, max_runs=3)  # space again: the rerun rolls back part 1, compacts all
     assert _per_run_files(out) == [] and len(_parts(out)) == 4
     assert all(t.equals(want[r]) for r, t in _tables(out).items())
+
+
+def test_parts_written_by_several_threads_are_the_bytes_one_writer_writes(
+    tmp_path, uncompacted, monkeypatch
+):
+    import fddflight.store.compact as compact_mod
+
+    def compacted_bytes(threads):
+        monkeypatch.setattr(compact_mod, "COMPACT_THREADS", threads)
+        out = _copy(uncompacted, tmp_path / f"t{threads}")
+        assert compact(out, max_runs=3).parts == 4
+        files = sorted(parts_dir(out).rglob("*.parquet"))
+        return {str(p.relative_to(out)): p.read_bytes() for p in files}
+
+    one, four = compacted_bytes(1), compacted_bytes(4)
+    assert len(one) == 5 and one == four  # 4 parts and the index, byte for byte

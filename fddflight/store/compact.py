@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import xxhash
@@ -81,9 +83,11 @@ from fddflight.store.traces import (
 
 #: a part is closed at this many runs or bytes (sum of the per-run files), whichever
 #: comes first: 60 s full traces (0.63 MB) give about 160 runs per part, search traces
-#: more; the parent holds one part's bytes in memory while it writes it
+#: more; the parent holds one part's bytes in memory per part it writes at once
 PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
+#: parts written at once (one per core; each holds one run decoded at a time)
+COMPACT_THREADS = max(1, min(4, os.cpu_count() or 1))
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
 #: ``0`` turns compaction off (the test suite's per-run-file tests set it; see conftest)
@@ -122,9 +126,10 @@ def _stored_table(data: bytes) -> pa.Table:
 
 def _key_array(value: Any, n: int) -> pa.Array:
     v = None if value is None or (isinstance(value, float) and value != value) else str(value)
+    # the indices from numpy (zero-copy), not from a list of n Python ints
+    indices = pa.array(np.zeros(n, np.int32)) if v is not None else pa.nulls(n, pa.int32())
     return pa.DictionaryArray.from_arrays(
-        pa.array([0] * n if v is not None else [None] * n, type=pa.int32()),
-        pa.array([v if v is not None else ""], type=pa.string()),
+        indices, pa.array([v if v is not None else ""], type=pa.string())
     )
 
 
@@ -311,7 +316,7 @@ def _compact_traces(
         groups.setdefault(schema.to_string(), []).append(item)
     gen = _next_generation(store_dir)
     index_dir(store_dir).mkdir(parents=True, exist_ok=True)
-    written: list[Entry] = []
+    jobs: list[tuple[str, list[Any]]] = []  # (part name, its runs), in run-id order
     for items in groups.values():
         chunk: list[Any] = []
         size = 0
@@ -319,13 +324,18 @@ def _compact_traces(
             chunk.append(item)
             size += item[2]
             if j == len(items) - 1 or len(chunk) >= max_runs or size >= max_bytes:
-                name = f"part-{gen:05d}-{result.parts + 1:04d}.parquet"
-                entries = _write_part(store_dir, name, chunk)
-                written += entries
-                result.parts += 1
-                result.runs += len(entries)
-                _kill_point("part")
+                jobs.append((f"part-{gen:05d}-{len(jobs) + 1:04d}.parquet", chunk))
                 chunk, size = [], 0
+    # Parts are written COMPACT_THREADS at a time: pyarrow decodes and encodes without
+    # the GIL. A part written but not yet indexed when a sibling fails (or the process
+    # is killed) is one that recover() removes, as for a single writer.
+    written: list[Entry] = []
+    with ThreadPoolExecutor(max_workers=min(COMPACT_THREADS, len(jobs))) as pool:
+        for entries in pool.map(lambda job: _write_part(store_dir, *job), jobs):
+            written += entries
+            result.parts += 1
+            result.runs += len(entries)
+            _kill_point("part")
     _write_index(store_dir, gen, written)
     _kill_point("index")
     result.removed += _remove_sources(store_dir, written)
