@@ -161,3 +161,31 @@ def test_cli_clf_bracket_checked_and_used(tmp_path, capsys, monkeypatch):
     doc = json.loads((root / "tuning" / "min_crb.json").read_text())
     assert doc["criteria"]["C_LF_detail"]["bracket"] == [0.01, 4.0]
     assert sorted((root / "clf" / "runs").glob("clf-bias-calm-*.json"))
+
+
+def test_theta_state_shared_across_amplitudes_gives_the_bits_of_one_pass(setup):
+    """detectability filters theta from the onset on, from the state the rows before it
+    (the same at every amplitude) left: bit-identical to one pass over each node."""
+    from scipy import signal
+
+    sc, root, ts, batch, search = setup
+    j_f = [evaluate(ts, e, sc.requirements.t_d_s, sc.requirements.eps).J_f for e in ETAS]
+    search.search(ETAS, j_f)  # loads the nodes of three bisections
+    nodes = list(search._nodes)
+    assert len(nodes) > 5
+    rng = np.random.default_rng(7)
+    etas = ETAS + [Eta(*rng.uniform([1e-3, 0.0, 1e-3], [1.0, 2.0, 2.0])) for _ in range(12)]
+    search._theta_states.clear()
+    for eta in etas:
+        for node in nodes:
+            tr = search._nodes[node]
+            abs_r = np.abs(search._residual(eta).filter(tr.y, tr.u))
+            b, a = Narendra(eta.alpha, eta.beta, eta.gamma, sc.sim.dt_s).theta_coefficients()
+            one_pass = signal.lfilter(b, a, abs_r, axis=-1)
+            want = float(one_pass.ravel()[tr.window_flat].max(axis=1).min())
+            assert search.detectability(eta, node) == want, (eta, node)
+    runs = len(search._nodes[nodes[0]].run_ids)
+    # one state per eta and run content, not per node: the prefix really is shared
+    assert len(search._theta_states) == len(etas)
+    assert all(0 < len(states) <= runs for states in search._theta_states.values())
+    assert all(search._nodes[n].prefix == search._nodes[nodes[0]].prefix > 0 for n in nodes)

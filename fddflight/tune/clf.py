@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import xxhash
 from scipy import signal
 
 from fddflight.evidence.traces import ExcludedRun, load_traces
@@ -72,6 +73,9 @@ __all__ = [
 
 #: sub-folder of the store holding the amplitude cache
 CLF_DIR = "clf"
+#: theta filter states kept (one per eta and residual; each a float or two per run):
+#: more than a generation of etas times the residuals it tries
+THETA_STATES = 1024
 
 #: ``run_batch(runs, store_dir) -> records``: run RunSpecs into a store directory
 #: (skipping finished ones) and return their records (``run_id``, ``status``, ...)
@@ -209,6 +213,13 @@ class _NodeTraces:
     onset: np.ndarray
     lengths: np.ndarray
     window_flat: np.ndarray
+    #: the rows before every run's onset (the smallest onset): the same samples at every
+    #: amplitude (same seed, no fault yet), so theta's state there is shared across nodes
+    prefix: int = 0
+    #: per run, a digest of its first ``prefix`` samples of y and u: the sharing key
+    prefix_keys: tuple[bytes, ...] = ()
+    #: ``window_flat`` for theta from row ``prefix`` on
+    window_tail_flat: np.ndarray | None = None
     abs_r: dict[Any, np.ndarray] = field(default_factory=dict)
 
 
@@ -287,6 +298,9 @@ class ClfSearch:
         self.run_batch = run_batch
         self.log = log or (lambda _msg: None)
         self._nodes: dict[Node, _NodeTraces] = {}
+        #: theta's filter state at the onset, per (residual, eta's theta filter, prefix):
+        #: run content key -> state (see detectability); the newest THETA_STATES kept
+        self._theta_states: dict[tuple, dict[bytes, np.ndarray]] = {}
         #: runs handed to ``run_batch`` (finished ones on disk are skipped by it)
         self.runs_requested = 0
         #: runs left out of some amplitude's J_d (not ok), with the amplitude
@@ -364,7 +378,12 @@ class ClfSearch:
         col = onset_a[:, None] + np.arange(nw)[None, :]
         np.minimum(col, (len_a - 1)[:, None], out=col)
         flat = col + (np.arange(len(ids)) * n_cut)[:, None]
-        self._nodes[node] = _NodeTraces(amp, ids, y, u, onset_a, len_a, flat)
+        k = int(onset_a.min())
+        keys = tuple(
+            xxhash.xxh3_128_digest(y[i, :k].tobytes() + u[i, :k].tobytes()) for i in range(len(ids))
+        )
+        tail = (col - k) + (np.arange(len(ids)) * (n_cut - k))[:, None]
+        self._nodes[node] = _NodeTraces(amp, ids, y, u, onset_a, len_a, flat, k, keys, tail)
 
     # ------------------------------------------------------------------ criteria
 
@@ -387,8 +406,25 @@ class ClfSearch:
                 tr.abs_r.pop(next(iter(tr.abs_r)))
             tr.abs_r[res] = abs_r
         b, a = Narendra(eta.alpha, eta.beta, eta.gamma, self.dt).theta_coefficients()
-        theta = signal.lfilter(b, a, abs_r, axis=-1)
-        return float(theta.ravel()[tr.window_flat].max(axis=1).min())
+        # theta before the onset is the same at every amplitude: its filter state at row
+        # ``prefix`` is kept per run content (prefix_keys) and eta, and only the rows
+        # from there on are filtered per node. lfilter continued from its own final
+        # state gives the bits of one pass (tests/test_tune_clf.py).
+        k = tr.prefix
+        states = self._theta_states.pop((res, b.tobytes(), a.tobytes(), k), None) or {}
+        self._theta_states[(res, b.tobytes(), a.tobytes(), k)] = states  # newest last
+        while len(self._theta_states) > THETA_STATES:
+            self._theta_states.pop(next(iter(self._theta_states)))
+        if not all(key in states for key in tr.prefix_keys):
+            order = max(len(a), len(b)) - 1
+            zf = np.zeros((abs_r.shape[0], order))
+            if k > 0:
+                _, zf = signal.lfilter(b, a, abs_r[:, :k], axis=-1, zi=zf)
+            for key, z in zip(tr.prefix_keys, zf, strict=True):
+                states.setdefault(key, z)
+        zi = np.stack([states[key] for key in tr.prefix_keys])
+        theta, _ = signal.lfilter(b, a, abs_r[:, k:], axis=-1, zi=zi)
+        return float(theta.ravel()[tr.window_tail_flat].max(axis=1).min())
 
     def search(
         self,
