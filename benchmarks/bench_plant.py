@@ -10,7 +10,7 @@ Both are measured in this one process, interleaved, on the same trimmed point:
 - the same with the online FDD detector as monitor too (what a campaign run flies).
 
 Figures are medians of ``--repeat`` interleaved triples: the stepping loop alone
-(the target: closed loop >= 0.6 of bare), and the whole run (model creation, trim and
+(the target: closed loop >= 0.75 of bare, issue 13), and the whole run (model creation, trim and
 hand-over on both sides; the closed loop also builds its profiles and trace arrays),
 in CPU seconds.
 
@@ -28,12 +28,14 @@ fdda320).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
 from fddflight.evidence.detector import build_detector
+from fddflight.plant._loop import PURE_PYTHON_ENV, compiled_loop
 from fddflight.plant.aircraft import create_fdm, load_patch
 from fddflight.plant.disturbances import apply_turbulence
 from fddflight.plant.sim import RunStatus, simulate
@@ -121,6 +123,11 @@ def closed_rate(
     return steps / result.loop_time_s, steps / elapsed
 
 
+def loop_function_in_use() -> bool:
+    """True when simulate() flies the compiled loop (what the ratios measure)."""
+    return compiled_loop() is not None and os.environ.get(PURE_PYTHON_ENV, "") in ("", "0")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--aircraft", default="fdd737", help="aircraft folder to fly")
@@ -137,6 +144,8 @@ def main() -> None:
     ac = args.aircraft
     point = reference_point(ac)
     print(f"aircraft {ac} at {point.as_dict()}")
+    # the compiled loop (fddflight.plant._cloop) unless unbuilt or FDDFLIGHT_PURE_PYTHON=1
+    print(f"plant loop: {'compiled' if loop_function_in_use() else 'python (reference)'}")
     bare_rate(ac, point, 1000, args.dt)  # warm-up: model build and caches
     closed_rate(ac, point, 1000, args.dt)
     triples = [
@@ -157,7 +166,7 @@ def main() -> None:
                 f"  {name:26s} {closed:8.0f} steps/s ({closed * args.dt:4.0f}x real time) "
                 f"| ratio {ratio:.3f}"
             )
-    print("target: stepping-loop ratio of the closed loop >= 0.6")
+    print("target: stepping-loop ratio of the closed loop >= 0.75 (issue 13)")
     loop_ratio = statistics.median(t[1][0] / t[0][0] for t in triples)
     if args.min_ratio is not None and loop_ratio < args.min_ratio:
         print(
