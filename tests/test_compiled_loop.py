@@ -43,16 +43,13 @@ def _both(monkeypatch, fly):
 
 
 def _assert_same(compiled, python):
-    assert compiled.metadata["loop"] == "compiled" and python.metadata["loop"] == "python"
+    assert compiled.loop == "compiled" and python.loop == "python"
     assert (compiled.status, compiled.reason) == (python.status, python.reason)
     assert list(compiled.columns) == list(python.columns)
     for name, col in python.columns.items():
         other = compiled.columns[name]
         assert other.dtype == col.dtype and other.tobytes() == col.tobytes(), name
-    strip = {"loop"}
-    assert {k: v for k, v in compiled.metadata.items() if k not in strip} == {
-        k: v for k, v in python.metadata.items() if k not in strip
-    }
+    assert compiled.metadata == python.metadata
 
 
 def _run(maneuver, disturbance=None, fault=None, duration=12.0, seed=3):

@@ -30,8 +30,10 @@ def model_fingerprint(aircraft: str) -> str:
 
     folder = aircraft_dir(aircraft)
     digest = hashlib.sha256(f"jsbsim {version('jsbsim')}\naircraft {aircraft}\n".encode())
-    files = sorted(_PACKAGE_DIR.glob("*.py")) + sorted(_PACKAGE_DIR.glob("*.pyx")) + sorted(
-        p for p in folder.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"}
+    files = (
+        sorted(_PACKAGE_DIR.glob("*.py"))
+        + sorted(_PACKAGE_DIR.glob("*.pyx"))
+        + sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix in {".yaml", ".xml"})
     )
     for path in files:
         rel = path.name if path.parent == _PACKAGE_DIR else path.relative_to(folder)

@@ -163,6 +163,9 @@ class SimResult:
     trim: TrimResult | None = None
     wall_time_s: float = 0.0
     loop_time_s: float = 0.0  # CPU time of the stepping loop alone (benchmarks)
+    #: which loop flew it: "compiled" or "python" (the reference); the same bits either
+    #: way, so it is not part of the trace or its metadata
+    loop: str = ""
 
     @property
     def n_rows(self) -> int:
@@ -437,7 +440,6 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
         row_size=ROW.size,
     )
     fly = loop_function(inp)
-    meta["loop"] = "compiled" if fly is not fly_python else "python"
     loop_start = time.process_time()
     end = fly(inp)
     loop_time = time.process_time() - loop_start
@@ -453,5 +455,13 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
     meta["reason"] = reason
     columns = _columns(inp.buf, n_rows, dt, with_monitor)
     return SimResult(
-        run.run_id, status, reason, columns, meta, tr, time.perf_counter() - start, loop_time
+        run.run_id,
+        status,
+        reason,
+        columns,
+        meta,
+        tr,
+        time.perf_counter() - start,
+        loop_time,
+        "python" if fly is fly_python else "compiled",
     )
