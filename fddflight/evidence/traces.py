@@ -240,8 +240,15 @@ def load_traces(
             usable.append(rid)
 
     extra_cols = tuple(c for c in columns if c not in SIGNALS)
-    data = read_columns(root, usable, SIGNALS, threads=threads, records=records)
-    firsts = _first_values(root, usable, extra_cols, threads) if extra_cols else {}
+    # the extra columns in the same pass as the signals: each file is read and verified once
+    data = read_columns(
+        root, usable, SIGNALS, threads=threads, records=records, optional=extra_cols
+    )
+    firsts = {
+        rid: {c: _first_value(cols.get(c)) for c in extra_cols}
+        for rid, cols in zip(usable, data, strict=True)
+        if not isinstance(cols, str)
+    }
     free: list[tuple[str, np.ndarray, np.ndarray, int]] = []
     fault: list[tuple[str, np.ndarray, np.ndarray, int]] = []
     for rid, cols in zip(usable, data, strict=True):
@@ -309,20 +316,10 @@ def load_traces(
     )
 
 
-def _first_values(
-    root: Path, run_ids: Sequence[str], columns: Sequence[str], threads: int
-) -> dict[str, dict[str, float]]:
-    """Row 0 of each extra column per run (NaN when a trace lacks it)."""
-    out: dict[str, dict[str, float]] = {}
-    for c in columns:
-        for rid, got in zip(
-            run_ids, read_columns(root, run_ids, (c,), threads=threads), strict=True
-        ):
-            v = math.nan
-            if not isinstance(got, str) and got[c].size:
-                v = float(got[c][0])
-            out.setdefault(rid, {})[c] = v if math.isfinite(v) else math.nan
-    return out
+def _first_value(values: np.ndarray | None) -> float:
+    """Row 0 of an extra column (NaN when the trace lacks it, it is empty or not finite)."""
+    v = float(values[0]) if values is not None and values.size else math.nan
+    return v if math.isfinite(v) else math.nan
 
 
 def scenario_of_results(root: str | os.PathLike[str]) -> Any:

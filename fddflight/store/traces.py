@@ -361,20 +361,26 @@ def read_columns(
     *,
     threads: int = 8,
     records: Mapping[str, Mapping[str, Any]] | None = None,
+    optional: Sequence[str] = (),
 ) -> list[dict[str, np.ndarray] | str]:
     """Read ``columns`` of each run's trace, ``threads`` files at a time, verified.
 
     Returns, in the order of ``run_ids``, ``{column: array}`` for each run, or a
-    one-line string (the error) where a trace is missing, unreadable or does not
-    match its record (the :class:`TraceCorrupt` message: run id and flight
-    condition). ``records`` (by run id) saves reading ``runs/<id>.json`` again.
+    one-line string (the error) where a trace is missing, unreadable, lacks one of
+    ``columns`` or does not match its record (the :class:`TraceCorrupt` message: run id
+    and flight condition). ``optional`` columns are read in the same pass where the
+    trace has them and left out of its dict where it does not. ``records`` (by run id)
+    saves reading ``runs/<id>.json`` again.
     """
+    wanted = [*columns, *(c for c in optional if c not in columns)]
 
     def one(run_id: str) -> dict[str, np.ndarray] | str:
         try:
             rec = None if records is None else records.get(run_id)
-            table = read_verified(store_dir, run_id, columns, record=rec)
-            return {c: table.column(c).to_numpy() for c in columns}
+            table = read_verified(store_dir, run_id, wanted, record=rec)
+            out = {c: table.column(c).to_numpy() for c in columns}
+            out.update({c: table.column(c).to_numpy() for c in optional if c in table.column_names})
+            return out
         except Exception as exc:  # noqa: BLE001 - reported per run by the caller
             if isinstance(exc, TraceCorrupt):
                 return str(exc)
