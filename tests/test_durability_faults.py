@@ -94,6 +94,33 @@ def test_full_disk_mid_campaign_stops_at_once_then_resumes(tmp_path, tmpfs):
     assert {k: after[k] for k in before} == before  # finished runs kept, not redone
 
 
+def test_regression_a_full_disk_left_a_killed_workers_temporary_file(tmp_path, monkeypatch):
+    """CI saw it once: the disk filled while a second worker was writing its trace; the
+    executor killed that worker and the campaign stopped with its temporary file left
+    (only the rerun removed it). The campaign now removes a dead writer's files first."""
+    from fddflight.campaign import runner
+    from fddflight.store._atomic import temp_path
+
+    scenario = write_scenario(tmp_path)
+    out = tmp_path / "store"
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True
+    )
+    dead_pid = int(dead.stdout)
+
+    def killed_mid_write(*args, **kwargs):
+        (out / "traces").mkdir(parents=True, exist_ok=True)
+        leftover = temp_path(out / "traces" / "run.parquet")
+        name = leftover.name.replace(f".{os.getpid()}.", f".{dead_pid}.")
+        (out / "traces" / name).write_bytes(b"half a trace")  # the killed worker's write
+        raise DiskFull(str(out / "traces"), what=" writing run.parquet")
+
+    monkeypatch.setattr(runner, "execute", killed_mid_write)
+    with pytest.raises(DiskFull):
+        runner.run_campaign(scenario, out, jobs=1, quiet=True)
+    assert temp_files(out) == []
+
+
 def test_full_disk_before_start_leaves_nothing(tmp_path, tmpfs):
     scenario = write_scenario(tmp_path)
     disk = tmpfs("disk", "256k")

@@ -12,6 +12,7 @@ importing this stage.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import os
 import sys
@@ -315,6 +316,10 @@ def run_campaign(
                     recover=FinishedRecord(store_dir),
                 )
             except DiskFull as exc:
+                # the executor killed the workers: a write one of them was making is a
+                # temporary file of a dead writer, removed now rather than on the rerun
+                with contextlib.suppress(OSError):
+                    store.clean_temp()
                 raise exc.needing(_space_needed(store, ids)) from None
             if summary.interrupted:
                 summary.stages["simulate"] = "interrupted"

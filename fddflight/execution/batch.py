@@ -34,6 +34,7 @@ culprit as usual, and the pool is rebuilt for the next call.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -201,23 +202,31 @@ def run_batch(
             (r.run_id, RunTask(r, fdd_config, store_dir, t_d_s, simulate, trace_columns, stop))
             for r in todo
         ]
-        if pool is not None and scheduler is None:
-            summary = pool.run(tasks, keep, lost_record(store_dir))
-        else:
-            summary = execute(
-                tasks,
-                execute_task,
-                jobs=jobs,
-                scheduler=scheduler,
-                max_in_flight=max_in_flight,
-                total=len(tasks),
-                quiet=quiet,
-                desc=desc,
-                on_record=keep,
-                on_lost=lost_record(store_dir),
-                preload=PRELOAD,
-                recover=FinishedRecord(store_dir),
-            )
+        try:
+            if pool is not None and scheduler is None:
+                summary = pool.run(tasks, keep, lost_record(store_dir))
+            else:
+                summary = execute(
+                    tasks,
+                    execute_task,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    max_in_flight=max_in_flight,
+                    total=len(tasks),
+                    quiet=quiet,
+                    desc=desc,
+                    on_record=keep,
+                    on_lost=lost_record(store_dir),
+                    preload=PRELOAD,
+                    recover=FinishedRecord(store_dir),
+                )
+        except Exception as exc:
+            if getattr(exc, "stop_execution", False):
+                # a full disk: the workers were killed, maybe mid-write; their temporary
+                # files go now, not on the rerun (as the campaign's simulate stage does)
+                with contextlib.suppress(OSError):
+                    Store(root, {}).clean_temp()
+            raise
     if stats is not None:
         stats.add(summary, len(unique), len(unique) - len(todo))
     if summary.interrupted:
