@@ -121,6 +121,32 @@ def test_regression_a_full_disk_left_a_killed_workers_temporary_file(tmp_path, m
     assert temp_files(out) == []
 
 
+def test_regression_a_full_disk_in_a_search_batch_left_a_temporary_file(tmp_path, monkeypatch):
+    """The same for the search stages' run_batch (worst case, C_LF, Monte Carlo)."""
+    from fddflight.execution import batch
+    from fddflight.execution.expand import expand
+    from fddflight.scenario import load_scenario
+    from fddflight.store._atomic import temp_path
+
+    scenario = load_scenario(write_scenario(tmp_path))
+    out = tmp_path / "wc"
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True
+    )
+
+    def killed_mid_write(*args, **kwargs):
+        name = temp_path(out / "runs" / "x.json").name.replace(
+            f".{os.getpid()}.", f".{int(dead.stdout)}."
+        )
+        (out / "runs" / name).write_bytes(b"{")  # the killed worker's record write
+        raise DiskFull(str(out / "runs"), what=" writing x.json")
+
+    monkeypatch.setattr(batch, "execute", killed_mid_write)
+    with pytest.raises(DiskFull):
+        batch.run_batch(expand(scenario)[:2], scenario.fdd, out, 1)
+    assert temp_files(out) == []
+
+
 def test_full_disk_before_start_leaves_nothing(tmp_path, tmpfs):
     scenario = write_scenario(tmp_path)
     disk = tmpfs("disk", "256k")
