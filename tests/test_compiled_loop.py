@@ -23,7 +23,7 @@ from fddflight.plant import sim as sim_module
 from fddflight.plant.actuator import HydraulicActuator, LinearActuator
 from fddflight.plant.aircraft import load_aircraft
 from fddflight.plant.sim import RunStatus, simulate
-from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions
+from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions, load_scenario
 from fddflight.scenario.sets import Disturbance, Gust, HeadingChange, Jam, Level, Turn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -185,3 +185,24 @@ def test_a_stale_build_is_refused_with_a_warning(monkeypatch):
     monkeypatch.setattr(fddflight.plant, "_cloop", stale, raising=False)
     with pytest.warns(RuntimeWarning, match="built from another _cloop.pyx"):
         assert _loop.compiled_loop.__wrapped__() is None
+
+
+def test_the_a320_flies_the_same_bits_under_both_loops(monkeypatch):
+    """Aircraft are data: another folder (its own gains, actuator, hinge and patch) gives
+    the reference's bits too, in turbulence with a gust and a jam."""
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "turn_a320.yaml")
+    rough = next(d for d in scenario.disturbances if d.turbulence is not None)
+    run = RunSpec(
+        aircraft="fdda320",
+        run_id="a320",
+        seed=11,
+        point=scenario.reference,
+        maneuver=Turn(id="turn", bank_deg=30, direction="left", start_s=1.0),
+        disturbance=rough,
+        fault=Jam(id="jam", onset_s=6.0, maneuver="turn"),
+        sim=SimOptions(duration_s=12.0),
+    )
+    monitor = lambda: build_detector(scenario.fdd, run.sim.dt_s)  # noqa: E731
+    compiled, python = _both(monkeypatch, lambda: simulate(run, monitor=monitor()))
+    _assert_same(compiled, python)
+    assert python.status is RunStatus.OK
