@@ -360,3 +360,28 @@ def test_a_stage_without_runner_is_refused_before_simulating(tmp_path):
     with pytest.raises(ValueError, match="no runner for stage"):
         run_campaign(path, tmp_path / "s", jobs=1, quiet=True, simulate=FakePlant())
     assert not (tmp_path / "s" / "runs").exists()
+
+
+def test_regression_a_killed_pool_left_its_manager_thread_running():
+    """CI: a full disk stopped the campaign and the process printed 'Exception ignored
+    ... Bad file descriptor' at exit (besides its one line): _kill_pool joined the
+    pool's manager thread only after shutdown() had dropped the reference to it, so the
+    thread was still closing its wake-up pipe when concurrent.futures' atexit hook
+    wrote to it. Every pool killed with work in flight now has its manager thread gone."""
+    import multiprocessing as mp
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from fddflight.execution.executor import _kill_pool
+
+    ctx = mp.get_context("forkserver")
+    still_running = 0
+    for _ in range(5):
+        pool = ProcessPoolExecutor(2, mp_context=ctx)
+        for _ in range(4):
+            pool.submit(time.sleep, 30)
+        time.sleep(0.2)  # the workers have taken their first tasks
+        manager = pool._executor_manager_thread
+        _kill_pool(pool)
+        still_running += manager.is_alive()
+    assert still_running == 0

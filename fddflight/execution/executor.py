@@ -585,6 +585,10 @@ def _kill_pool(pool: ProcessPoolExecutor) -> None:
     """
     procs = getattr(pool, "_processes", None) or {}
     processes = list(procs.values())
+    # taken before shutdown(), which sets it to None: a manager thread still running at
+    # interpreter exit races concurrent.futures' atexit wake-up, which then writes to
+    # a pipe the thread has just closed ("Exception ignored ... Bad file descriptor")
+    manager = getattr(pool, "_executor_manager_thread", None)
     for p in processes:
         try:
             p.kill()
@@ -593,6 +597,5 @@ def _kill_pool(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         p.join(timeout=5)
-    manager = getattr(pool, "_executor_manager_thread", None)
     if manager is not None:
         manager.join(timeout=10)
