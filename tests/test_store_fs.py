@@ -71,3 +71,17 @@ def test_a_store_on_an_fsspec_filesystem_is_created_and_reopened():
         assert exists(location(url) / ".lock")
     assert not exists(location(url) / ".lock")
     assert store.status().expected is None and store.consolidate()[1] == 0
+
+
+def test_regression_a_refused_connection_on_port_33403_was_access_denied():
+    """explain() matched "403" inside the endpoint's port number (CI: a dead endpoint on
+    127.0.0.1:33403 was reported as refused credentials); 403 counts only on its own."""
+    from fddflight.store._fs import explain
+
+    refused = ConnectionError(
+        'Could not connect to the endpoint URL: "http://127.0.0.1:33403/b/manifest.json"'
+    )
+    assert explain(refused).startswith("cannot reach the object store's endpoint")
+    forbidden = PermissionError("An error occurred (403) when calling the HeadObject operation")
+    assert explain(forbidden).startswith("access denied: check the credentials")
+    assert explain(OSError("something else")) == "OSError: something else"

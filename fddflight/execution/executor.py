@@ -585,9 +585,8 @@ def _kill_pool(pool: ProcessPoolExecutor) -> None:
     """
     procs = getattr(pool, "_processes", None) or {}
     processes = list(procs.values())
-    # taken before shutdown(), which sets it to None: a manager thread still running at
-    # interpreter exit races concurrent.futures' atexit wake-up, which then writes to
-    # a pipe the thread has just closed ("Exception ignored ... Bad file descriptor")
+    # before shutdown(), which drops it: a manager thread alive at exit races the atexit
+    # wake-up of concurrent.futures ("Exception ignored ... Bad file descriptor")
     manager = getattr(pool, "_executor_manager_thread", None)
     for p in processes:
         try:

@@ -30,6 +30,7 @@ import contextlib
 import fnmatch
 import os
 import posixpath
+import re
 import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -133,26 +134,28 @@ def _why(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
 
 
-#: fragments of a client error's text -> what it means for the user
+#: patterns in a client error's text -> what it means for the user. Not reaching the
+#: endpoint is tested first, and the status code 403 only as a number of its own: an
+#: endpoint on port 33403 that refused the connection was once "access denied" (CI).
 _HINTS = (
-    (("nosuchbucket", "bucket does not exist", "specified bucket"), "the bucket does not exist"),
     (
-        ("invalidaccesskeyid", "signaturedoesnotmatch", "accessdenied", "forbidden", "403"),
-        "access denied: check the credentials (AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY)",
-    ),
-    (("unable to locate credentials", "nocredentials"), "no credentials found (AWS_ACCESS_KEY_ID)"),
-    (
-        ("could not connect", "connect timeout", "cannot connect", "connection refused"),
+        r"could not connect|connect timeout|cannot connect|connection refused",
         "cannot reach the object store's endpoint (AWS_ENDPOINT_URL)",
     ),
+    (r"nosuchbucket|bucket does not exist|specified bucket", "the bucket does not exist"),
+    (
+        r"invalidaccesskeyid|signaturedoesnotmatch|accessdenied|forbidden|(?<!\d)403(?!\d)",
+        "access denied: check the credentials (AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY)",
+    ),
+    (r"unable to locate credentials|nocredentials", "no credentials found (AWS_ACCESS_KEY_ID)"),
 )
 
 
 def explain(exc: BaseException) -> str:
     """One line saying why an object-store call failed (for :class:`ObjectStoreError`)."""
     text = f"{type(exc).__name__} {exc}".lower()
-    for needles, hint in _HINTS:
-        if any(n in text for n in needles):
+    for pattern, hint in _HINTS:
+        if re.search(pattern, text):
             return f"{hint} ({_why(exc)})"
     return _why(exc)
 
