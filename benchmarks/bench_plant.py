@@ -28,14 +28,12 @@ fdda320).
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
 from fddflight.evidence.detector import build_detector
-from fddflight.plant._loop import PURE_PYTHON_ENV, compiled_loop
 from fddflight.plant.aircraft import create_fdm, load_patch
 from fddflight.plant.disturbances import apply_turbulence
 from fddflight.plant.sim import RunStatus, simulate
@@ -94,8 +92,9 @@ def bare_rate(
 
 def closed_rate(
     aircraft: str, point: EnvelopePoint, steps: int, dt: float, with_fdd: bool = True
-) -> tuple[float, float]:
-    """Steps per second of the closed loop: (stepping loop alone, whole simulate()).
+) -> tuple[float, float, str]:
+    """Steps per second of the closed loop: (stepping loop alone, whole simulate()), and
+    which loop flew it (``SimResult.loop``: "compiled" or "python").
 
     The loop alone is timed by :func:`simulate` itself (CPU time, ``loop_time_s``);
     the whole run in CPU time includes trim, set-up and building the trace arrays.
@@ -120,12 +119,7 @@ def closed_rate(
     elapsed = time.process_time() - t0
     if result.status is not RunStatus.OK or result.n_rows != steps:
         raise RuntimeError(f"benchmark run did not complete: {result.status} {result.reason}")
-    return steps / result.loop_time_s, steps / elapsed
-
-
-def loop_function_in_use() -> bool:
-    """True when simulate() flies the compiled loop (what the ratios measure)."""
-    return compiled_loop() is not None and os.environ.get(PURE_PYTHON_ENV, "") in ("", "0")
+    return steps / result.loop_time_s, steps / elapsed, result.loop
 
 
 def main() -> None:
@@ -144,10 +138,9 @@ def main() -> None:
     ac = args.aircraft
     point = reference_point(ac)
     print(f"aircraft {ac} at {point.as_dict()}")
-    # the compiled loop (fddflight.plant._cloop) unless unbuilt or FDDFLIGHT_PURE_PYTHON=1
-    print(f"plant loop: {'compiled' if loop_function_in_use() else 'python (reference)'}")
     bare_rate(ac, point, 1000, args.dt)  # warm-up: model build and caches
-    closed_rate(ac, point, 1000, args.dt)
+    # the compiled loop (fddflight.plant._cloop) unless unbuilt or FDDFLIGHT_PURE_PYTHON=1
+    print(f"plant loop: {closed_rate(ac, point, 1000, args.dt)[2]}")
     triples = [
         (
             bare_rate(ac, point, args.steps, args.dt),

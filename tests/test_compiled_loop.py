@@ -8,7 +8,6 @@ the default (compiled) loop to the digests frozen before any speed work.
 
 from __future__ import annotations
 
-import math
 import sys
 import types
 from pathlib import Path
@@ -24,10 +23,11 @@ from fddflight.plant.actuator import HydraulicActuator, LinearActuator
 from fddflight.plant.aircraft import load_aircraft
 from fddflight.plant.sim import RunStatus, simulate
 from fddflight.scenario import EnvelopePoint, RunSpec, SimOptions, load_scenario
-from fddflight.scenario.sets import Disturbance, Gust, HeadingChange, Jam, Level, Turn
+from fddflight.scenario.sets import Disturbance, HeadingChange, Jam, Level, Turn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import golden_traces  # noqa: E402
+from test_plant_closed_loop import NAN_GUST  # noqa: E402
 
 CENTRE = EnvelopePoint(altitude_ft=17750, cas_kt=275, mass_t=62, cg_mac=25)
 
@@ -114,19 +114,7 @@ def test_a_heading_change_through_south_wraps_the_heading_error_as_python(monkey
 
 
 def test_a_non_finite_gust_diverges_at_the_same_row(monkeypatch):
-    nan_gust = Disturbance.model_construct(
-        id="nan",
-        turbulence=None,
-        sensor_noise_deg=0.0,
-        gust=Gust.model_construct(
-            start_s=1.0,
-            duration_s=1.0,
-            amplitude_fps=math.nan,
-            axis="vertical",
-            shape="one_minus_cosine",
-        ),
-    )
-    run = _run(Level(id="level"), nan_gust, duration=5.0)
+    run = _run(Level(id="level"), NAN_GUST, duration=5.0)
     compiled, python = _both(monkeypatch, lambda: simulate(run))
     _assert_same(compiled, python)
     assert python.status is RunStatus.DIVERGED and "non-finite" in python.reason

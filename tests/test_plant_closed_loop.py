@@ -103,20 +103,23 @@ def test_gust_disturbs_then_the_law_recovers():
     assert abs(c["altitude_ft"][-1] - c["altitude_ft"][0]) < 20.0
 
 
+#: a gust of NaN amplitude (past validation): the state turns non-finite from t = 1 s
+NAN_GUST = Disturbance.model_construct(
+    id="nan",
+    turbulence=None,
+    sensor_noise_deg=0.0,
+    gust=Gust.model_construct(
+        start_s=1.0,
+        duration_s=1.0,
+        amplitude_fps=math.nan,
+        axis="vertical",
+        shape="one_minus_cosine",
+    ),
+)
+
+
 def test_nan_and_absurd_inputs_end_as_diverged_with_a_reason():
-    nan_gust = Disturbance.model_construct(
-        id="nan",
-        turbulence=None,
-        sensor_noise_deg=0.0,
-        gust=Gust.model_construct(
-            start_s=1.0,
-            duration_s=1.0,
-            amplitude_fps=math.nan,
-            axis="vertical",
-            shape="one_minus_cosine",
-        ),
-    )
-    result = _run(disturbance=nan_gust, duration=5.0)
+    result = _run(disturbance=NAN_GUST, duration=5.0)
     assert result.status is RunStatus.DIVERGED
     assert "non-finite" in result.reason
     assert 0 < result.n_rows < 5 * 120  # the rows before the divergence are kept

@@ -411,8 +411,9 @@ class ClfSearch:
         # from there on are filtered per node. lfilter continued from its own final
         # state gives the bits of one pass (tests/test_tune_clf.py).
         k = tr.prefix
-        states = self._theta_states.pop((res, b.tobytes(), a.tobytes(), k), None) or {}
-        self._theta_states[(res, b.tobytes(), a.tobytes(), k)] = states  # newest last
+        cache_key = (res, b.tobytes(), a.tobytes(), k)
+        states = self._theta_states.pop(cache_key, None) or {}
+        self._theta_states[cache_key] = states  # newest last
         while len(self._theta_states) > THETA_STATES:
             self._theta_states.pop(next(iter(self._theta_states)))
         if not all(key in states for key in tr.prefix_keys):
