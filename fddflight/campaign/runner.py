@@ -43,7 +43,7 @@ from fddflight.store import (
     as_disk_full,
     location,
 )
-from fddflight.store.compact import compact_stores, compaction_enabled
+from fddflight.store.compact import BackgroundCompaction, compaction_enabled
 
 Simulate = Callable[..., Any]
 
@@ -55,6 +55,13 @@ StageFn = Callable[["StageContext"], Any]
 #: the stores of search runs later stages write below the results folder (worst case,
 #: C_LF amplitude cache, Monte Carlo draws): compacted after each stage
 SEARCH_STORES = ("worstcase", "clf", "montecarlo")
+#: the search store each stage reads and writes (no stage touches another's): after a
+#: stage, the others are compacted in the background while the next stage runs
+STAGE_STORES: dict[str, tuple[str, ...]] = {
+    "tune": ("clf",),
+    "worstcase": ("worstcase",),
+    "montecarlo": ("montecarlo",),
+}
 
 #: a stage outcome holding this left runs out (a damaged trace...): the campaign exits 1
 STAGE_EXCLUDED = "EXCLUDED"
@@ -159,6 +166,7 @@ def run_stages(
 
     out: dict[str, str] = {}
     root = ctx.store.root
+    compaction: BackgroundCompaction | None = None
     for name in requested:
         if name == "simulate":
             continue
@@ -173,21 +181,46 @@ def run_stages(
                     f"skipped (up to date: its inputs are unchanged since {stamp_time(root, name)})"
                 )
                 continue
+            if compaction is not None and set(compaction.folders) & set(STAGE_STORES.get(name, ())):
+                compaction = _settled(compaction, out)  # its store is this stage's
             result = stages[name](ctx)
             if compaction_enabled(root):
-                compact_stores(root, SEARCH_STORES)
+                # the search stores, each but the next stage's, while that stage runs
+                compaction = _settled(compaction, out)
+                later = [s for s in requested[requested.index(name) + 1 :] if s != "simulate"]
+                busy = set(STAGE_STORES.get(later[0], ())) if later else set()
+                compaction = BackgroundCompaction(root, [s for s in SEARCH_STORES if s not in busy])
             write_stamp(root, name, inputs)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
-            full = as_disk_full(exc)
-            if full is not None:
-                raise full from None  # a full disk stops the campaign, one line
-            if getattr(exc, "stop_execution", False):
-                raise  # the store is gone (object store unreachable): no later stage can run
+            _stop_on(exc)
             out[name] = f"failed ({one_line(exc)})"
             continue
         why = f"out of date: {reason}" if not force else reason
         out[name] = f"done ({why})" if result is None else f"done ({result}; {why})"
+    _settled(compaction, out)
     return out
+
+
+def _settled(compaction: BackgroundCompaction | None, out: dict[str, str]) -> None:
+    """Wait for a background compaction. What stops the campaign is raised; another
+    error is ``out["compaction"]`` (the campaign exits 1; the stages' outputs are
+    complete, and the per-run files it left are compacted after a later stage)."""
+    if compaction is None:
+        return
+    try:
+        compaction.wait()
+    except Exception as exc:  # noqa: BLE001 - reported, as a stage's failure is
+        _stop_on(exc)
+        out["compaction"] = f"failed ({one_line(exc)})"
+
+
+def _stop_on(exc: Exception) -> None:
+    """Raise what stops the campaign: a full disk (one line), a lost store."""
+    full = as_disk_full(exc)
+    if full is not None:
+        raise full from None  # a full disk stops the campaign, one line
+    if getattr(exc, "stop_execution", False):
+        raise exc  # the store is gone (object store unreachable): no later stage can run
 
 
 def _named_failures(root: Path, failures: list[str]) -> list[str]:
