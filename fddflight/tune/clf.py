@@ -44,6 +44,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +62,7 @@ from fddflight.progress import Progress
 from fddflight.scenario import RunSpec
 from fddflight.store import location
 from fddflight.tune.errors import TuneError
+from fddflight.tune.threads import thread_map
 
 __all__ = [
     "CLF_DIR",
@@ -301,6 +303,7 @@ class ClfSearch:
         #: theta's filter state at the onset, per (residual, eta's theta filter, prefix):
         #: run content key -> state (see detectability); the newest THETA_STATES kept
         self._theta_states: dict[tuple, dict[bytes, np.ndarray]] = {}
+        self._cache_lock = threading.Lock()  # the two caches, under thread_map
         #: runs handed to ``run_batch`` (finished ones on disk are skipped by it)
         self.runs_requested = 0
         #: runs left out of some amplitude's J_d (not ok), with the amplitude
@@ -399,12 +402,6 @@ class ClfSearch:
         eta = Eta.coerce(eta)
         tr = self._nodes[node]
         res = self._residual(eta)
-        abs_r = tr.abs_r.get(res)
-        if abs_r is None:
-            abs_r = np.abs(res.filter(tr.y, tr.u))
-            if len(tr.abs_r) >= 4:
-                tr.abs_r.pop(next(iter(tr.abs_r)))
-            tr.abs_r[res] = abs_r
         b, a = Narendra(eta.alpha, eta.beta, eta.gamma, self.dt).theta_coefficients()
         # theta before the onset is the same at every amplitude: its filter state at row
         # ``prefix`` is kept per run content (prefix_keys) and eta, and only the rows
@@ -412,10 +409,19 @@ class ClfSearch:
         # state gives the bits of one pass (tests/test_tune_clf.py).
         k = tr.prefix
         cache_key = (res, b.tobytes(), a.tobytes(), k)
-        states = self._theta_states.pop(cache_key, None) or {}
-        self._theta_states[cache_key] = states  # newest last
-        while len(self._theta_states) > THETA_STATES:
-            self._theta_states.pop(next(iter(self._theta_states)))
+        with self._cache_lock:  # search() asks for many etas at once, in threads
+            abs_r = tr.abs_r.get(res)
+            if abs_r is None:
+                abs_r = np.abs(res.filter(tr.y, tr.u))
+                if len(tr.abs_r) >= 4:
+                    tr.abs_r.pop(next(iter(tr.abs_r)))
+                tr.abs_r[res] = abs_r
+            states = self._theta_states.pop(cache_key, None) or {}
+            self._theta_states[cache_key] = states  # newest last
+            while len(self._theta_states) > THETA_STATES:
+                self._theta_states.pop(next(iter(self._theta_states)))
+        # a state is a pure function of its key: two threads may both compute it (the
+        # same bits), and setdefault keeps one
         if not all(key in states for key in tr.prefix_keys):
             order = max(len(a), len(b)) - 1
             zf = np.zeros((abs_r.shape[0], order))
@@ -445,9 +451,10 @@ class ClfSearch:
         hi_jd = [math.nan] * len(etas)
         evals = [2] * len(etas)
         done: dict[int, ClfResult] = {}
-        for i, eta in enumerate(etas):
-            g_lo = self.detectability(eta, LO)
-            g_hi = self.detectability(eta, HI)
+        ends = thread_map(
+            lambda eta: (self.detectability(eta, LO), self.detectability(eta, HI)), etas
+        )
+        for i, (g_lo, g_hi) in enumerate(ends):
             if g_lo >= th[i]:
                 done[i] = ClfResult(self.lo, math.nan, "below_bracket", th[i], g_lo, 2)
             elif not g_hi >= th[i]:
@@ -471,8 +478,8 @@ class ClfSearch:
             mids = {i: Node.mid(lo_n[i], hi_n[i]) for i in active}
             self.ensure(mids.values())
             still = []
-            for i in active:
-                g = self.detectability(etas[i], mids[i])
+            found = thread_map(lambda i, m=mids: self.detectability(etas[i], m[i]), active)
+            for i, g in zip(active, found, strict=True):
                 evals[i] += 1
                 if g >= th[i]:
                     hi_n[i], hi_jd[i] = mids[i], g

@@ -40,6 +40,7 @@ from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
 from fddflight.tune.fast import GridEvaluator, GridMetrics
 from fddflight.tune.problems import PROBLEMS, ParameterSpace, energy
+from fddflight.tune.threads import thread_map
 
 __all__ = ["Archive", "EvalPool", "Solution", "resolve_workers", "solve"]
 
@@ -123,7 +124,10 @@ class EvalPool:
             _worker_init(self.grid)
             return list(self._map(_worker_eval, args))
         if self.workers == 1 or len(args) <= 1:
-            return [self.grid.evaluate(e, need_cdt=need_cdt) for e in etas]
+            if self.grid.tune_a:  # evaluates on the trace set, whose caches are not shared
+                return [self.grid.evaluate(e, need_cdt=need_cdt) for e in etas]
+            # the evaluator only reads its precomputed arrays: one eta per thread
+            return thread_map(lambda e: self.grid.evaluate(e, need_cdt=need_cdt), etas)
         pool = self._ensure_pool()
         chunk = max(1, math.ceil(len(args) / int(self.workers)))
         return list(pool.map(_worker_eval, args, chunksize=chunk))
