@@ -44,6 +44,16 @@ def _normalise(b: npt.ArrayLike, a: npt.ArrayLike, name: str) -> tuple[np.ndarra
     return b, a
 
 
+def _poly_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The product of two polynomials' coefficients, term by term in a fixed order (what
+    ``np.convolve`` gives, without its BLAS dot products, whose order of summation is
+    the CPU's: the same bits on every machine)."""
+    out = np.zeros(p.size + q.size - 1)
+    for i, c in enumerate(p.tolist()):
+        out[i : i + q.size] += c * q
+    return out
+
+
 def _pad(c: np.ndarray, size: int) -> np.ndarray:
     out = np.zeros(size)
     out[: c.size] = c
@@ -128,7 +138,7 @@ class LinearResidual:
         if ay.size == au.size and np.array_equal(ay, au):
             a, by_c, bu_c = ay, by, bu
         else:
-            a, by_c, bu_c = np.convolve(ay, au), np.convolve(by, au), np.convolve(bu, ay)
+            a, by_c, bu_c = _poly_mul(ay, au), _poly_mul(by, au), _poly_mul(bu, ay)
         size = max(a.size, by_c.size, bu_c.size, 2)  # order >= 1 keeps one code path
         a, by_c, bu_c = _pad(a, size), _pad(by_c, size), _pad(bu_c, size)
         poles = np.roots(a) if size > 1 else np.array([])

@@ -146,11 +146,11 @@ def _tail_by_case(records: list[dict[str, Any]], s: Settings) -> dict[str, Any] 
             ps = np.array([_preferred_p(r) for r in fitted])
         else:
             ps = np.array([r["tail"]["exceedance"][fam]["p_block"] for r in fitted], dtype=float)
-        p = float(np.dot(weights, ps))
+        p = math.fsum(weights * ps)  # exactly rounded: no BLAS, whose sum order is the CPU's
         p_hour, rate = _per_hour(p, s.run_hours)
         # exceedances the fits predict in the sample against those seen (Poisson
         # approximation of the sum of the cases' binomials)
-        expected = float(np.dot(counts, ps))
+        expected = math.fsum(counts * ps)
         out[fam] = {
             "p_run": p,
             "p_hour": p_hour,

@@ -50,6 +50,20 @@ def _ramp_to(t: np.ndarray, start: float, target: float, rate: float) -> np.ndar
     return np.sign(target) * mag
 
 
+def _causal_mean(x: np.ndarray, width: int) -> np.ndarray:
+    """The mean of ``x[n - width + 1 .. n]`` at every ``n`` (zeros before ``x[0]``).
+
+    From a running sum (``np.cumsum`` adds in sequence: the same bits on every CPU), not
+    ``np.convolve``, whose dot products go to the BLAS: OpenBLAS sums in an order of the
+    kernel it picks for the CPU, so the altitude reference, and every climb or descent
+    flown after it, differed in its last bits from one machine to another
+    (``tests/test_plant_reproducible.py``).
+    """
+    total = np.concatenate([np.zeros(1), np.cumsum(x)])
+    ends = np.arange(1, x.size + 1)
+    return (total[ends] - total[np.maximum(ends - width, 0)]) / width
+
+
 def _doublet(
     t: np.ndarray, start: float, half_period: float, amplitude: float, rise: float = 0.0
 ) -> np.ndarray:
@@ -127,9 +141,7 @@ def reference_profiles(
         # constant-acceleration blends (|h''| <= VERTICAL_ACCEL_FPS2), as an autopilot's
         # vertical-speed capture does.
         width = max(1, int(round(vs / VERTICAL_ACCEL_FPS2 / dt)))
-        padded = np.concatenate([np.zeros(width - 1), ramp])
-        kernel = np.full(width, 1.0 / width)
-        alt = altitude_ft + np.convolve(padded, kernel, mode="valid")
+        alt = altitude_ft + _causal_mean(ramp, width)
         hdot = np.gradient(alt, dt) if n_steps > 1 else zeros
     elif kind == "heading_change":
         heading = heading_rad + math.radians(maneuver.delta_deg)
