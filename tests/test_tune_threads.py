@@ -59,6 +59,18 @@ def test_eval_threads_reads_the_environment(monkeypatch):
     assert eval_threads() >= 1
 
 
+def test_the_evaluators_bounds_built_in_threads_are_the_bits_of_one_thread(monkeypatch):
+    ts = synthetic_trace_set()
+    built = {}
+    for threads in ("1", "4"):
+        monkeypatch.setenv(THREADS_ENV, threads)
+        built[threads] = GridEvaluator(ts, 3.0, 0.05, gamma_range=SPACE.gamma_range())
+    one, many = built["1"], built["4"]
+    assert one.grid.size > 10
+    np.testing.assert_array_equal(many.grid, one.grid)
+    assert many._M.tobytes() == one._M.tobytes() and many._P.tobytes() == one._P.tobytes()
+
+
 def test_grid_criteria_in_threads_are_the_bits_of_one_thread(monkeypatch):
     ts = synthetic_trace_set()
     grid = GridEvaluator(ts, 3.0, 0.05, gamma_range=SPACE.gamma_range())

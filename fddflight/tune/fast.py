@@ -43,6 +43,7 @@ from scipy import signal
 
 from fddflight.fdd.criteria import Eta, TraceSet, evaluate, robustness, window_samples
 from fddflight.fdd.evaluation import Narendra
+from fddflight.tune.threads import thread_map
 
 __all__ = ["GridEvaluator", "GridMetrics", "gamma_grid"]
 
@@ -203,18 +204,18 @@ class GridEvaluator:
 
     def _precompute_bounds(self, grid: np.ndarray) -> None:
         rows = np.arange(self.n_free)
-        m_free = np.empty((self.n_free, grid.size))
-        p_free = np.empty((self.n_free, grid.size))
-        for k, gamma in enumerate(grid):
+
+        def bound(gamma: float) -> tuple[np.ndarray, np.ndarray]:
             b, a = Narendra(0.0, 1.0, float(gamma), self.dt).theta_coefficients()
             integ = signal.lfilter(b, a, self._free, axis=-1)
             mx, idx = _masked_rows_max(integ, self._free_len)
-            m_free[:, k] = mx
-            p_free[:, k] = self._free[rows, idx]
-            del integ
+            return mx, self._free[rows, idx]
+
+        # one gamma per thread (lfilter and the reductions run without the GIL)
+        cols = thread_map(bound, grid.tolist())
         self.grid = grid
-        self._M = m_free
-        self._P = p_free
+        self._M = np.column_stack([m for m, _ in cols]) if cols else np.empty((self.n_free, 0))
+        self._P = np.column_stack([p for _, p in cols]) if cols else np.empty((self.n_free, 0))
 
     # ------------------------------------------------------------------ evaluation
 
