@@ -1,6 +1,6 @@
 """The tuning's criteria in threads give the bits of one thread (tolerance zero).
 
-``fddflight.tune.threads.thread_map`` runs the grid criteria of a DE population
+``fddflight.evidence.threads.thread_map`` runs the grid criteria of a DE population
 (``EvalPool.metrics``) and the C_LF detectabilities of a bisection level
 (``ClfSearch.search``) one eta per thread; ``FDDFLIGHT_EVAL_THREADS=1`` is the one-thread
 reference.
@@ -8,6 +8,7 @@ reference.
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -15,9 +16,9 @@ import pytest
 from test_tune_support import LinearPlantBatch, make_scenario, synthetic_store, synthetic_trace_set
 
 from fddflight.evidence import load_traces
+from fddflight.evidence.threads import THREADS_ENV, eval_threads, thread_map
 from fddflight.fdd.criteria import Eta, evaluate
 from fddflight.tune import ClfSearch, EvalPool, GridEvaluator, ParameterSpace, solve
-from fddflight.tune.threads import THREADS_ENV, eval_threads, thread_map
 
 SPACE = ParameterSpace.from_ranges(
     {"alpha": (0.001, 1.0), "beta": (0.0, 2.0), "gamma": (0.001, 1.0)}
@@ -106,3 +107,25 @@ def test_clf_bisection_in_threads_is_the_bits_of_one_thread(tmp_path, monkeypatc
         results[threads] = search.search(etas, j_f)
     assert results["4"] == results["1"]  # ClfResult: amplitudes, J_d, evaluations
     assert any(r.status == "converged" for r in results["1"])
+
+
+def test_worst_case_point_metrics_in_threads_are_the_bits_of_one_thread(tmp_path, monkeypatch):
+    from fddflight.evidence import LabelledEta
+    from fddflight.worstcase.backend import point_metrics
+
+    sc = make_scenario()
+    root = tmp_path / "syn"
+    synthetic_store(root, sc)
+    etas = [LabelledEta(f"e{i}", e, "test") for i, e in enumerate(_etas(6, 9))]
+    jth = {s.label: 0.05 * (i + 1) for i, s in enumerate(etas)}
+    got = {}
+    for threads in ("1", "4"):
+        monkeypatch.setenv(THREADS_ENV, threads)
+        traces = load_traces(root)  # a fresh trace set: its |r| cache empty
+        got[threads] = point_metrics(traces, etas, jth, sc.requirements.t_d_s)
+    assert got["4"] == got["1"]
+    some = next(iter(got["1"].values()))
+    assert set(some) == {s.label for s in etas}
+    assert any(
+        math.isfinite(m.get("t_det", math.nan)) for r in got["1"].values() for m in r.values()
+    )

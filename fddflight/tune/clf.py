@@ -54,6 +54,7 @@ import numpy as np
 import xxhash
 from scipy import signal
 
+from fddflight.evidence.threads import thread_map
 from fddflight.evidence.traces import ExcludedRun, load_traces
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.fdd.evaluation import Narendra
@@ -62,7 +63,6 @@ from fddflight.progress import Progress
 from fddflight.scenario import RunSpec
 from fddflight.store import location
 from fddflight.tune.errors import TuneError
-from fddflight.tune.threads import thread_map
 
 __all__ = [
     "CLF_DIR",

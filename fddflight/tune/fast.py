@@ -41,9 +41,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from fddflight.evidence.threads import thread_map
 from fddflight.fdd.criteria import Eta, TraceSet, evaluate, robustness, window_samples
 from fddflight.fdd.evaluation import Narendra
-from fddflight.tune.threads import thread_map
 
 __all__ = ["GridEvaluator", "GridMetrics", "gamma_grid"]
 

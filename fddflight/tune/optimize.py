@@ -35,12 +35,12 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
+from fddflight.evidence.threads import thread_map
 from fddflight.fdd.criteria import Eta
 from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
 from fddflight.tune.fast import GridEvaluator, GridMetrics
 from fddflight.tune.problems import PROBLEMS, ParameterSpace, energy
-from fddflight.tune.threads import thread_map
 
 __all__ = ["Archive", "EvalPool", "Solution", "resolve_workers", "solve"]
 

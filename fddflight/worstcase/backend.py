@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from fddflight.evidence import LabelledEta, Traces, load_traces, run_metrics
+from fddflight.evidence.threads import thread_map
 from fddflight.execution.batch import (
     BatchStats,
     LocalPool,
@@ -67,10 +68,20 @@ def point_metrics(
     if ts is None:
         return out
     ids, nf = ts.run_ids, ts.n_free
-    for spec in etas:
+
+    def metrics_of(spec: LabelledEta) -> Any:
         thr = jth.get(spec.label)
         thr = math.nan if thr is None or not math.isfinite(thr) else float(thr)
-        m = run_metrics(ts, spec.eta, t_d, threshold=thr)
+        return run_metrics(ts, spec.eta, t_d, threshold=thr)
+
+    poles = {spec.eta.a for spec in etas}
+    if len(poles) == 1:
+        # |r| computed once here: the threads (one eta each) then only read the cache
+        ts.abs_residual(next(iter(poles)))
+        found = thread_map(metrics_of, etas)
+    else:
+        found = [metrics_of(spec) for spec in etas]
+    for spec, m in zip(etas, found, strict=True):
         for i in range(nf):
             out[ids[i]][spec.label] = {"max_theta": float(m.max_theta[i])}
         for i in range(nf, ts.n_runs):
