@@ -9,12 +9,15 @@ store's.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any
 
 import pytest
-from _campaign_common import write_scenario
+from _campaign_common import SCENARIO, write_scenario
 
 import fddflight.campaign.runner as runner
 import fddflight.store.compact as compact_mod
@@ -23,8 +26,9 @@ from fddflight.execution.batch import finished_records, run_batch
 from fddflight.execution.expand import iter_runs
 from fddflight.execution.fake import FakePlant
 from fddflight.store import DiskFull
-from fddflight.store.compact import ENABLE_ENV, BackgroundCompaction
+from fddflight.store.compact import ENABLE_ENV, KILL_ENV, BackgroundCompaction
 from fddflight.store.parts import parts_dir
+from fddflight.store.records import parse_record, record_files
 from fddflight.store.traces import read_columns
 
 STAGES = ["simulate", "tune", "worstcase", "report"]
@@ -166,3 +170,67 @@ def test_wait_joins_the_thread_and_raises_what_it_raised(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"bad part in \('clf',\)"):
         job.wait()
     assert not job._thread.is_alive()
+
+
+def _search_scenario(directory: Path) -> Path:
+    """The mini scenario with C_LF (a bias) and a small worst case: every stage that
+    flies into a search store, on the fake plant."""
+    bias = {
+        "id": "bias",
+        "kind": "bias",
+        "amplitude_deg": 0.5,
+        "onset_s": 0.5,
+        "maneuver": "turn_left_30",
+        "disturbances": ["calm"],
+    }
+    tuning = {**TUNING, "problems": ["min_crb", "min_clf"], "clf_fault": "bias"}
+    tuning.update(clf_bracket=[0.005, 2.0], clf_rel_tol=0.1)
+    return write_scenario(
+        directory,
+        faults=[*SCENARIO["faults"], bias],
+        tuning=tuning,
+        worstcase={"maxiter": 2, "popsize": 3, "refine": False},
+        stages=STAGES,
+    )
+
+
+def _campaign(path: Path, out: Path, **env: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "fddflight", "campaign", "run", str(path), "--out", str(out)]
+    full = {**os.environ, "FDDFLIGHT_FAKE_PLANT": "{}", ENABLE_ENV: "1", **env}
+    return subprocess.run([*cmd, "--jobs", "2", "--quiet"], env=full, capture_output=True)
+
+
+def _results(out: Path) -> dict[str, Any]:
+    """What a finished campaign holds: its tables, and every search store's records."""
+    got: dict[str, Any] = {
+        name: (out / name).read_bytes() for name in ("tuning/table1.csv", "worstcase/table2.csv")
+    }
+    for folder in ("clf", "worstcase"):
+        records = [parse_record(p) for p in record_files(out / folder)]
+        got[folder] = {r["run_id"]: (r["status"], r["trace_checksum"]) for r in records}
+    return got
+
+
+# part 1 is the main store's (after the simulate stage); part 2 the clf store's, written
+# in the background during the worst case; part 3 the worst case's, during the report
+@pytest.mark.parametrize("kill_at", ["part:2", "part:3"])
+def test_a_kill_in_a_background_compaction_loses_nothing_and_a_rerun_finishes(tmp_path, kill_at):
+    path = _search_scenario(tmp_path)
+    whole = _campaign(path, tmp_path / "whole")
+    assert whole.returncode == 0, whole.stderr
+    want = _results(tmp_path / "whole")
+    assert want["clf"] and want["worstcase"]
+    out = tmp_path / "killed"
+    killed = _campaign(path, out, **{KILL_ENV: kill_at})
+    assert killed.returncode == -9
+    # killed after the stage whose store it compacted had finished: in the background
+    done_before = {"part:2": "tuning", "part:3": "worstcase"}[kill_at]
+    assert (out / done_before / "stage.json").exists()
+    assert not (out / "report" / "stage.json").exists()
+    again = _campaign(path, out)
+    assert again.returncode == 0, again.stderr
+    assert _results(out) == want
+    for folder in ("clf", "worstcase"):
+        assert _per_run(out / folder) == [], folder
+        assert _parts(out / folder), folder
+    assert not list(out.rglob(".*.tmp"))
