@@ -129,3 +129,33 @@ def test_worst_case_point_metrics_in_threads_are_the_bits_of_one_thread(tmp_path
     assert any(
         math.isfinite(m.get("t_det", math.nan)) for r in got["1"].values() for m in r.values()
     )
+
+
+def test_the_trace_sets_caches_filled_from_many_threads_give_the_one_thread_arrays(
+    monkeypatch,
+):
+    """|r| for more poles than the cache holds, from many threads at once: every array is
+    the one-thread array (the cache's get + move_to_end and an eviction by another thread
+    can interleave: the lock orders them; not seen to fail without it in 20 tries)."""
+    ts = synthetic_trace_set()
+    poles = np.linspace(2.0, 40.0, 37).tolist()  # cache_size is far smaller
+    want = [synthetic_trace_set().abs_residual(a).copy() for a in poles]
+    monkeypatch.setenv(THREADS_ENV, "8")
+    for _ in range(3):
+        got = thread_map(lambda a: ts.abs_residual(a).copy(), poles * 4)
+        for i, arr in enumerate(got):
+            assert arr.tobytes() == want[i % len(poles)].tobytes()
+
+
+def test_tuned_pole_criteria_in_threads_are_the_bits_of_one_thread(monkeypatch):
+    ts = synthetic_trace_set()
+    grid = GridEvaluator(ts, 3.0, 0.05, tune_a=True)
+    rng = np.random.default_rng(4)
+    etas = [Eta(*rng.uniform([1e-3, 0.0, 1e-3, 2.0], [1.0, 2.0, 1.0, 40.0])) for _ in range(24)]
+    monkeypatch.setenv(THREADS_ENV, "1")
+    with EvalPool(grid, 1) as pool:
+        one = pool.metrics(etas)
+    monkeypatch.setenv(THREADS_ENV, "4")
+    with EvalPool(GridEvaluator(synthetic_trace_set(), 3.0, 0.05, tune_a=True), 1) as pool:
+        many = pool.metrics(etas)
+    assert many == one

@@ -182,11 +182,12 @@ def run_stages(
                 )
                 continue
             if compaction is not None and set(compaction.folders) & set(STAGE_STORES.get(name, ())):
-                compaction = _settled(compaction, out)  # its store is this stage's
+                _settled(compaction, out)  # its store is this stage's
+                compaction = None
             result = stages[name](ctx)
             if compaction_enabled(root):
                 # the search stores, each but the next stage's, while that stage runs
-                compaction = _settled(compaction, out)
+                _settled(compaction, out)
                 later = [s for s in requested[requested.index(name) + 1 :] if s != "simulate"]
                 busy = set(STAGE_STORES.get(later[0], ())) if later else set()
                 compaction = BackgroundCompaction(root, [s for s in SEARCH_STORES if s not in busy])

@@ -8,6 +8,7 @@ onset row) and caches ``|r|`` per residual generator.
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -139,6 +140,7 @@ class TraceSet:
         "_cache_size",
         "_masks",
         "_inverse",
+        "_lock",
     )
 
     def __init__(
@@ -229,6 +231,9 @@ class TraceSet:
         self._cache_size = int(cache_size)
         self._masks: dict[Any, Any] = {}
         self._inverse: dict[Any, np.ndarray] = {}
+        # the criteria of many etas run in threads (fddflight.evidence.threads): the two
+        # evicting caches are filled under this lock
+        self._lock = threading.RLock()
 
     @classmethod
     def from_runs(
@@ -356,7 +361,7 @@ class TraceSet:
         """Row slice of the fault runs."""
         return slice(self._n_free, self._y.shape[0])
 
-    _CACHES = ("_cache", "_masks", "_inverse")
+    _CACHES = ("_cache", "_masks", "_inverse", "_lock")
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickle the data only; the caches are rebuilt on demand (small pickles)."""
@@ -375,6 +380,7 @@ class TraceSet:
         self._cache = OrderedDict()
         self._masks = {}
         self._inverse = {}
+        self._lock = threading.RLock()
 
     def __repr__(self) -> str:
         return (
@@ -430,6 +436,10 @@ class TraceSet:
         residuals use :meth:`LinearResidual.filter`.
         """
         res = self.resolve_residual(a, residual)
+        with self._lock:
+            return self._abs_residual(res)
+
+    def _abs_residual(self, res: LinearResidual) -> np.ndarray:
         cached = self._cache.get(res)
         if cached is not None:
             self._cache.move_to_end(res)
@@ -473,8 +483,14 @@ class TraceSet:
         if k0 is None:
             raise ValueError("inverse_model needs k0")
         key = ("inverse_model", k0)
-        if key in self._inverse:
+        with self._lock:
+            if key not in self._inverse:
+                if len(self._inverse) >= 2:
+                    self._inverse.pop(next(iter(self._inverse)))
+                self._inverse[key] = _readonly(self._inverse_model(k0))
             return self._inverse[key]
+
+    def _inverse_model(self, k0: float) -> np.ndarray:
         y, u = self._y, self._u
         v = np.empty_like(y)
         np.subtract(y[:, 1:], y[:, :-1], out=v[:, 1:])
@@ -482,9 +498,6 @@ class TraceSet:
         v *= 1.0 / -math.expm1(-k0 * self._dt)
         v[:, 1:] += y[:, :-1] - u[:, :-1]  # difference first: exact on a trim
         v[:, 0] += y[:, 0] - u[:, 0]
-        if len(self._inverse) >= 2:
-            self._inverse.pop(next(iter(self._inverse)))
-        self._inverse[key] = _readonly(v)
         return v
 
     def theta(

@@ -124,9 +124,8 @@ class EvalPool:
             _worker_init(self.grid)
             return list(self._map(_worker_eval, args))
         if self.workers == 1 or len(args) <= 1:
-            if self.grid.tune_a:  # evaluates on the trace set, whose caches are not shared
-                return [self.grid.evaluate(e, need_cdt=need_cdt) for e in etas]
-            # the evaluator only reads its precomputed arrays: one eta per thread
+            # one eta per thread (the evaluator reads shared arrays; the trace set's
+            # caches are filled under its lock)
             return thread_map(lambda e: self.grid.evaluate(e, need_cdt=need_cdt), etas)
         pool = self._ensure_pool()
         chunk = max(1, math.ceil(len(args) / int(self.workers)))

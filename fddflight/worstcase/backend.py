@@ -74,14 +74,7 @@ def point_metrics(
         thr = math.nan if thr is None or not math.isfinite(thr) else float(thr)
         return run_metrics(ts, spec.eta, t_d, threshold=thr)
 
-    poles = {spec.eta.a for spec in etas}
-    if len(poles) == 1:
-        # |r| computed once here: the threads (one eta each) then only read the cache
-        ts.abs_residual(next(iter(poles)))
-        found = thread_map(metrics_of, etas)
-    else:
-        found = [metrics_of(spec) for spec in etas]
-    for spec, m in zip(etas, found, strict=True):
+    for spec, m in zip(etas, thread_map(metrics_of, etas), strict=True):  # an eta a thread
         for i in range(nf):
             out[ids[i]][spec.label] = {"max_theta": float(m.max_theta[i])}
         for i in range(nf, ts.n_runs):
