@@ -22,7 +22,7 @@ from _campaign_common import write_scenario
 
 from fddflight.evidence import discover_etas, load_traces
 from fddflight.evidence.encoding import json_number
-from fddflight.evidence.table import criteria_of, read_results_table
+from fddflight.evidence.table import criteria_from_table, read_results_table
 from fddflight.execution.fake import FakePlant
 from fddflight.fdd.criteria import evaluate
 from fddflight.pipeline import run_pipeline
@@ -96,10 +96,10 @@ def test_every_eta_has_the_same_criteria_everywhere(finished):
         seen = {
             "tuning json": tuning,
             "table1.csv": {k: float(v) for k, v in table1_vals.items()},
-            "tuning per_run.parquet": criteria_of(per_run, spec.label),
-            "tuning per_run.csv": criteria_of(_typed_csv(per_run_csv), spec.label),
+            "tuning per_run.parquet": criteria_from_table(per_run, spec.label),
+            "tuning per_run.csv": criteria_from_table(_typed_csv(per_run_csv), spec.label),
             "table2.csv (grid)": table2_vals,
-            "worstcase per_run.parquet (grid)": criteria_of(wc_grid, spec.label),
+            "worstcase per_run.parquet (grid)": criteria_from_table(wc_grid, spec.label),
             "report": report_vals,
             "check": check_vals,
             "fdd.criteria.evaluate": fdd_vals,

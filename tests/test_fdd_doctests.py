@@ -7,7 +7,16 @@ import importlib
 
 import pytest
 
-MODULES = ["residual", "evaluation", "decision", "detector", "traceset", "criteria", "export"]
+MODULES = [
+    "residual",
+    "evaluation",
+    "decision",
+    "detector",
+    "traceset",
+    "criteria",
+    "clf",
+    "export",
+]
 
 
 @pytest.mark.parametrize("name", MODULES)

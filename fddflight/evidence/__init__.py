@@ -9,7 +9,7 @@ of one computation under one set of rules.
 - :mod:`~fddflight.evidence.detector`: :func:`residual_for` and :func:`build_detector`
   (the residual generator and online detector of the scenario's ``fdd`` section);
 - :mod:`~fddflight.evidence.metrics`: :func:`run_metrics` (per-run max theta, max
-  before onset, window max, detection time for one eta) and :func:`criteria`
+  before onset, window max, detection time for one eta) and :func:`criteria_of`
   (``J_f, J_d, C_RB, C_DT`` built on them);
 - :mod:`~fddflight.evidence.etas`: :class:`LabelledEta` and :func:`discover_etas` (a
   results folder's etas, in one order);
@@ -33,7 +33,7 @@ from fddflight.evidence.etas import (
     nominal_eta,
     tuning_dir,
 )
-from fddflight.evidence.metrics import RunMetrics, criteria, evaluate_eta, run_metrics
+from fddflight.evidence.metrics import RunMetrics, criteria_of, evaluate_eta, run_metrics
 from fddflight.evidence.traces import (
     EvidenceError,
     ExcludedRun,
@@ -52,7 +52,7 @@ __all__ = [
     "Traces",
     "build_detector",
     "check_tuning_name",
-    "criteria",
+    "criteria_of",
     "discover_etas",
     "eta_from_mapping",
     "eta_label",

@@ -3,8 +3,8 @@
 Written by the tuning stage (``tuning/per_run.parquet`` and ``.csv``: the grid runs under
 the nominal and every tuned eta) and the worst-case stage (``worstcase/per_run.parquet``
 and ``.csv``: the grid and every search point under every eta); the criteria of
-Table 1 and Table 2 are extremes of its columns (:func:`criteria_of`), and the report,
-the maps and ``fddflight check`` read it.
+Table 1 and Table 2 are extremes of its columns (:func:`criteria_from_table` reads them
+back), and the report, the maps and ``fddflight check`` read it.
 
 Columns (:data:`RESULT_COLUMNS`): the eta (``eta`` label, ``alpha, beta, gamma, a``,
 ``J_th``), what the run is (``run_id``, ``run``: its name by what it is,
@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "RESULT_COLUMNS",
-    "criteria_of",
+    "criteria_from_table",
     "read_results_table",
     "results_rows",
     "write_results_table",
@@ -202,10 +202,10 @@ def read_results_table(path: str | os.PathLike[str]) -> pd.DataFrame | None:
     return _typed(pd.read_parquet(source))
 
 
-def criteria_of(df: pd.DataFrame, label: str) -> dict[str, float]:
+def criteria_from_table(df: pd.DataFrame, label: str) -> dict[str, float]:
     """``J_f, J_d, C_RB, C_DT, J_th`` of one eta from its rows of a results table.
 
-    The same extremes :func:`fddflight.evidence.criteria` takes of the same per-run
+    The same extremes :func:`fddflight.evidence.criteria_of` takes of the same per-run
     metrics, so they equal the stage's criteria exactly.
     """
     rows = df[df["eta"] == label]

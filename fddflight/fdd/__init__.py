@@ -17,7 +17,11 @@ decision
 detector
     :class:`OnlineDetector`, the plant's monitor protocol.
 criteria
-    :class:`TraceSet` and the criteria ``J_f, J_d, C_RB, C_DT, C_LF`` (eq. 10-16).
+    The criteria ``J_f, J_d, C_RB, C_DT`` (eq. 10-13) on arrays, and on a
+    :class:`TraceSet` through one kernel: :func:`run_metrics` (per-run metrics) and
+    :func:`criteria_of` (their reduction); :func:`evaluate` is both.
+clf
+    ``C_LF`` (eq. 14-16): :func:`least_detectable_fault`.
 export
     The detector's exact recursion as JSON and as a dependency-free C99 function.
 """
@@ -26,13 +30,16 @@ from fddflight.fdd.criteria import (
     Criteria,
     Eta,
     LeastDetectableFault,
+    RunMetrics,
     TraceSet,
+    criteria_of,
     detectability_bound,
     detection_time_criterion,
     evaluate,
     false_alarm_bound,
     least_detectable_fault,
     robustness,
+    run_metrics,
     window_samples,
 )
 from fddflight.fdd.decision import alarm, detection_times, first_alarm_index
@@ -49,8 +56,10 @@ __all__ = [
     "NarendraStepper",
     "OnlineDetector",
     "ResidualStepper",
+    "RunMetrics",
     "TraceSet",
     "alarm",
+    "criteria_of",
     "detectability_bound",
     "detection_time_criterion",
     "detection_times",
@@ -59,5 +68,6 @@ __all__ = [
     "first_alarm_index",
     "least_detectable_fault",
     "robustness",
+    "run_metrics",
     "window_samples",
 ]

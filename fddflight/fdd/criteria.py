@@ -34,7 +34,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from fddflight.fdd.decision import _as_rows, detection_times, first_crossing
+from fddflight.fdd.clf import LeastDetectableFault, least_detectable_fault
+from fddflight.fdd.decision import _as_rows, detection_times, first_crossing, window_mask
 from fddflight.fdd.residual import LinearResidual
 from fddflight.fdd.traceset import Eta, TraceSet, _readonly
 
@@ -43,7 +44,10 @@ __all__ = [
     "TraceSet",
     "Criteria",
     "LeastDetectableFault",
+    "RunMetrics",
+    "criteria_of",
     "evaluate",
+    "run_metrics",
     "false_alarm_bound",
     "detectability_bound",
     "robustness",
@@ -279,16 +283,214 @@ class Criteria:
         return int(np.count_nonzero(~np.isfinite(self.detection_times)))
 
 
-def _row_chunks(start: int, stop: int, parts: int) -> list[tuple[int, int]]:
-    edges = np.linspace(start, stop, max(1, min(parts, stop - start)) + 1).round().astype(int)
-    return [(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:], strict=True) if hi > lo]
+#: trace-set rows filtered at once (bounds the memory of theta)
+BLOCK_ROWS = 256
 
 
-def _map(fn: Callable[[tuple[int, int]], Any], chunks: list[tuple[int, int]], workers: int):
-    if workers == 1 or len(chunks) == 1:
-        return [fn(c) for c in chunks]
+@dataclass(frozen=True, eq=False)
+class RunMetrics:
+    """Per-run metrics of one eta, arrays of shape ``(n_runs,)`` in trace-set row order.
+
+    What :func:`run_metrics` computes and every criterion is reduced from
+    (:func:`criteria_of`): a table's per-run shares and its criteria are one computation.
+
+    Attributes
+    ----------
+    eta : Eta
+    t_d : float
+        Detectability window [s].
+    threshold : float
+        ``J_th`` the detection times and alarms use (NaN: none, e.g. no fault-free run).
+    n_free : int
+        Rows ``[0, n_free)`` are the fault-free runs, the rest the fault runs.
+    max_theta : numpy.ndarray
+        ``max_t theta`` over the run's valid rows (fault-free runs: their share of ``J_f``).
+    max_theta_pre : numpy.ndarray
+        Max before the onset row (the whole run when fault-free; NaN for a fault at row 0).
+    window_max : numpy.ndarray
+        Max over the detectability window ``[t_f, t_f + t_d]`` (fault runs: their share of
+        ``J_d``; ``floor(t_d/dt) + 1`` rows, cut at the run's valid length; NaN when
+        fault-free).
+    detection_time : numpy.ndarray
+        Rows from the onset to the first ``theta >= J_th``, times dt, searched over the
+        rest of the run (fault runs; ``inf`` when missed, NaN when fault-free).
+    """
+
+    eta: Eta
+    t_d: float
+    threshold: float
+    n_free: int
+    max_theta: np.ndarray
+    max_theta_pre: np.ndarray
+    window_max: np.ndarray
+    detection_time: np.ndarray
+
+    @property
+    def is_fault(self) -> np.ndarray:
+        out = np.ones(self.max_theta.size, dtype=bool)
+        out[: self.n_free] = False
+        return out
+
+    @property
+    def false_alarm(self) -> np.ndarray:
+        """theta reaches ``J_th`` before the onset (anywhere in a fault-free run)."""
+        with np.errstate(invalid="ignore"):
+            return np.asarray(self.max_theta_pre >= self.threshold)
+
+    @property
+    def alarm(self) -> np.ndarray:
+        """The run's verdict: a false alarm (fault-free) or a detection (fault run)."""
+        out = self.false_alarm.copy()
+        out[self.n_free :] = np.isfinite(self.detection_time[self.n_free :])
+        return out
+
+
+def _blocks(start: int, stop: int) -> list[tuple[int, int]]:
+    return [(lo, min(lo + BLOCK_ROWS, stop)) for lo in range(start, stop, BLOCK_ROWS)]
+
+
+def _map(fn: Callable[[tuple[int, int]], Any], blocks: list[tuple[int, int]], workers: int):
+    if workers == 1 or len(blocks) <= 1:
+        return [fn(b) for b in blocks]
     with ThreadPoolExecutor(max_workers=workers) as pool:  # lfilter releases the GIL
-        return list(pool.map(fn, chunks))
+        return list(pool.map(fn, blocks))
+
+
+def run_metrics(
+    trace_set: TraceSet,
+    eta: Eta | Sequence[float] | Mapping[str, float],
+    t_d: float,
+    *,
+    eps: float = 0.0,
+    threshold: float | None = None,
+    residual: LinearResidual | None = None,
+    workers: int = 1,
+) -> RunMetrics:
+    """The per-run metrics of ``eta`` on every run of ``trace_set`` (:class:`RunMetrics`).
+
+    ``|r|`` comes from the trace set's cache (one residual pass per pole ``a``); a new
+    ``(alpha, beta, gamma)`` costs one :func:`scipy.signal.lfilter` pass of the one-pass
+    Narendra coefficients (:meth:`Narendra.theta_coefficients`) over blocks of
+    :data:`BLOCK_ROWS` rows, and a few reductions, with no Python loop over runs.
+
+    Parameters
+    ----------
+    trace_set : TraceSet
+        Any mix of fault-free and fault runs.
+    eta : Eta or sequence or mapping
+        ``(alpha, beta, gamma[, a])``.
+    t_d : float
+        Detectability window [s].
+    eps : float
+        Margin of the derived threshold ``J_th = (1 + eps) J_f`` (when ``threshold``
+        is None; ``J_f`` of this trace set's fault-free runs), finite and >= 0.
+    threshold : float, optional
+        A given ``J_th`` (the grid's for the worst-case points, a fixed one of the
+        scenario).
+    residual : LinearResidual, optional
+        Explicit residual generator (instead of ``eta.a`` or the trace set's).
+    workers : int
+        Threads over the row blocks (``lfilter`` releases the GIL); the bits do not
+        depend on it. Leave it at 1 when the caller already runs etas in parallel.
+
+    Examples
+    --------
+    A fault-free run with ``|r| = 0.1`` and a fault run whose residual steps to 1 at
+    row 10 (``dt = 0.1``, ``theta = |r|``):
+
+    >>> ident = LinearResidual([1.0], [1.0], [0.0], [1.0], dt=0.1)   # r = y
+    >>> y = np.vstack([np.full(50, 0.1), np.r_[np.zeros(10), np.ones(40)]])
+    >>> ts = TraceSet(y, np.zeros_like(y), dt=0.1, onset=[-1, 10], residual=ident)
+    >>> m = run_metrics(ts, (1.0, 0.0, 0.0), t_d=1.0, eps=0.5)
+    >>> m.threshold, m.max_theta_pre.tolist(), m.detection_time.tolist()
+    (0.15000000000000002, [0.1, 0.0], [nan, 0.0])
+    """
+    if not isinstance(trace_set, TraceSet):
+        raise TypeError("trace_set must be a TraceSet")
+    eta = Eta.coerce(eta)
+    eps = float(eps)
+    if not (math.isfinite(eps) and eps >= 0.0):
+        raise ValueError(f"eps must be a finite number >= 0, got {eps!r}")
+    workers = int(workers)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    ts = trace_set
+    dt = ts.dt
+    b, a = eta.narendra(dt).theta_coefficients()
+    abs_r = ts.abs_residual(eta.a, residual)
+    nw = window_samples(t_d, dt)
+    m, n, n_free = ts.n_runs, ts.n_samples, ts.n_free
+    lengths, onset = ts.lengths, ts.onset
+    max_theta = np.full(m, math.nan)
+    pre = np.full(m, math.nan)
+    wmax = np.full(m, math.nan)
+    det = np.full(m, math.nan)
+    col = np.arange(n)[None, :]
+
+    def free_block(rows: tuple[int, int]) -> None:
+        lo, hi = rows
+        theta = signal.lfilter(b, a, abs_r[lo:hi], axis=-1)
+        theta[col >= lengths[lo:hi, None]] = -np.inf
+        max_theta[lo:hi] = theta.max(axis=1)
+
+    _map(free_block, _blocks(0, n_free), workers)
+    pre[:n_free] = max_theta[:n_free]
+    if threshold is None:
+        j_f = float(np.max(max_theta[:n_free])) if n_free else math.nan
+        threshold = (1.0 + eps) * j_f
+    threshold = float(threshold)
+
+    def fault_block(rows: tuple[int, int]) -> None:
+        lo, hi = rows
+        theta = signal.lfilter(b, a, abs_r[lo:hi], axis=-1)
+        on, ln = onset[lo:hi], lengths[lo:hi]
+        wmax[lo:hi] = window_max_of_rows(theta, on, ln, nw)
+        if math.isfinite(threshold):
+            idx = first_crossing(theta, threshold, window_mask(theta.shape, on, ln))
+            det[lo:hi] = np.where(idx >= 0, (idx - on) * dt, np.inf)
+        before = col < on[:, None]
+        pmax = np.where(before, theta, -np.inf).max(axis=1)
+        pre[lo:hi] = np.where(on > 0, pmax, math.nan)
+        theta[col >= ln[:, None]] = -np.inf
+        max_theta[lo:hi] = theta.max(axis=1)
+
+    _map(fault_block, _blocks(n_free, m), workers)
+    return RunMetrics(eta, float(t_d), threshold, n_free, max_theta, pre, wmax, det)
+
+
+def criteria_of(metrics: RunMetrics, eps: float = 0.0) -> Criteria:
+    """``J_f, J_d, C_RB, C_DT`` and the worst runs, reduced from per-run metrics.
+
+    Needs fault-free and fault runs. ``J_th`` is the metrics' threshold.
+    """
+    nf = metrics.n_free
+    free_max = metrics.max_theta[:nf]
+    window = metrics.window_max[nf:]
+    times = metrics.detection_time[nf:]
+    if free_max.size == 0 or window.size == 0:
+        raise ValueError(
+            f"the criteria need fault-free and fault runs, got {free_max.size} and {window.size}"
+        )
+    worst_free = int(np.argmax(free_max))
+    worst = int(np.argmin(window))
+    slowest = int(np.argmax(times))
+    j_f, j_d = float(free_max[worst_free]), float(window[worst])
+    return Criteria(
+        J_f=j_f,
+        J_d=j_d,
+        C_RB=robustness(j_f, j_d),
+        C_DT=float(times[slowest]),
+        J_th=metrics.threshold,
+        detection_times=_readonly(times),
+        free_max=_readonly(free_max),
+        window_max=_readonly(window),
+        worst_free=worst_free,
+        worst_fault=nf + worst,
+        slowest_fault=nf + slowest,
+        eta=metrics.eta,
+        t_d=metrics.t_d,
+        eps=float(eps),
+    )
 
 
 def evaluate(
@@ -302,13 +504,8 @@ def evaluate(
 ) -> Criteria:
     """``J_f``, ``J_d``, ``C_RB``, ``C_DT`` and per-run detection times for one ``eta``.
 
-    ``|r|`` is taken from the trace set's cache (computed once per residual
-    generator, i.e. per pole ``a``); a new ``(alpha, beta, gamma)`` then costs one
-    :func:`scipy.signal.lfilter` pass over all traces (the one-pass form of
-    :meth:`Narendra.theta_coefficients`) and a few reductions, with no Python loop
-    over runs. Only what the criteria need is kept: ``max theta`` of the fault-free
-    runs, then (with ``J_th`` known) the window maximum and first crossing of each
-    fault run.
+    :func:`criteria_of` of :func:`run_metrics` (with ``J_th = (1 + eps) J_f``): the one
+    computation behind every criterion a table, map or check shows.
 
     Parameters
     ----------
@@ -323,8 +520,7 @@ def evaluate(
     residual : LinearResidual, optional
         Explicit residual generator (instead of ``eta.a`` or the default).
     workers : int, optional
-        Threads over row blocks (``lfilter`` releases the GIL). Default 1; leave it
-        at 1 when the caller already evaluates in parallel processes.
+        Threads over row blocks (see :func:`run_metrics`). Default 1.
 
     Returns
     -------
@@ -343,189 +539,10 @@ def evaluate(
     >>> c.J_f, c.J_d, c.C_RB, c.J_th, c.C_DT
     (0.1, 1.0, 0.1, 0.15000000000000002, 0.0)
     """
-    if not isinstance(trace_set, TraceSet):
-        raise TypeError("trace_set must be a TraceSet")
-    eta = Eta.coerce(eta)
-    eps = float(eps)
-    if not (math.isfinite(eps) and eps >= 0.0):
-        raise ValueError(f"eps must be a finite number >= 0, got {eps!r}")
-    workers = int(workers)
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers!r}")
-    nw = window_samples(t_d, trace_set.dt)
-    if trace_set.n_free == 0 or trace_set.n_fault == 0:
+    if isinstance(trace_set, TraceSet) and (trace_set.n_free == 0 or trace_set.n_fault == 0):
         raise ValueError(
             f"evaluate needs fault-free and fault runs, got {trace_set.n_free} and "
             f"{trace_set.n_fault}"
         )
-    nar = eta.narendra(trace_set.dt)
-    abs_r = trace_set.abs_residual(eta.a, residual)
-    b, a = nar.theta_coefficients()
-    n_free = trace_set.n_free
-    short = trace_set._free_short()
-    post_onset = trace_set._post_onset()
-
-    # fault-free runs: only max_t theta is needed
-    def free_part(rows: tuple[int, int]) -> np.ndarray:
-        lo, hi = rows
-        theta = signal.lfilter(b, a, abs_r[lo:hi], axis=-1)
-        out = theta.max(axis=1)
-        if short is not None:
-            sel = (short[0] >= lo) & (short[0] < hi)
-            if np.any(sel):
-                sub = theta[short[0][sel] - lo]
-                sub[short[1][sel]] = -np.inf
-                out[short[0][sel] - lo] = sub.max(axis=1)
-        return out
-
-    free_max = np.concatenate(_map(free_part, _row_chunks(0, n_free, workers), workers))
-    worst_free = int(np.argmax(free_max))
-    j_f = float(free_max[worst_free])
-    j_th = (1.0 + eps) * j_f
-
-    # fault runs: window max for J_d and the first crossing of J_th after onset
-    def fault_part(rows: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = rows
-        theta = signal.lfilter(b, a, abs_r[n_free + lo : n_free + hi], axis=-1)
-        sl = slice(n_free + lo, n_free + hi)
-        wmax = window_max_of_rows(theta, trace_set.onset[sl], trace_set.lengths[sl], nw)
-        return wmax, first_crossing(theta, j_th, post_onset[lo:hi])
-
-    parts = _map(fault_part, _row_chunks(0, trace_set.n_fault, workers), workers)
-    window_max = np.concatenate([p[0] for p in parts])
-    idx = np.concatenate([p[1] for p in parts])
-    worst = int(np.argmin(window_max))
-    j_d = float(window_max[worst])
-    onset = trace_set.onset[n_free:]
-    times = np.where(idx >= 0, (idx - onset) * trace_set.dt, np.inf)
-    slowest = int(np.argmax(times))
-    return Criteria(
-        J_f=j_f,
-        J_d=j_d,
-        C_RB=robustness(j_f, j_d),
-        C_DT=float(times[slowest]),
-        J_th=j_th,
-        detection_times=_readonly(times),
-        free_max=_readonly(free_max),
-        window_max=_readonly(window_max),
-        worst_free=worst_free,
-        worst_fault=n_free + worst,
-        slowest_fault=n_free + slowest,
-        eta=eta,
-        t_d=float(t_d),
-        eps=eps,
-    )
-
-
-# --------------------------------------------------------------------------- C_LF
-
-
-@dataclass(frozen=True)
-class LeastDetectableFault:
-    """Result of :func:`least_detectable_fault`.
-
-    Attributes
-    ----------
-    amplitude : float
-        Smallest amplitude found to be detected (``max theta >= threshold``): the
-        upper end of the final bracket, so ``C_LF <= amplitude``.
-    lower : float
-        Largest amplitude found not to be detected (lower end of the bracket).
-    max_theta : float
-        Callback value at ``amplitude``.
-    evaluations : int
-        Number of callback calls (including the two bracket checks).
-    """
-
-    amplitude: float
-    lower: float
-    max_theta: float
-    evaluations: int
-
-
-def least_detectable_fault(
-    simulate_max_theta: Callable[[float], float],
-    threshold: float,
-    lo: float,
-    hi: float,
-    rel_tol: float = 1e-3,
-    max_evaluations: int = 100,
-) -> LeastDetectableFault:
-    """``C_LF``: the least fault amplitude still detected, by bisection (eq. 14-16).
-
-    Finds the smallest amplitude ``A`` in ``[lo, hi]`` with
-    ``simulate_max_theta(A) >= threshold``, where the callback returns the
-    detectability value of amplitude ``A``: the min over runs of ``max theta`` in
-    the window ``[t_f, t_f + t_d]`` (``J_d`` for the fault set scaled to ``A``).
-    With ``threshold = (1 + eps) J_f`` this is eq. 15.
-
-    Assumes the callback is non-decreasing in ``A`` (a larger fault gives a larger
-    residual; exact for a linear residual and an additive fault). The bracket is
-    checked: ``lo`` must not be detected and ``hi`` must be.
-
-    Parameters
-    ----------
-    simulate_max_theta : callable
-        ``amplitude -> min over runs of max theta in the window``; typically runs
-        new simulations.
-    threshold : float
-        ``J_th``.
-    lo, hi : float
-        Bracket, ``0 <= lo < hi``.
-    rel_tol : float, optional
-        Stop when ``hi - lo <= rel_tol * hi``. Default 1e-3.
-    max_evaluations : int, optional
-        Bound on callback calls; ``RuntimeError`` beyond it. Default 100.
-
-    Returns
-    -------
-    LeastDetectableFault
-
-    Raises
-    ------
-    ValueError
-        For a bad bracket (including ``lo`` detected or ``hi`` not detected) or
-        non-positive ``rel_tol``.
-
-    Examples
-    --------
-    >>> res = least_detectable_fault(lambda amp: 0.5 * amp, threshold=1.0, lo=0.0, hi=10.0,
-    ...                              rel_tol=1e-6)
-    >>> abs(res.amplitude - 2.0) <= 1e-6 * 2.0, res.evaluations
-    (True, 25)
-    """
-    threshold = float(threshold)
-    lo, hi, rel_tol = float(lo), float(hi), float(rel_tol)
-    if not math.isfinite(threshold):
-        raise ValueError(f"threshold must be finite, got {threshold!r}")
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
-        raise ValueError(f"need 0 <= lo < hi (finite), got lo={lo!r}, hi={hi!r}")
-    if not (math.isfinite(rel_tol) and rel_tol > 0.0):
-        raise ValueError(f"rel_tol must be > 0, got {rel_tol!r}")
-    if max_evaluations < 2:
-        raise ValueError("max_evaluations must be >= 2")
-    g_lo = float(simulate_max_theta(lo))
-    g_hi = float(simulate_max_theta(hi))
-    evaluations = 2
-    if g_lo >= threshold:
-        raise ValueError(
-            f"lower bracket lo={lo!r} is already detected (max theta {g_lo!r} >= {threshold!r})"
-        )
-    if not g_hi >= threshold:
-        raise ValueError(
-            f"upper bracket hi={hi!r} is not detected (max theta {g_hi!r} < {threshold!r})"
-        )
-    while hi - lo > rel_tol * hi:
-        if evaluations >= max_evaluations:
-            raise RuntimeError(
-                f"C_LF bisection did not reach rel_tol={rel_tol!r} in {max_evaluations} "
-                f"evaluations (bracket [{lo!r}, {hi!r}])"
-            )
-        mid = 0.5 * (lo + hi)
-        g = float(simulate_max_theta(mid))
-        evaluations += 1
-        if g >= threshold:
-            hi, g_hi = mid, g
-        else:
-            lo = mid
-    return LeastDetectableFault(amplitude=hi, lower=lo, max_theta=g_hi, evaluations=evaluations)
+    metrics = run_metrics(trace_set, eta, t_d, eps=eps, residual=residual, workers=workers)
+    return criteria_of(metrics, eps)

@@ -19,7 +19,6 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from fddflight.fdd.decision import window_mask
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.residual import LinearResidual
 
@@ -138,7 +137,6 @@ class TraceSet:
         "_n_free",
         "_cache",
         "_cache_size",
-        "_masks",
         "_inverse",
         "_lock",
     )
@@ -229,7 +227,6 @@ class TraceSet:
         self._n_free = int(np.count_nonzero(~is_fault))
         self._cache: OrderedDict[LinearResidual, np.ndarray] = OrderedDict()
         self._cache_size = int(cache_size)
-        self._masks: dict[Any, Any] = {}
         self._inverse: dict[Any, np.ndarray] = {}
         # the criteria of many etas run in threads (fddflight.evidence.threads): the two
         # evicting caches are filled under this lock
@@ -361,7 +358,7 @@ class TraceSet:
         """Row slice of the fault runs."""
         return slice(self._n_free, self._y.shape[0])
 
-    _CACHES = ("_cache", "_masks", "_inverse", "_lock")
+    _CACHES = ("_cache", "_inverse", "_lock")
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickle the data only; the caches are rebuilt on demand (small pickles)."""
@@ -378,7 +375,6 @@ class TraceSet:
         if self._labels is not None:
             self._labels = tuple(MappingProxyType(lab) for lab in self._labels)
         self._cache = OrderedDict()
-        self._masks = {}
         self._inverse = {}
         self._lock = threading.RLock()
 
@@ -509,28 +505,3 @@ class TraceSet:
         eta = Eta.coerce(eta)
         nar = eta.narendra(self._dt)
         return nar.evaluate(self.abs_residual(eta.a, residual))
-
-    # ------------------------------------------------------------------ cached masks
-
-    def _free_short(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Short fault-free rows and their invalid-sample mask, None if all full."""
-        key = "free_short"
-        if key not in self._masks:
-            n = self.n_samples
-            rows = np.flatnonzero(self._lengths[: self._n_free] < n)
-            if rows.size:
-                mask = np.arange(n)[None, :] >= self._lengths[rows][:, None]
-                self._masks[key] = (rows, mask)
-            else:
-                self._masks[key] = None
-        return self._masks[key]
-
-    def _post_onset(self) -> np.ndarray:
-        """Mask (n_fault, n) of the rows ``onset <= col < length`` of the fault runs."""
-        key = "post_onset"
-        if key not in self._masks:
-            sl = self.fault
-            self._masks[key] = window_mask(
-                (self.n_fault, self.n_samples), self._onset[sl], self._lengths[sl]
-            )
-        return self._masks[key]

@@ -117,7 +117,7 @@ def theta_plot_data(
     trace_set : fddflight.fdd.TraceSet
         The runs (``criteria`` was evaluated on it).
     criteria : fddflight.fdd.Criteria
-        From :func:`fddflight.evidence.criteria`; gives ``eta``, ``t_d``, ``J_f``,
+        From :func:`fddflight.evidence.criteria_of`; gives ``eta``, ``t_d``, ``J_f``,
         ``J_d`` and the runs attaining them.
     metrics : fddflight.evidence.RunMetrics
         The per-run metrics the criteria were built on: the threshold drawn and each

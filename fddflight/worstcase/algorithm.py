@@ -18,6 +18,7 @@ from fddflight.execution.batch import (
     BatchStats,
 )
 from fddflight.execution.expand import iter_runs
+from fddflight.fdd.criteria import robustness
 from fddflight.progress import Progress
 from fddflight.scenario import RunSpec, Scenario, WorstCaseOptions
 from fddflight.worstcase.archive import Archive, Point, energy
@@ -370,9 +371,10 @@ def worst_case(
 
 
 def _ratio(j_f: float, j_d: float) -> float:
+    """``C_RB`` of a Table 2 row: NaN when either bound is missing (no finite point)."""
     if not (math.isfinite(j_f) and math.isfinite(j_d)):
         return math.nan
-    return j_f / j_d if j_d > 0 else math.inf
+    return robustness(j_f, j_d)
 
 
 def _point_summary(p: Point | None, label: str, criterion: str) -> dict[str, Any] | None:
