@@ -160,7 +160,11 @@ def test_cli_clf_bracket_checked_and_used(tmp_path, capsys, monkeypatch):
     assert main([*args, "--clf", "--clf-bracket", "0.01", "4", "--quiet", "--jobs", "1"]) == 0
     doc = json.loads((root / "tuning" / "min_crb.json").read_text())
     assert doc["criteria"]["C_LF_detail"]["bracket"] == [0.01, 4.0]
-    assert sorted((root / "clf" / "runs").glob("clf-bias-calm-*.json"))
+    # its C_LF runs, compacted when the command was done (records and traces in parts)
+    from fddflight.store.records import record_files
+
+    assert [p for p in record_files(root / "clf") if p.stem.startswith("clf-bias-calm-")]
+    assert not list((root / "clf" / "traces").glob("*.parquet"))
 
 
 def test_theta_state_shared_across_amplitudes_gives_the_bits_of_one_pass(setup):

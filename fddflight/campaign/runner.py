@@ -43,7 +43,7 @@ from fddflight.store import (
     as_disk_full,
     location,
 )
-from fddflight.store.compact import BackgroundCompaction, compaction_enabled
+from fddflight.store.compact import BackgroundCompaction, compact_stores, compaction_enabled
 
 Simulate = Callable[..., Any]
 
@@ -209,10 +209,30 @@ def _settled(compaction: BackgroundCompaction | None, out: dict[str, str]) -> No
     if compaction is None:
         return
     try:
-        compaction.wait()
+        result = compaction.wait()
     except Exception as exc:  # noqa: BLE001 - reported, as a stage's failure is
         _stop_on(exc)
         out["compaction"] = f"failed ({one_line(exc)})"
+        return
+    if result.skipped:
+        out["compaction"] = skipped_note(result.skipped)
+
+
+def skipped_note(folders: Sequence[str]) -> str:
+    """The one line for search stores a compaction left alone (another command's)."""
+    names = ", ".join(f"{f}/" for f in folders)
+    return f"{names} not compacted (in use by another fddflight command; a later stage compacts it)"
+
+
+def compact_stage_store(root: object, stage: str) -> str | None:
+    """After a stage run on its own (``fddflight tune``, ``worstcase``, ``montecarlo``):
+    compact its search store (:data:`STAGE_STORES`), as the campaign does after it. The
+    note for the user when the store was in use and left alone, else None. A full disk
+    raises (``DiskFull``: the command's one line, exit 3)."""
+    if not compaction_enabled(root):
+        return None
+    result = compact_stores(Path(str(root)), STAGE_STORES[stage])
+    return skipped_note(result.skipped) if result.skipped else None
 
 
 def _stop_on(exc: Exception) -> None:

@@ -74,6 +74,16 @@ def positive_int(text: str) -> int:
     return value
 
 
+def compacted_after(stage: str, root: object) -> None:
+    """Compact the search store a stage run on its own flew into, as the campaign does
+    after the stage; a store in use by another command is left alone, in one line."""
+    from fddflight.campaign.runner import compact_stage_store
+
+    note = compact_stage_store(root, stage)
+    if note is not None:
+        print(f"fddflight {stage}: {note}", file=sys.stderr)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fddflight", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"fddflight {__version__}")

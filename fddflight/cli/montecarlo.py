@@ -5,10 +5,11 @@ turbulence seed, sensor noise and gust per draw, at the grid or Latin hypercube
 points) into ``DIR/montecarlo/`` (resumable: rerun to continue, or after adding
 draws), evaluates the nominal and every tuned eta with its grid threshold on the
 stored draws, and writes estimates with confidence bounds (``estimates.json``,
-``estimates.csv``, ``estimates.parquet``, ``draws.parquet``).
+``estimates.csv``, ``estimates.parquet``, ``draws.parquet``); then compacts the new
+draws' traces and records into parts, as a campaign does after the stage.
 
 Exit codes: 0 done; 2 bad input (not a results folder, no montecarlo section, no grid
-runs for J_th, a folder in use); 130 Ctrl-C (finished draws are kept).
+runs for J_th, a folder in use); 3 a full disk; 130 Ctrl-C (finished draws are kept).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, plain, positive_int
+from fddflight.cli import UserError, compacted_after, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
@@ -49,7 +50,7 @@ def _run(args: argparse.Namespace) -> int:
     from fddflight.execution.fake import from_env
     from fddflight.montecarlo.stage import MonteCarloError, headline, run_montecarlo
     from fddflight.scenario import ScenarioError, load_scenario
-    from fddflight.store import StoreError
+    from fddflight.store import StoreError, location
 
     try:
         fake = from_env()
@@ -67,6 +68,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     except (MonteCarloError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
+    compacted_after("montecarlo", location(args.dir))
     if not args.quiet:
         print(headline(result))
         print(f"written: {result.paths['estimates_csv']}", file=sys.stderr)

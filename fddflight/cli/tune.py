@@ -9,7 +9,8 @@ other tunings are untouched. Options override the
 scenario's tuning settings for this call only (the store is not changed). It does
 not take the store's lock: it only reads the campaign's files, and what it writes
 (``tuning/``, ``clf/``) is written atomically, so it can run beside a worst-case
-search or a report on the same folder.
+search or a report on the same folder. It holds ``clf/`` shared (other tunings share
+its C_LF runs) and compacts it when done, unless another command is using it.
 
 Exit codes: 0 done (also when a constrained problem has no feasible point: that is
 a result, reported in the table); 1 done, but runs were excluded from the grid (not
@@ -24,7 +25,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, positive_int
+from fddflight.cli import UserError, compacted_after, positive_int
 
 PROBLEM_NAMES = ("min_crb", "min_cdt", "min_clf", "weighted")
 
@@ -156,6 +157,7 @@ def _tune(args: argparse.Namespace) -> int:
             )
     except (EvidenceError, StoreError) as exc:
         raise UserError(str(exc)) from None
+    compacted_after("tune", store.root)
     if not args.quiet:
         print(report.format())
     return excluded_exit(report.loaded.excluded, allow=args.allow_excluded)

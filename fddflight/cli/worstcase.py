@@ -6,9 +6,10 @@ over the continuous envelope and the maneuver / fault / disturbance sets maximis
 ``J_f``, minimises ``J_d`` and maximises the detection time, with new simulations into
 ``DIR/worstcase/`` (resumable: rerun the same command to continue or to reuse them).
 Writes ``DIR/worstcase/table2.md``, ``table2.csv`` and ``points.parquet``; prints Table 2.
+Then compacts ``DIR/worstcase/``'s new runs into parts, as a campaign does after the stage.
 
 Exit codes: 0 done; 2 bad input (not a results folder, no finished runs, a bad eta
-file, a folder in use); 130 Ctrl-C (finished simulations are kept).
+file, a folder in use); 3 a full disk; 130 Ctrl-C (finished simulations are kept).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, plain, positive_int
+from fddflight.cli import UserError, compacted_after, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
@@ -88,6 +89,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     except (EvidenceError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
+    compacted_after("worstcase", location(args.dir))
     if not args.quiet:
         print(location(result.paths["table2_md"]).read_text(), end="")
         print(f"written: {result.paths['table2_md']}, {result.paths['points']}", file=sys.stderr)

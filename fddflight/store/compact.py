@@ -116,6 +116,8 @@ class CompactResult:
     removed: int = 0
     rolled_back: int = 0
     records: RecordCompactResult = field(default_factory=RecordCompactResult)
+    #: search stores :func:`compact_stores` left alone: a stage was using them
+    skipped: list[str] = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------- writing
@@ -396,20 +398,32 @@ def recover(store_dir: Path | str) -> int:
 
 def compact_stores(root: Path | str, folders: Iterable[str]) -> CompactResult:
     """Compact the search stores ``root/<folder>`` that exist (worst case, C_LF, Monte
-    Carlo: stores of the same layout without a manifest); the sum of what was done."""
+    Carlo: stores of the same layout without a manifest); the sum of what was done.
+
+    Each under its own lock (:func:`fddflight.store.lock.hold`): a store that a stage is
+    using (the worst case and Monte Carlo hold theirs, every ``fddflight tune`` holds
+    ``clf/`` shared) is left as it is and named in ``skipped``; its next compaction
+    moves its runs.
+    """
+    from fddflight.store.lock import StoreInUse, hold
+
     total = CompactResult()
     for name in folders:
         sub = Path(root) / name
-        if (sub / TRACES_DIR).is_dir():
-            r = compact(sub)
-            total.parts += r.parts
-            total.runs += r.runs
-            total.removed += r.removed
-            total.rolled_back += r.rolled_back
-            for name in ("parts", "runs", "removed", "rolled_back"):
-                setattr(
-                    total.records, name, getattr(total.records, name) + getattr(r.records, name)
-                )
+        if not (sub / TRACES_DIR).is_dir():
+            continue
+        try:
+            with hold(sub):
+                r = compact(sub)
+        except StoreInUse:
+            total.skipped.append(name)
+            continue
+        total.parts += r.parts
+        total.runs += r.runs
+        total.removed += r.removed
+        total.rolled_back += r.rolled_back
+        for key in ("parts", "runs", "removed", "rolled_back"):
+            setattr(total.records, key, getattr(total.records, key) + getattr(r.records, key))
     return total
 
 

@@ -178,6 +178,32 @@ def _remote_hold(root: ObjectPath) -> Iterator[None]:
 # --------------------------------------------------------------------------- both
 
 
+@contextlib.contextmanager
+def shared(root: Location) -> Iterator[None]:
+    """Hold ``root``'s lock shared for the block (local folders; a no-op on an object
+    store, whose stores are never compacted).
+
+    For a stage that reads and writes a store beside other processes of its kind, such
+    as the C_LF runs of ``clf/`` that any number of ``fddflight tune`` share: shared
+    holders never exclude each other, but an exclusive :func:`hold` (a compaction of
+    that store) is refused while one holds it, and a shared holder waits for one to
+    end (a compaction takes seconds). The folder is created when it is missing.
+    """
+    if isinstance(root, ObjectPath):
+        yield
+        return
+    import fcntl
+
+    with disk_errors(root, what=LOCK):
+        root.mkdir(parents=True, exist_ok=True)
+        fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # drops the lock
+
+
 def holder(root: Location) -> str | None:
     """Who holds ``root``'s lock (``pid N`` or ``pid N on host H, since T``), else None."""
     if isinstance(root, ObjectPath):
@@ -193,4 +219,4 @@ def hold(root: Location) -> Iterator[None]:
         yield
 
 
-__all__ = ["LOCK", "StoreInUse", "hold", "holder"]
+__all__ = ["LOCK", "StoreInUse", "hold", "holder", "shared"]

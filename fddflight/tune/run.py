@@ -8,6 +8,7 @@ writes ``results/<name>/tuning/`` (:mod:`fddflight.tune.output`, ``docs/tuning.m
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -25,7 +26,8 @@ from fddflight.evidence.traces import Traces, load_traces, scenario_of_results
 from fddflight.fdd.criteria import Criteria, Eta
 from fddflight.scenario.naming import run_label
 from fddflight.store import Store, location
-from fddflight.tune.clf import ClfResult, ClfSearch, RunBatch
+from fddflight.store.lock import shared
+from fddflight.tune.clf import CLF_DIR, ClfResult, ClfSearch, RunBatch
 from fddflight.tune.errors import TuneError
 from fddflight.tune.fast import GridEvaluator
 from fddflight.tune.optimize import Archive, EvalPool, Solution, solve
@@ -145,6 +147,20 @@ def pareto_rows(archive: Archive, crb_max: float = 1.0) -> list[dict[str, Any]]:
     return out
 
 
+def _sharing_clf_store(fn: Callable[..., TuningReport]) -> Callable[..., TuningReport]:
+    """Run ``fn(store, ...)`` holding the store's ``clf/`` shared: any number of tunings
+    share its C_LF runs, and no compaction moves them while one reads them."""
+
+    @functools.wraps(fn)
+    def holding(store: Store | Path | str, *args: Any, **kwargs: Any) -> TuningReport:
+        root = store.root if isinstance(store, Store) else location(store)
+        with shared(root / CLF_DIR):
+            return fn(store, *args, **kwargs)
+
+    return holding
+
+
+@_sharing_clf_store
 def run_tuning(
     store: Store | Path | str,
     *,
