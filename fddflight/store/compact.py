@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterable, Mapping
-from concurrent.futures import ThreadPoolExecutor
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -89,6 +90,8 @@ PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
 #: parts written at once (one per core; each holds one run decoded at a time)
 COMPACT_THREADS = max(1, min(4, os.cpu_count() or 1))
+#: runs of a part read and decoded ahead of the one being encoded (``_prefetched``)
+PREFETCH = 2
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
 #: ``0`` turns compaction off (the test suite's per-run-file tests set it; see conftest)
@@ -178,21 +181,44 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
     """
     runs: list[tuple[str, str, str]] = []
 
+    def load(item: tuple[str, dict, int]) -> tuple[str, str, str, pa.Table] | None:
+        rid, record, _ = item
+        data = _verified_source(store_dir, rid, record)
+        if data is None:
+            return None
+        stored = _stored_table(data)
+        meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+        return rid, record[CHECKSUM_KEY], canonical_json(meta), _with_keys(stored, record)
+
     def tables() -> Any:
-        for rid, record, _ in chunk:
-            data = _verified_source(store_dir, rid, record)
-            if data is None:
-                continue
-            stored = _stored_table(data)
-            meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
-            runs.append((rid, record[CHECKSUM_KEY], canonical_json(meta)))
-            yield _with_keys(stored, record)
+        for loaded in _prefetched(load, chunk):
+            if loaded is not None:
+                runs.append(loaded[:3])
+                yield loaded[3]
 
     first = _with_keys(_stored_table(trace_path(store_dir, chunk[0][0]).read_bytes()), {})
     path = parts_dir(store_dir) / name
     size = sum(item[2] for item in chunk)
     atomic_write_with(path, lambda tmp: _encode_part(tables(), first.schema, str(tmp)), size=size)
     return _entries(path, runs)
+
+
+def _prefetched(load: Callable[[Any], Any], items: Sequence[Any], ahead: int = PREFETCH) -> Any:
+    """``load(item)`` for each item, in order, the next ``ahead`` loaded in a thread while
+    the caller works on the current one: a part's reads and decodes overlap its encoding
+    (both in pyarrow, without the GIL), and at most ``ahead + 1`` runs are in memory."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending: deque[Future[Any]] = deque()
+        try:
+            for item in items:
+                pending.append(pool.submit(load, item))
+                if len(pending) > ahead:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:  # the caller stopped early (an error): drop what is not started
+            for f in pending:
+                f.cancel()
 
 
 def _entries(path: Path, runs: list[tuple[str, str, str]]) -> list[Entry]:
