@@ -85,3 +85,32 @@ def test_regression_a_refused_connection_on_port_33403_was_access_denied():
     forbidden = PermissionError("An error occurred (403) when calling the HeadObject operation")
     assert explain(forbidden).startswith("access denied: check the credentials")
     assert explain(OSError("something else")) == "OSError: something else"
+
+
+def test_records_of_an_object_store_are_read_in_threads_in_run_id_order(monkeypatch):
+    import threading
+
+    import fddflight.store.records as records_mod
+    from fddflight.store import iter_records, write_record
+
+    root = location("memory://fddflight-test/records")
+    ids = [f"run-{i:04d}" for i in range(300)]
+    for i, rid in enumerate(reversed(ids)):  # written out of order
+        write_record(root, {"run_id": rid, "status": "ok", "max_theta": float(i)})
+    write_bytes_atomic(root / "runs" / "run-0100x.json", b'{"run_id": "other", "status": "ok"}')
+    write_bytes_atomic(root / "runs" / "run-0200x.json", b"{not json")
+    serial = list(records_mod.parsed_records(records_mod.record_files(root), threads=1))
+    readers: set[int] = set()
+    parse = records_mod.parse_record
+
+    def parse_noting_thread(path):
+        readers.add(threading.get_ident())
+        threading.Event().wait(0.002)  # a request's latency: the pool's threads overlap
+        return parse(path)
+
+    monkeypatch.setattr(records_mod, "parse_record", parse_noting_thread)
+    monkeypatch.setattr(records_mod, "READ_CHUNK", 64)  # several chunks
+    threaded = list(iter_records(root))
+    assert [r["run_id"] for r in threaded] == ids  # sorted; the two invalid left out
+    assert threaded == serial
+    assert len(readers) > 1 and threading.get_ident() not in readers

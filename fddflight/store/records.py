@@ -14,14 +14,22 @@ goes through the one loader, :func:`parse_record`, and sees the same dict.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._fs import Location, listdir, location, write_bytes_atomic, write_with
+from fddflight.store._fs import (
+    Location,
+    ObjectPath,
+    listdir,
+    location,
+    write_bytes_atomic,
+    write_with,
+)
 from fddflight.store.record_parts import CompactedRecord, compacted_records, load_record_index
 from fddflight.store.traces import canonical_json, finite_or_none, json_default
 
@@ -48,6 +56,9 @@ TAIL_COLUMNS: dict[str, pa.DataType] = {
 }
 #: columns that differ between two executions of the same run
 NONDETERMINISTIC_COLUMNS = ("wall_time_s", "worker", "finished_at")
+#: records of an object store read at once, and how many at a time (:func:`parsed_records`)
+READ_CHUNK = 2048
+READ_THREADS = 16
 
 
 class RecordError(ValueError):
@@ -159,10 +170,32 @@ def find_record(store_dir: Location | str, run_id: str) -> Location | CompactedR
 
 def iter_records(store_dir: Location | str) -> Iterator[dict[str, Any]]:
     """Every valid record of a store, in run-id order (invalid ones are skipped)."""
-    for path in record_files(store_dir):
-        record = parse_record(path)
-        if record is not None:
-            yield record
+    return parsed_records(record_files(store_dir))
+
+
+def parsed_records(
+    paths: Sequence[Location | CompactedRecord], *, threads: int = READ_THREADS
+) -> Iterator[dict[str, Any]]:
+    """:func:`parse_record` of each of ``paths``, in their order, the invalid left out.
+
+    On an object store each record is a request (7-10 ms on a loopback S3 server, more on
+    a real one), so they are read ``threads`` at a time, :data:`READ_CHUNK` at once (a
+    bound on what a read holds). A local folder's records are read in this thread:
+    opening and parsing a small file costs less than handing it to another.
+    """
+    if not paths:
+        return
+    if not isinstance(paths[0], ObjectPath) or threads <= 1:
+        for path in paths:
+            record = parse_record(path)
+            if record is not None:
+                yield record
+        return
+    with ThreadPoolExecutor(max_workers=min(threads, len(paths))) as pool:
+        for start in range(0, len(paths), READ_CHUNK):
+            for record in pool.map(parse_record, paths[start : start + READ_CHUNK]):
+                if record is not None:
+                    yield record
 
 
 # --------------------------------------------------------------------------- parquet
@@ -257,10 +290,7 @@ def consolidate(
     files = [p for p in record_files(store_dir) if keep is None or p.stem in keep]
 
     def valid() -> Iterator[dict[str, Any]]:
-        for p in files:
-            record = parse_record(p)
-            if record is not None:
-                yield record
+        return parsed_records(files)
 
     schema = records_schema(valid(), types)
     rows = 0
