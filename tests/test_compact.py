@@ -404,3 +404,28 @@ def test_parts_written_by_several_threads_are_the_bytes_one_writer_writes(
 
     one, four = compacted_bytes(1), compacted_bytes(4)
     assert len(one) == 5 and one == four  # 4 parts and the index, byte for byte
+
+
+def test_regression_a_failed_part_writer_left_its_read_ahead_running(
+    tmp_path, uncompacted, monkeypatch
+):
+    """The part's read-ahead (``_prefetched``) outlived a writer that raised: its thread
+    and decoded runs stayed alive as long as the exception (a background compaction keeps
+    it). Closed on the way out, nothing of it is left, and every per-run file is kept."""
+    import threading
+
+    import fddflight.store.compact as compact_mod
+
+    root = _copy(uncompacted, tmp_path)
+    before = set(threading.enumerate())
+
+    def encode_one_then_fail(tables, schema, sink=None):
+        next(iter(tables))
+        raise OSError(28, "No space left on device (injected)")
+
+    monkeypatch.setattr(compact_mod, "_encode_part", encode_one_then_fail)
+    with pytest.raises(OSError) as caught:
+        compact(root)
+    assert caught.value is not None  # the exception, and its traceback, still alive
+    assert set(threading.enumerate()) <= before
+    assert len(_per_run_files(root)) == N_RUNS and _parts(root) == []

@@ -31,6 +31,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,7 +89,7 @@ from fddflight.store.traces import (
 #: more; the parent holds one part's bytes in memory per part it writes at once
 PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
-#: parts written at once (one per core; each holds one run decoded at a time)
+#: parts written at once (one per core; each holds PREFETCH + 2 runs decoded at most)
 COMPACT_THREADS = max(1, min(4, os.cpu_count() or 1))
 #: runs of a part read and decoded ahead of the one being encoded (``_prefetched``)
 PREFETCH = 2
@@ -175,9 +176,10 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
     """Write one part atomically from the runs of ``chunk``; return its index entries.
 
     Each run's per-run file is read (and checked against its record) once more here,
-    decoded and appended as a row group straight to the part's temporary file (one run
-    in memory at a time); a run whose file changed since is left out. The checksums are
-    then taken from the part as it is on disk, after its fsync and rename.
+    decoded and appended as a row group straight to the part's temporary file (a few
+    runs in memory: :func:`_prefetched`); a run whose file changed since is left out.
+    The checksums are then taken from the part as it is on disk, after its fsync and
+    rename.
     """
     runs: list[tuple[str, str, str]] = []
 
@@ -191,22 +193,28 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
         return rid, record[CHECKSUM_KEY], canonical_json(meta), _with_keys(stored, record)
 
     def tables() -> Any:
-        for loaded in _prefetched(load, chunk):
-            if loaded is not None:
-                runs.append(loaded[:3])
-                yield loaded[3]
+        # closed on the way out, a writer's error too: no read-ahead outlives the part
+        with closing(_prefetched(load, chunk)) as loaded_runs:
+            for loaded in loaded_runs:
+                if loaded is not None:
+                    runs.append(loaded[:3])
+                    yield loaded[3]
 
     first = _with_keys(_stored_table(trace_path(store_dir, chunk[0][0]).read_bytes()), {})
     path = parts_dir(store_dir) / name
     size = sum(item[2] for item in chunk)
-    atomic_write_with(path, lambda tmp: _encode_part(tables(), first.schema, str(tmp)), size=size)
+    with closing(tables()) as part_tables:
+        atomic_write_with(
+            path, lambda tmp: _encode_part(part_tables, first.schema, str(tmp)), size=size
+        )
     return _entries(path, runs)
 
 
 def _prefetched(load: Callable[[Any], Any], items: Sequence[Any], ahead: int = PREFETCH) -> Any:
     """``load(item)`` for each item, in order, the next ``ahead`` loaded in a thread while
     the caller works on the current one: a part's reads and decodes overlap its encoding
-    (both in pyarrow, without the GIL), and at most ``ahead + 1`` runs are in memory."""
+    (both in pyarrow, without the GIL), and at most ``ahead + 2`` runs are in memory (the
+    caller's last, the one it takes, and ``ahead`` loaded or loading)."""
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending: deque[Future[Any]] = deque()
         try:
@@ -346,7 +354,7 @@ def _compact_traces(
     if not todo:
         return result
     # one schema per part: group runs by their stored schema (without metadata), in
-    # run-id order; each part is encoded run by run, so only one run is decoded at once
+    # run-id order; each part is encoded run by run, so only a few runs are decoded at once
     groups: dict[str, list[Any]] = {}
     for item in todo:
         schema = pq.read_schema(trace_path(store_dir, item[0])).remove_metadata()
