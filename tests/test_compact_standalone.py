@@ -172,3 +172,71 @@ def test_a_full_disk_in_a_standalone_compaction_exits_3_and_loses_nothing(
     assert main(["tune", str(root), "--clf", *TUNE]) == 0  # the rerun compacts them
     assert _per_run_traces(clf) == [] and len(_parts(clf)) == 1
     assert _table1(root) == table1
+
+
+def test_regression_a_skipped_store_hid_an_earlier_compaction_failure(tmp_path):
+    """A later compaction's skip note replaced an earlier one's failure: the campaign
+    then exited 0 and the failure was never shown."""
+    from fddflight.campaign import runner
+    from fddflight.store.compact import CompactResult
+
+    class Done:
+        def __init__(self, result=None, error=None):
+            self.result, self.error = result, error
+
+        def wait(self):
+            if self.error is not None:
+                raise self.error
+            return self.result
+
+    out: dict[str, str] = {}
+    runner._settled(Done(error=ValueError("part-00002 unreadable")), out)
+    runner._settled(Done(CompactResult(skipped=["clf"])), out)
+    runner._settled(Done(CompactResult(skipped=["clf"])), out)  # the same note once
+    assert out["compaction"].startswith("failed (ValueError: part-00002 unreadable)")
+    assert out["compaction"].count("clf/ not compacted") == 1
+    out2: dict[str, str] = {}
+    runner._settled(Done(CompactResult(skipped=["worstcase"])), out2)
+    runner._settled(Done(error=ValueError("no such part")), out2)
+    assert out2["compaction"].startswith("failed (")  # a failure first, whatever came before
+    assert "worstcase/ not compacted" in out2["compaction"]
+
+
+def test_regression_tune_took_the_clf_lock_before_checking_its_inputs(tmp_path, capsys):
+    """``run_tuning`` created ``<dir>/clf/.lock`` before anything was checked: a wrong
+    folder was left with one, and a tuning without C_LF with an empty ``clf/``."""
+    from fddflight.tune.run import run_tuning
+
+    missing = tmp_path / "no-results-here"
+    with pytest.raises(Exception, match="no-results-here"):
+        run_tuning(missing)
+    assert not missing.exists()
+    assert main(["tune", str(missing), *TUNE]) == 2
+    assert "no-results-here" in capsys.readouterr().err and not missing.exists()
+    root = tmp_path / "syn"
+    synthetic_store(root)
+    assert main(["tune", str(root), *TUNE]) == 0  # min_crb: no C_LF
+    assert not (root / "clf").exists()
+
+
+def test_a_failed_standalone_compaction_is_one_line_after_the_results(
+    tmp_path, capsys, monkeypatch
+):
+    from fddflight.campaign import runner
+
+    root = tmp_path / "syn"
+    synthetic_store(root)
+
+    def broken(root, stage):
+        raise ValueError(f"{root}/clf/trace_parts/part-00001-0001.parquet: bad footer\nmore")
+
+    monkeypatch.setattr(runner, "compact_stage_store", broken)
+    args = [a for a in TUNE if a != "--quiet"]
+    assert main(["tune", str(root), *args]) == 1
+    out, err = capsys.readouterr()
+    assert "min_crb" in out and (root / "tuning" / "table1.csv").is_file()  # shown first
+    lines = [ln for ln in err.splitlines() if "not compacted" in ln]
+    assert lines == [
+        f"fddflight tune: its store was not compacted (ValueError: {root}/clf/trace_parts/"
+        "part-00001-0001.parquet: bad footer more)"
+    ]

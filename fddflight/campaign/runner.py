@@ -212,10 +212,24 @@ def _settled(compaction: BackgroundCompaction | None, out: dict[str, str]) -> No
         result = compaction.wait()
     except Exception as exc:  # noqa: BLE001 - reported, as a stage's failure is
         _stop_on(exc)
-        out["compaction"] = f"failed ({one_line(exc)})"
+        _note_compaction(out, f"failed ({one_line(exc)})")
         return
     if result.skipped:
-        out["compaction"] = skipped_note(result.skipped)
+        _note_compaction(out, skipped_note(result.skipped))
+
+
+def _note_compaction(out: dict[str, str], line: str) -> None:
+    """Add ``line`` to ``out["compaction"]``: every compaction of a campaign is noted,
+    and a failure stays first (the exit code reads how the line starts)."""
+    old = out.get("compaction")
+    if old is None:
+        out["compaction"] = line
+    elif line in old:
+        return
+    elif line.startswith("failed") and not old.startswith("failed"):
+        out["compaction"] = f"{line}; {old}"
+    else:
+        out["compaction"] = f"{old}; {line}"
 
 
 def skipped_note(folders: Sequence[str]) -> str:

@@ -74,14 +74,27 @@ def positive_int(text: str) -> int:
     return value
 
 
-def compacted_after(stage: str, root: object) -> None:
+def compacted_after(stage: str, root: object) -> int:
     """Compact the search store a stage run on its own flew into, as the campaign does
-    after the stage; a store in use by another command is left alone, in one line."""
+    after the stage (called once its results are written and shown); 0, or 1 when the
+    compaction failed. A store in use by another command is left alone, in one line; a
+    failure is one line too (the stage's results stand, its per-run files are kept and a
+    later compaction moves them); a full disk raises (exit 3)."""
     from fddflight.campaign.runner import compact_stage_store
+    from fddflight.store import as_disk_full
 
-    note = compact_stage_store(root, stage)
+    try:
+        note = compact_stage_store(root, stage)
+    except Exception as exc:  # noqa: BLE001 - the stage is done; the compaction is reported
+        full = as_disk_full(exc)
+        if full is not None:
+            raise full from None
+        line = " ".join(f"{type(exc).__name__}: {exc}".split())
+        print(f"fddflight {stage}: its store was not compacted ({line})", file=sys.stderr)
+        return 1
     if note is not None:
         print(f"fddflight {stage}: {note}", file=sys.stderr)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,8 +8,9 @@ stored draws, and writes estimates with confidence bounds (``estimates.json``,
 ``estimates.csv``, ``estimates.parquet``, ``draws.parquet``); then compacts the new
 draws' traces and records into parts, as a campaign does after the stage.
 
-Exit codes: 0 done; 2 bad input (not a results folder, no montecarlo section, no grid
-runs for J_th, a folder in use); 3 a full disk; 130 Ctrl-C (finished draws are kept).
+Exit codes: 0 done; 1 done, but its store could not be compacted after (one line);
+2 bad input (not a results folder, no montecarlo section, no grid runs for J_th, a
+folder in use); 3 a full disk; 130 Ctrl-C (finished draws are kept).
 """
 
 from __future__ import annotations
@@ -68,8 +69,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     except (MonteCarloError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
-    compacted_after("montecarlo", location(args.dir))
     if not args.quiet:
         print(headline(result))
         print(f"written: {result.paths['estimates_csv']}", file=sys.stderr)
-    return 0
+    return compacted_after("montecarlo", location(args.dir))

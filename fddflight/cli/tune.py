@@ -16,7 +16,8 @@ Exit codes: 0 done (also when a constrained problem has no feasible point: that 
 a result, reported in the table); 1 done, but runs were excluded from the grid (not
 ok, missing, or a trace that does not match its checksum: each is named; with
 ``--allow-excluded`` this exits 0); 2 bad input (not a results folder, no tuning
-section, unknown problem, no usable fault-free or fault runs); 130 Ctrl-C.
+section, unknown problem, no usable fault-free or fault runs); 3 a full disk; 1 also
+when ``clf/`` could not be compacted after (one line; the tuning is written); 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -157,10 +158,10 @@ def _tune(args: argparse.Namespace) -> int:
             )
     except (EvidenceError, StoreError) as exc:
         raise UserError(str(exc)) from None
-    compacted_after("tune", store.root)
     if not args.quiet:
         print(report.format())
-    return excluded_exit(report.loaded.excluded, allow=args.allow_excluded)
+    code = excluded_exit(report.loaded.excluded, allow=args.allow_excluded)
+    return max(code, compacted_after("tune", store.root))
 
 
 def excluded_exit(excluded: Any, *, allow: bool, what: str = "tune") -> int:

@@ -8,8 +8,9 @@ over the continuous envelope and the maneuver / fault / disturbance sets maximis
 Writes ``DIR/worstcase/table2.md``, ``table2.csv`` and ``points.parquet``; prints Table 2.
 Then compacts ``DIR/worstcase/``'s new runs into parts, as a campaign does after the stage.
 
-Exit codes: 0 done; 2 bad input (not a results folder, no finished runs, a bad eta
-file, a folder in use); 3 a full disk; 130 Ctrl-C (finished simulations are kept).
+Exit codes: 0 done; 1 done, but its store could not be compacted after (one line);
+2 bad input (not a results folder, no finished runs, a bad eta file, a folder in use);
+3 a full disk; 130 Ctrl-C (finished simulations are kept).
 """
 
 from __future__ import annotations
@@ -89,8 +90,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     except (EvidenceError, ScenarioError, StoreError) as exc:
         raise UserError(str(exc)) from None
-    compacted_after("worstcase", location(args.dir))
     if not args.quiet:
         print(location(result.paths["table2_md"]).read_text(), end="")
         print(f"written: {result.paths['table2_md']}, {result.paths['points']}", file=sys.stderr)
-    return 0
+    return compacted_after("worstcase", location(args.dir))

@@ -8,11 +8,11 @@ writes ``results/<name>/tuning/`` (:mod:`fddflight.tune.output`, ``docs/tuning.m
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import time
 from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -147,20 +147,6 @@ def pareto_rows(archive: Archive, crb_max: float = 1.0) -> list[dict[str, Any]]:
     return out
 
 
-def _sharing_clf_store(fn: Callable[..., TuningReport]) -> Callable[..., TuningReport]:
-    """Run ``fn(store, ...)`` holding the store's ``clf/`` shared: any number of tunings
-    share its C_LF runs, and no compaction moves them while one reads them."""
-
-    @functools.wraps(fn)
-    def holding(store: Store | Path | str, *args: Any, **kwargs: Any) -> TuningReport:
-        root = store.root if isinstance(store, Store) else location(store)
-        with shared(root / CLF_DIR):
-            return fn(store, *args, **kwargs)
-
-    return holding
-
-
-@_sharing_clf_store
 def run_tuning(
     store: Store | Path | str,
     *,
@@ -259,181 +245,185 @@ def run_tuning(
     except ValueError as exc:
         raise TuneError(str(exc)) from None
 
-    loaded = load_traces(root, scenario)
-    if not loaded.has_both:
-        raise TuneError(
-            f"{root}: need usable fault-free and fault runs, got {loaded.n_free} and "
-            f"{loaded.n_fault} ({len(loaded.excluded)} excluded)"
+    # every tuning that runs C_LF holds clf/ shared: any number share its runs, and no
+    # compaction moves them while one reads them (taken once the inputs are checked)
+    with shared(root / CLF_DIR) if want_clf else nullcontext():
+        loaded = load_traces(root, scenario)
+        if not loaded.has_both:
+            raise TuneError(
+                f"{root}: need usable fault-free and fault runs, got {loaded.n_free} and "
+                f"{loaded.n_fault} ({len(loaded.excluded)} excluded)"
+            )
+        ts = loaded.trace_set
+        assert ts is not None
+        log(f"tune {scenario.name}: {loaded.describe()}")
+        try:
+            space = ParameterSpace.from_scenario(scenario, log_scale)
+        except ValueError as exc:
+            raise TuneError(f"tuning.parameters: {exc}") from None
+        a_fixed = space.fixed.get("a")
+        grid = GridEvaluator(
+            ts, t_d, eps, gamma_range=space.gamma_range(), a=a_fixed, tune_a=space.tunes_a
         )
-    ts = loaded.trace_set
-    assert ts is not None
-    log(f"tune {scenario.name}: {loaded.describe()}")
-    try:
-        space = ParameterSpace.from_scenario(scenario, log_scale)
-    except ValueError as exc:
-        raise TuneError(f"tuning.parameters: {exc}") from None
-    a_fixed = space.fixed.get("a")
-    grid = GridEvaluator(
-        ts, t_d, eps, gamma_range=space.gamma_range(), a=a_fixed, tune_a=space.tunes_a
-    )
-    setup = time.perf_counter() - t_start
-    clf_search = None
-    if want_clf:
-        clf_search = ClfSearch(
-            scenario,
-            root,
-            run_batch,
-            residual=ts.residual,
-            k0=ts.k0,
-            bracket=clf_bracket,
-            log=log,
-            quiet=quiet,
-        )
-    seed = scenario.seed if seed is None else seed
-    opts = {
-        "popsize": int(popsize if popsize is not None else tuning.popsize),
-        "maxiter": int(maxiter if maxiter is not None else tuning.maxiter),
-        "tol": float(tol if tol is not None else tuning.tol),
-        "polish": bool(polish if polish is not None else tuning.polish),
-    }
-    workers = tuning.workers if workers is None else workers
-    archive = Archive()
-    solutions: dict[str, Solution] = {}
-    sweep: list[Solution] = []
-    with EvalPool(grid, workers) as pool:
-        for p in probs:
-            log(f"  {p}: {PROBLEMS[p].title} (eq. {PROBLEMS[p].equation}), seed {seed!r}")
-            sol = solve(
-                p,
-                space,
-                pool,
-                seed=seed,
-                clf=clf_search,
-                weights=tuple(tuning.weights),
-                crb_max=crb_max,
-                archive=archive,
+        setup = time.perf_counter() - t_start
+        clf_search = None
+        if want_clf:
+            clf_search = ClfSearch(
+                scenario,
+                root,
+                run_batch,
+                residual=ts.residual,
+                k0=ts.k0,
+                bracket=clf_bracket,
                 log=log,
                 quiet=quiet,
-                **opts,
             )
-            solutions[p] = sol
-            log(
-                f"  {p}: eta {sol.eta}, C_RB {sol.metrics.C_RB:.4g}, C_DT {sol.metrics.C_DT:.4g}"
-                f" s, {sol.optimizer['nfev']} evaluations, {sol.optimizer['wall_time_s']:.1f} s"
-            )
-        if pareto_levels > 0:
-            crb_seen = archive.column("C_RB")
-            lo = float(np.nanmin(crb_seen)) if len(archive) else crb_max
-            if lo < crb_max:
-                for c in np.geomspace(lo * 1.0001, crb_max, int(pareto_levels)):
-                    sweep.append(
-                        solve(
-                            "min_cdt",
-                            space,
-                            pool,
-                            seed=seed,
-                            crb_max=float(c),
-                            archive=archive,
-                            archive_source=f"min_cdt|C_RB<={c:.4g}",
-                            log=log,
-                            **opts,
-                        )
-                    )
-            else:
-                log(f"  pareto sweep skipped: least C_RB found {lo:.4g} >= {crb_max:g}")
-
-    # -------------------------------------------------------------- the answers' criteria
-    ev = scenario.fdd.evaluation
-    nominal_eta = Eta(float(ev.alpha), float(ev.beta), float(ev.gamma_1ps), None)
-    entries: list[tuple[str, str, Eta, Solution | None]] = [("-", "nominal", nominal_eta, None)]
-    entries += [(str(i + 1), p, s.eta, s) for i, (p, s) in enumerate(solutions.items())]
-    full: dict[str, Criteria] = {}
-    per_run: dict[str, RunMetrics] = {}
-    for _, name, eta, sol in entries:
-        crit, per_run[name] = evaluate_eta(ts, eta, t_d, eps)
-        full[name] = crit
-        if sol is not None and not _criteria_rows_equal(crit.C_RB, sol.metrics.C_RB):
-            raise TuneError(  # pragma: no cover - the fast path is exact by construction
-                f"{name}: fast C_RB {sol.metrics.C_RB!r} != evaluate {crit.C_RB!r}"
-            )
-    clf_results: dict[str, ClfResult | None] = {name: None for _, name, _, _ in entries}
-    if clf_search is not None:
-        for _, name, _, sol in entries:
-            if sol is not None and sol.clf is not None:
-                clf_results[name] = sol.clf
-        todo = [(name, eta) for _, name, eta, _ in entries if clf_results[name] is None]
-        if todo:
-            log(f"  C_LF of {', '.join(n for n, _ in todo)}")
-            found = clf_search.search([e for _, e in todo], [full[n].J_f for n, _ in todo])
-            for (name, _), res in zip(todo, found, strict=True):
-                clf_results[name] = res
-
-    traces_info = {
-        "store": str(root),
-        "n_free": ts.n_free,
-        "n_fault": ts.n_fault,
-        "dt_s": ts.dt,
-        "excluded": [e.as_dict() for e in loaded.excluded],
-        "excluded_counts": loaded.excluded_counts(),
-        "ignored_extra_records": loaded.ignored_extra,
-    }
-    scen = {"name": scenario.name, "hash": Store.open(root).scenario_hash}
-    clf_info = None
-    if clf_search is not None:
-        clf_info = {
-            "fault": clf_search.fault_id,
-            "amplitude_field": clf_search.unit,
-            "bracket": [clf_search.lo, clf_search.hi],
-            "rel_tol": clf_search.rel_tol,
+        seed = scenario.seed if seed is None else seed
+        opts = {
+            "popsize": int(popsize if popsize is not None else tuning.popsize),
+            "maxiter": int(maxiter if maxiter is not None else tuning.maxiter),
+            "tol": float(tol if tol is not None else tuning.tol),
+            "polish": bool(polish if polish is not None else tuning.polish),
         }
-    out = staging_dir(final)
-    try:
-        files, table, documents, nominal_doc = _write_folder(
-            out,
-            entries,
-            full,
-            per_run,
-            clf_results,
-            loaded,
-            space,
-            clf_info,
-            traces_info,
-            scen,
-            crb_max,
-            tuning_name,
-        )
-        pareto = pareto_rows(archive, crb_max)
-        files.append(write_pareto(out, pareto))
-        notes = _notes(loaded, solutions, full, crb_max, archive, sweep, space)
-        unit = "" if clf_search is None else clf_search.unit
-        files += list(write_table1(out, table, notes=notes, unit=unit))
-        publish_dir(out, final)
-    except BaseException:
-        import shutil
+        workers = tuning.workers if workers is None else workers
+        archive = Archive()
+        solutions: dict[str, Solution] = {}
+        sweep: list[Solution] = []
+        with EvalPool(grid, workers) as pool:
+            for p in probs:
+                log(f"  {p}: {PROBLEMS[p].title} (eq. {PROBLEMS[p].equation}), seed {seed!r}")
+                sol = solve(
+                    p,
+                    space,
+                    pool,
+                    seed=seed,
+                    clf=clf_search,
+                    weights=tuple(tuning.weights),
+                    crb_max=crb_max,
+                    archive=archive,
+                    log=log,
+                    quiet=quiet,
+                    **opts,
+                )
+                solutions[p] = sol
+                log(
+                    f"  {p}: eta {sol.eta}, C_RB {sol.metrics.C_RB:.4g}, "
+                    f"C_DT {sol.metrics.C_DT:.4g} s, {sol.optimizer['nfev']} evaluations, "
+                    f"{sol.optimizer['wall_time_s']:.1f} s"
+                )
+            if pareto_levels > 0:
+                crb_seen = archive.column("C_RB")
+                lo = float(np.nanmin(crb_seen)) if len(archive) else crb_max
+                if lo < crb_max:
+                    for c in np.geomspace(lo * 1.0001, crb_max, int(pareto_levels)):
+                        sweep.append(
+                            solve(
+                                "min_cdt",
+                                space,
+                                pool,
+                                seed=seed,
+                                crb_max=float(c),
+                                archive=archive,
+                                archive_source=f"min_cdt|C_RB<={c:.4g}",
+                                log=log,
+                                **opts,
+                            )
+                        )
+                else:
+                    log(f"  pareto sweep skipped: least C_RB found {lo:.4g} >= {crb_max:g}")
 
-        shutil.rmtree(out, ignore_errors=True)
-        raise
-    files = [final / p.name for p in files]
-    wall = time.perf_counter() - t_start
-    report = TuningReport(
-        store_dir=root,
-        out_dir=final,
-        scenario=scenario.name,
-        name=tuning_name,
-        loaded=loaded,
-        nominal=nominal_doc,
-        solutions=solutions,
-        documents=documents,
-        table=table,
-        pareto=pareto,
-        files=files,
-        wall_time_s=wall,
-        setup_time_s=setup,
-        evaluations=len(archive),
-        clf=None if clf_search is None else clf_search.describe(),
-        notes=notes,
-    )
-    return report
+        # -------------------------------------------------------------- the answers' criteria
+        ev = scenario.fdd.evaluation
+        nominal_eta = Eta(float(ev.alpha), float(ev.beta), float(ev.gamma_1ps), None)
+        entries: list[tuple[str, str, Eta, Solution | None]] = [("-", "nominal", nominal_eta, None)]
+        entries += [(str(i + 1), p, s.eta, s) for i, (p, s) in enumerate(solutions.items())]
+        full: dict[str, Criteria] = {}
+        per_run: dict[str, RunMetrics] = {}
+        for _, name, eta, sol in entries:
+            crit, per_run[name] = evaluate_eta(ts, eta, t_d, eps)
+            full[name] = crit
+            if sol is not None and not _criteria_rows_equal(crit.C_RB, sol.metrics.C_RB):
+                raise TuneError(  # pragma: no cover - the fast path is exact by construction
+                    f"{name}: fast C_RB {sol.metrics.C_RB!r} != evaluate {crit.C_RB!r}"
+                )
+        clf_results: dict[str, ClfResult | None] = {name: None for _, name, _, _ in entries}
+        if clf_search is not None:
+            for _, name, _, sol in entries:
+                if sol is not None and sol.clf is not None:
+                    clf_results[name] = sol.clf
+            todo = [(name, eta) for _, name, eta, _ in entries if clf_results[name] is None]
+            if todo:
+                log(f"  C_LF of {', '.join(n for n, _ in todo)}")
+                found = clf_search.search([e for _, e in todo], [full[n].J_f for n, _ in todo])
+                for (name, _), res in zip(todo, found, strict=True):
+                    clf_results[name] = res
+
+        traces_info = {
+            "store": str(root),
+            "n_free": ts.n_free,
+            "n_fault": ts.n_fault,
+            "dt_s": ts.dt,
+            "excluded": [e.as_dict() for e in loaded.excluded],
+            "excluded_counts": loaded.excluded_counts(),
+            "ignored_extra_records": loaded.ignored_extra,
+        }
+        scen = {"name": scenario.name, "hash": Store.open(root).scenario_hash}
+        clf_info = None
+        if clf_search is not None:
+            clf_info = {
+                "fault": clf_search.fault_id,
+                "amplitude_field": clf_search.unit,
+                "bracket": [clf_search.lo, clf_search.hi],
+                "rel_tol": clf_search.rel_tol,
+            }
+        out = staging_dir(final)
+        try:
+            files, table, documents, nominal_doc = _write_folder(
+                out,
+                entries,
+                full,
+                per_run,
+                clf_results,
+                loaded,
+                space,
+                clf_info,
+                traces_info,
+                scen,
+                crb_max,
+                tuning_name,
+            )
+            pareto = pareto_rows(archive, crb_max)
+            files.append(write_pareto(out, pareto))
+            notes = _notes(loaded, solutions, full, crb_max, archive, sweep, space)
+            unit = "" if clf_search is None else clf_search.unit
+            files += list(write_table1(out, table, notes=notes, unit=unit))
+            publish_dir(out, final)
+        except BaseException:
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)
+            raise
+        files = [final / p.name for p in files]
+        wall = time.perf_counter() - t_start
+        report = TuningReport(
+            store_dir=root,
+            out_dir=final,
+            scenario=scenario.name,
+            name=tuning_name,
+            loaded=loaded,
+            nominal=nominal_doc,
+            solutions=solutions,
+            documents=documents,
+            table=table,
+            pareto=pareto,
+            files=files,
+            wall_time_s=wall,
+            setup_time_s=setup,
+            evaluations=len(archive),
+            clf=None if clf_search is None else clf_search.describe(),
+            notes=notes,
+        )
+        return report
 
 
 def _write_folder(
