@@ -324,3 +324,58 @@ def test_validation() -> None:
     free_only = TraceSet(y, y, 0.1, np.array([-1, -1]), k0=K0)
     with pytest.raises(ValueError, match="fault-free and fault runs"):
         evaluate(free_only, (1.0, 0.0, 0.0, 10.0), t_d=1.0)
+
+
+@pytest.mark.parametrize("block_rows", [2, 256])
+def test_run_metrics_in_threads_over_many_blocks_are_the_bits_of_one_thread(
+    monkeypatch, block_rows
+) -> None:
+    """The threaded block path (rows split every ``BLOCK_ROWS``), with short runs on the
+    blocks' edges, gives the serial path's bits for every per-run metric and criterion."""
+    import fddflight.fdd.criteria as criteria_mod
+    from fddflight.fdd.criteria import run_metrics
+
+    monkeypatch.setattr(criteria_mod, "BLOCK_ROWS", block_rows)
+    rng = np.random.default_rng(7)
+    n_free, n_fault, n = 300, 300, 60
+    y = np.abs(rng.standard_normal((n_free + n_fault, n))) * 0.1
+    onset = np.r_[np.full(n_free, -1), rng.integers(5, 30, n_fault)]
+    y[n_free:] += (np.arange(n) >= onset[n_free:, None]) * rng.uniform(0, 1, (n_fault, 1))
+    lengths = np.full(n_free + n_fault, n)
+    for row in (1, 2, 255, 256, 257, n_free + 1, n_free + 255, n_free + 256):
+        lengths[row] = int(rng.integers(10, n))  # short runs where the blocks meet
+    ids = [f"run{i:03d}" for i in range(n_free + n_fault)]
+    ts = TraceSet(y, np.zeros_like(y), DT, onset, lengths, ids, residual=IDENTITY)
+    assert len(criteria_mod._blocks(0, ts.n_free)) > 1  # the threads do get several blocks
+    one = run_metrics(ts, (0.7, 0.4, 0.5), t_d=2.0, eps=0.3)
+    many = run_metrics(ts, (0.7, 0.4, 0.5), t_d=2.0, eps=0.3, workers=2)
+    for name in ("max_theta", "max_theta_pre", "window_max", "detection_time"):
+        np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
+    assert many.threshold == one.threshold
+    c1, c2 = (
+        evaluate(ts, (0.7, 0.4, 0.5), 2.0, 0.3),
+        evaluate(ts, (0.7, 0.4, 0.5), 2.0, 0.3, workers=2),
+    )
+    assert (c2.J_f, c2.J_d, c2.C_RB, c2.C_DT, c2.missed) == (
+        c1.J_f,
+        c1.J_d,
+        c1.C_RB,
+        c1.C_DT,
+        c1.missed,
+    )
+
+
+def test_run_metrics_without_fault_maxima_change_nothing_the_criteria_read() -> None:
+    from fddflight.fdd.criteria import criteria_of, run_metrics
+
+    ts = hand_built()
+    full = run_metrics(ts, ALPHA_ONLY, t_d=2.0, eps=0.5)
+    lean = run_metrics(ts, ALPHA_ONLY, t_d=2.0, eps=0.5, fault_maxima=False)
+    nf = ts.n_free
+    assert np.all(np.isnan(lean.max_theta[nf:])) and np.all(np.isnan(lean.max_theta_pre[nf:]))
+    assert not np.any(np.isnan(full.max_theta[nf:]))
+    for name in ("window_max", "detection_time"):
+        np.testing.assert_array_equal(getattr(lean, name), getattr(full, name))
+    np.testing.assert_array_equal(lean.max_theta[:nf], full.max_theta[:nf])
+    a, b = criteria_of(lean, 0.5), criteria_of(full, 0.5)
+    assert (a.J_f, a.J_d, a.C_RB, a.C_DT, a.J_th) == (b.J_f, b.J_d, b.C_RB, b.C_DT, b.J_th)

@@ -1,8 +1,8 @@
 """Early stop of search runs: a fault run ends at the last row its criteria read.
 
 The worst-case search and the ``C_LF`` bisection fly thousands of fault runs, yet a
-fault run's criteria read only a prefix of it (``fddflight.evidence.metrics``, with the
-onset row of :func:`fddflight.scenario.timing.onset_row` and the window of
+fault run's criteria read only a prefix of it (``fddflight.fdd.criteria.run_metrics``,
+with the onset row of :func:`fddflight.scenario.timing.onset_row` and the window of
 :func:`fddflight.fdd.criteria.window_samples`):
 
 - ``max_theta_pre``: rows ``[0, onset)``;

@@ -365,6 +365,7 @@ def run_metrics(
     threshold: float | None = None,
     residual: LinearResidual | None = None,
     workers: int = 1,
+    fault_maxima: bool = True,
 ) -> RunMetrics:
     """The per-run metrics of ``eta`` on every run of ``trace_set`` (:class:`RunMetrics`).
 
@@ -392,6 +393,9 @@ def run_metrics(
     workers : int
         Threads over the row blocks (``lfilter`` releases the GIL); the bits do not
         depend on it. Leave it at 1 when the caller already runs etas in parallel.
+    fault_maxima : bool
+        Also the fault runs' ``max_theta`` and ``max_theta_pre`` (the tables read them;
+        the criteria do not: False leaves them NaN and saves two passes over those rows).
 
     Examples
     --------
@@ -448,6 +452,8 @@ def run_metrics(
         if math.isfinite(threshold):
             idx = first_crossing(theta, threshold, window_mask(theta.shape, on, ln))
             det[lo:hi] = np.where(idx >= 0, (idx - on) * dt, np.inf)
+        if not fault_maxima:
+            return
         before = col < on[:, None]
         pmax = np.where(before, theta, -np.inf).max(axis=1)
         pre[lo:hi] = np.where(on > 0, pmax, math.nan)
@@ -544,5 +550,7 @@ def evaluate(
             f"evaluate needs fault-free and fault runs, got {trace_set.n_free} and "
             f"{trace_set.n_fault}"
         )
-    metrics = run_metrics(trace_set, eta, t_d, eps=eps, residual=residual, workers=workers)
-    return criteria_of(metrics, eps)
+    metrics = run_metrics(
+        trace_set, eta, t_d, eps=eps, residual=residual, workers=workers, fault_maxima=False
+    )
+    return criteria_of(metrics, eps)  # reads no fault run's max_theta

@@ -28,7 +28,7 @@ disturbance and the point, not the amplitude): turbulence and sensor noise are t
 same realisation at every amplitude, so ``J_d(A)`` is not made non-monotone by a new
 noise draw at each ``A``.
 
-Stopping rule (as :func:`fddflight.fdd.criteria.least_detectable_fault`): the bracket
+Stopping rule (as :func:`fddflight.fdd.clf.least_detectable_fault`): the bracket
 ``[a_lo, a_hi]`` (not detected / detected) is halved until ``a_hi - a_lo <=
 clf_rel_tol * a_hi``; ``C_LF = a_hi``. If ``lo`` is already detected the result is
 ``lo`` with status ``below_bracket`` (``C_LF <= lo``); if ``hi`` is not detected it is
