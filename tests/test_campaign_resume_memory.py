@@ -42,7 +42,7 @@ def test_regression_status_held_every_record(tmp_path, monkeypatch):
     # a chunk of records at a time: the peak of a status over 300 records with a
     # 50-record chunk stays far below one copy of the records (per-run trace files:
     # checking a compacted trace reads its part, a peak of its own)
-    monkeypatch.setattr("fddflight.store.store.CHECK_CHUNK", 50)
+    monkeypatch.setattr("fddflight.store.store.SCAN_CHUNK", 50)
     monkeypatch.setenv("FDDFLIGHT_COMPACT", "0")
     scenario = write_scenario(tmp_path, sampling={"plan": "lhs", "n": 60})
     out = tmp_path / "s"

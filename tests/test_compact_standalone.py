@@ -238,5 +238,5 @@ def test_a_failed_standalone_compaction_is_one_line_after_the_results(
     lines = [ln for ln in err.splitlines() if "not compacted" in ln]
     assert lines == [
         f"fddflight tune: its store was not compacted (ValueError: {root}/clf/trace_parts/"
-        "part-00001-0001.parquet: bad footer more)"
+        "part-00001-0001.parquet: bad footer)"  # the first line, as the campaign's note
     ]

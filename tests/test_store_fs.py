@@ -109,7 +109,7 @@ def test_records_of_an_object_store_are_read_in_threads_in_run_id_order(monkeypa
         return parse(path)
 
     monkeypatch.setattr(records_mod, "parse_record", parse_noting_thread)
-    monkeypatch.setattr(records_mod, "READ_CHUNK", 64)  # several chunks
+    monkeypatch.setattr(records_mod, "SCAN_CHUNK", 64)  # several chunks
     threaded = list(iter_records(root))
     assert [r["run_id"] for r in threaded] == ids  # sorted; the two invalid left out
     assert threaded == serial

@@ -81,6 +81,7 @@ def compacted_after(stage: str, root: object) -> int:
     failure is one line too (the stage's results stand, its per-run files are kept and a
     later compaction moves them); a full disk raises (exit 3)."""
     from fddflight.campaign.runner import compact_stage_store
+    from fddflight.execution.executor import one_line
     from fddflight.store import as_disk_full
 
     try:
@@ -89,8 +90,7 @@ def compacted_after(stage: str, root: object) -> int:
         full = as_disk_full(exc)
         if full is not None:
             raise full from None
-        line = " ".join(f"{type(exc).__name__}: {exc}".split())
-        print(f"fddflight {stage}: its store was not compacted ({line})", file=sys.stderr)
+        print(f"fddflight {stage}: its store was not compacted ({one_line(exc)})", file=sys.stderr)
         return 1
     if note is not None:
         print(f"fddflight {stage}: {note}", file=sys.stderr)

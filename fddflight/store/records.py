@@ -56,8 +56,10 @@ TAIL_COLUMNS: dict[str, pa.DataType] = {
 }
 #: columns that differ between two executions of the same run
 NONDETERMINISTIC_COLUMNS = ("wall_time_s", "worker", "finished_at")
-#: records of an object store read at once, and how many at a time (:func:`parsed_records`)
-READ_CHUNK = 2048
+#: records a scan holds at once (:func:`parsed_records`, ``Store.checked``): a bound on
+#: its memory (8-10 KB a parsed record: 10 GB at 10^6 runs if held whole)
+SCAN_CHUNK = 2048
+#: records of an object store read at once (:func:`parsed_records`)
 READ_THREADS = 16
 
 
@@ -179,7 +181,7 @@ def parsed_records(
     """:func:`parse_record` of each of ``paths``, in their order, the invalid left out.
 
     On an object store each record is a request (7-10 ms on a loopback S3 server, more on
-    a real one), so they are read ``threads`` at a time, :data:`READ_CHUNK` at once (a
+    a real one), so they are read ``threads`` at a time, :data:`SCAN_CHUNK` at once (a
     bound on what a read holds). A local folder's records are read in this thread:
     opening and parsing a small file costs less than handing it to another.
     """
@@ -192,8 +194,8 @@ def parsed_records(
                 yield record
         return
     with ThreadPoolExecutor(max_workers=min(threads, len(paths))) as pool:
-        for start in range(0, len(paths), READ_CHUNK):
-            for record in pool.map(parse_record, paths[start : start + READ_CHUNK]):
+        for start in range(0, len(paths), SCAN_CHUNK):
+            for record in pool.map(parse_record, paths[start : start + SCAN_CHUNK]):
                 if record is not None:
                     yield record
 

@@ -48,6 +48,7 @@ from fddflight.store.parts import compacted_problem
 from fddflight.store.records import (
     RUNS_DIR,
     RUNS_PARQUET,
+    SCAN_CHUNK,
     STATUSES,
     consolidate,
     parse_record,
@@ -67,8 +68,6 @@ FORMAT = "fddflight-store"
 FORMAT_VERSION = 3
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
-#: records checked at once by :meth:`Store.checked` (a bound on what a scan holds)
-CHECK_CHUNK = 2048
 
 
 class ScenarioMismatch(StoreError):
@@ -408,7 +407,7 @@ class Store:
         :class:`BadRun` (``record`` None then).
 
         Files are read and hashed ``threads`` at a time (reading and hashing release the
-        GIL), :data:`CHECK_CHUNK` at once: a caller that keeps only counts holds a chunk
+        GIL), :data:`SCAN_CHUNK` at once: a caller that keeps only counts holds a chunk
         of records, never the store's (8-10 KB a record: 10 GB at 10^6 runs).
         """
         files = record_files(self.root)
@@ -423,8 +422,8 @@ class Store:
             return self.check_record(path, scan)
 
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
-            for start in range(0, len(files), CHECK_CHUNK):
-                chunk = files[start : start + CHECK_CHUNK]
+            for start in range(0, len(files), SCAN_CHUNK):
+                chunk = files[start : start + SCAN_CHUNK]
                 for path, (record, problem) in zip(chunk, pool.map(check, chunk), strict=True):
                     if record is None:
                         bad = BadRun(path.stem, self._condition_of(path.stem), str(problem))
