@@ -6,10 +6,12 @@ each variant starts from the plant's exact values, and prints per variant the by
 per simulated minute (file bytes, and column chunks per column group):
 
 - ``format 1``: the files as they are;
-- ``format 2``: :func:`fddflight.store.traces.stored_columns` + ``trace_bytes`` (what a
-  store writes now), and the same at other zstd levels, with dictionary encoding on
-  every column, without BYTE_STREAM_SPLIT;
-- ``part``: the format-2 tables as compacted parts, one row group per run (what
+- ``format 3``: the worker's columns (the online detector's
+  :data:`~fddflight.execution.worker.DETECTOR_COLUMNS` left out) through
+  :func:`fddflight.store.traces.stored_columns` + ``trace_bytes`` (what a store writes
+  now), and the same at other zstd levels, with dictionary encoding on every column,
+  without BYTE_STREAM_SPLIT, and with the detector's columns stored;
+- ``part``: the format-3 tables as compacted parts, one row group per run (what
   ``store.compact`` writes) against one row group per part.
 
     python benchmarks/bench_trace_size.py STORE [--every 1]
@@ -29,6 +31,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fddflight.execution.worker import DETECTOR_COLUMNS
 from fddflight.store.compact import _encode_part, _with_keys
 from fddflight.store.traces import STORED_DTYPES, stored_columns, trace_table
 
@@ -86,25 +89,28 @@ def main(argv: list[str] | None = None) -> int:
     for f in files:
         old = pq.read_table(f)
         if b"fddflight.trace" in (old.schema.metadata or {}):
-            raise SystemExit(f"{f}: already format 2; give a store of format 1")
+            raise SystemExit(f"{f}: already format 2 or 3; give a store of format 1")
         rows += old.num_rows
         raw = Path(f).read_bytes()
         sizes["format 1 (files as written)"] += len(raw)
         groups.setdefault("format 1 (files as written)", Counter()).update(_groups(raw))
-        cols = {n: old.column(n).to_numpy() for n in old.column_names if n != "run_id"}
-        stored, _ = stored_columns(cols)
-        new = trace_table(str(old.column("run_id")[0]), stored)
+        rid = str(old.column("run_id")[0])
+        every = {n: old.column(n).to_numpy() for n in old.column_names if n != "run_id"}
+        kept = {n: v for n, v in every.items() if n not in DETECTOR_COLUMNS}
+        new = trace_table(rid, stored_columns(kept)[0])
+        with_detector = trace_table(rid, stored_columns(every)[0])
         new_tables.append(_with_keys(new, {}))
-        for label, kw in (
-            ("format 2, zstd 3 (written)", {}),
-            ("format 2, zstd 1", {"level": 1}),
-            ("format 2, zstd 6", {"level": 6}),
-            ("format 2, zstd 9", {"level": 9}),
-            ("format 2, zstd 3, dictionary on all", {"dictionary": True}),
-            ("format 2, zstd 3, no BYTE_STREAM_SPLIT", {"bss": False}),
+        for label, table, kw in (
+            ("format 3, zstd 3 (written)", new, {}),
+            ("format 3, zstd 1", new, {"level": 1}),
+            ("format 3, zstd 6", new, {"level": 6}),
+            ("format 3, zstd 9", new, {"level": 9}),
+            ("format 3, zstd 3, dictionary on all", new, {"dictionary": True}),
+            ("format 3, zstd 3, no BYTE_STREAM_SPLIT", new, {"bss": False}),
+            ("format 3, detector's columns stored", with_detector, {}),
         ):
             t0 = time.process_time()
-            data = _encode(new, **kw)
+            data = _encode(table, **kw)
             cpu[label] += time.process_time() - t0
             sizes[label] += len(data)
             groups.setdefault(label, Counter()).update(_groups(data))

@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
 from _campaign_common import (
@@ -23,10 +24,11 @@ from _campaign_common import (
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.cli import main
+from fddflight.evidence.detector import build_detector
 from fddflight.execution.executor import WORKER_CRASHED, execute
 from fddflight.execution.expand import derive_seed, expand
 from fddflight.execution.fake import FakePlant
-from fddflight.execution.worker import execute_run
+from fddflight.execution.worker import DETECTOR_COLUMNS, execute_run
 from fddflight.scenario import Scenario
 from fddflight.store import Store, read_trace, trace_metadata
 
@@ -114,7 +116,13 @@ def test_execute_run_writes_trace_then_record(tmp_path):
     assert saved == json.loads(json.dumps(record))
     table = read_trace(tmp_path, run.run_id)
     assert table.num_rows == record["trace_rows"] == 40
-    assert {"r_deg", "theta", "alarm", "u_deg", "y_deg"} <= set(table.column_names)
+    assert {"u_deg", "y_deg"} <= set(table.column_names)
+    # the online detector's columns are not stored: the trace's u and y give them back
+    assert not set(DETECTOR_COLUMNS) & set(table.column_names)
+    y, u = (table.column(c).to_numpy() for c in ("y_deg", "u_deg"))
+    r, theta, _ = build_detector(scenario.fdd, run.sim.dt_s).offline(y, u)
+    assert theta.max() == pytest.approx(record["max_theta"], rel=1e-12)
+    assert np.abs(r).max() == pytest.approx(record["max_abs_r_deg"], rel=1e-12)
     meta = trace_metadata(tmp_path / "traces" / f"{run.run_id}.parquet")
     assert meta["run"] == json.loads(json.dumps(run.to_dict()))
     assert meta["fdd"]["threshold"] == 0.05

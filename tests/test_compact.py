@@ -98,8 +98,8 @@ def test_campaign_compacts_and_every_reader_gives_the_same(
         assert table.equals(want[rid]), rid
         assert table.schema.metadata == want[rid].schema.metadata
     ids = _ids(out)
-    got = read_columns(out, ids, ["t_s", "u_deg", "theta"])
-    ref = read_columns(uncompacted, ids, ["t_s", "u_deg", "theta"])
+    got = read_columns(out, ids, ["t_s", "u_deg", "altitude_ft"])
+    ref = read_columns(uncompacted, ids, ["t_s", "u_deg", "altitude_ft"])
     for a, b in zip(got, ref, strict=True):
         assert isinstance(a, dict) and a.keys() == b.keys()
         for c in a:
@@ -337,14 +337,14 @@ def test_search_stores_are_compacted_and_still_resume(tmp_path):
     run_batch(runs, scenario.fdd, wc, jobs=1, simulate=FakePlant())
     ids = [r.run_id for r in runs]
     before = load_traces(wc, scenario, run_ids=ids)
-    cols = read_columns(wc, ids, ["t_s", "theta", "altitude_ft"])
+    cols = read_columns(wc, ids, ["t_s", "x_deg", "altitude_ft"])
     done = compact_stores(tmp_path, SEARCH_STORES)
     assert (done.parts, done.runs, done.removed) == (1, len(runs), len(runs))
     assert _per_run_files(wc) == [] and len(_parts(wc)) == 1
     after = load_traces(wc, scenario, run_ids=ids)
     assert after.run_ids == before.run_ids and not after.excluded
     np.testing.assert_array_equal(after.trace_set.y, before.trace_set.y)
-    for a, b in zip(read_columns(wc, ids, ["t_s", "theta", "altitude_ft"]), cols, strict=True):
+    for a, b in zip(read_columns(wc, ids, ["t_s", "x_deg", "altitude_ft"]), cols, strict=True):
         assert isinstance(a, dict) and all(np.array_equal(a[c], b[c]) for c in b)
     # a resumed search finds every run finished and simulates none
     assert set(finished_records(wc, ids)) == set(ids)

@@ -117,8 +117,8 @@ def test_the_clf_store_is_compacted_beside_the_worst_case_and_every_store_in_the
         assert _per_run(store) == [] and len(_parts(store)) == 1, folder
         ids = seen[key]
         assert set(finished_records(store, ids)) == set(ids)
-        cols = read_columns(store, ids, ["theta"])
-        assert all(isinstance(c, dict) and len(c["theta"]) == 40 for c in cols), folder
+        cols = read_columns(store, ids, ["x_deg"])
+        assert all(isinstance(c, dict) and len(c["x_deg"]) == 40 for c in cols), folder
 
 
 def test_a_failed_background_compaction_is_reported_and_the_stages_after_it_still_run(

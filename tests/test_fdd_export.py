@@ -170,8 +170,12 @@ def test_exported_c_reproduces_the_tuned_detector(tuned: Path, tmp_path: Path) -
 
 
 @needs_cc
-def test_exported_c_reproduces_a_stored_trace(tuned: Path, tmp_path: Path) -> None:
-    """The scenario's own eta and fixed threshold 0.05 give the trace's own theta and alarm."""
+def test_exported_c_reproduces_what_the_detector_gave_in_flight(
+    tuned: Path, tmp_path: Path
+) -> None:
+    """The scenario's own eta and fixed threshold 0.05, run in C over a stored trace's
+    u and y, give the flying detector's max theta and first alarm (the run's record)
+    bit for bit: the trace stores no theta, so this is what makes it derivable."""
     out = tmp_path / "nominal"
     code, _, stderr = _cli(
         "export", str(tuned), "--eta", "nominal", "--threshold", "0.05", "--out", str(out),
@@ -180,12 +184,18 @@ def test_exported_c_reproduces_a_stored_trace(tuned: Path, tmp_path: Path) -> No
     assert code == 0, stderr
     assert (out / "jam_monitor.h").is_file()
     run_c = _compile(out, "jam_monitor", tmp_path / "build")
+    records = pq.read_table(tuned / "runs.parquet").to_pandas().set_index("run_id")
     alarms = 0
     for run_id, t in _traces(tuned):
+        assert not {"r_deg", "theta", "alarm"} & set(t.columns)  # derived, not stored
         r_c, th_c, al_c = run_c(t["y_deg"].to_numpy(), t["u_deg"].to_numpy())
-        assert np.array_equal(r_c, t["r_deg"].to_numpy()), run_id
-        assert np.array_equal(th_c, t["theta"].to_numpy()), run_id
-        assert np.array_equal(al_c, t["alarm"].to_numpy()), run_id
+        rec = records.loc[run_id]
+        assert th_c.max() == rec["max_theta"], run_id
+        assert np.abs(r_c).max() == rec["max_abs_r_deg"], run_id
+        hits = np.flatnonzero(al_c)  # t_s is row * dt (docs/store.md)
+        assert bool(hits.size) == np.isfinite(rec["first_alarm_s"]), run_id
+        if hits.size:
+            assert hits[0] * rec["sim_dt_s"] == rec["first_alarm_s"], run_id
         alarms += int(al_c.sum())
     assert alarms > 0
 

@@ -71,16 +71,22 @@ def base_record(run: Any) -> dict[str, Any]:
 #: record fields of a run flown under a stop rule (``docs/store.md``)
 STOP_FIELDS = ("stop_rule", "stopped_at_s", "stop_reason")
 
+#: the online detector's columns, never written to a trace: each is derived from the
+#: trace's own u and y (``evidence.build_detector(fdd, dt).offline(y, u)``, equal to the
+#: flight's to round-off; the trace's metadata holds the ``fdd`` flown), every reader
+#: recomputes them for the eta it shows (the report, ``fddflight plot``), and the run's
+#: record keeps what they gave in flight (``max_theta``, ``first_alarm_s``, ...). They
+#: were a sixth of a trace's bytes.
+DETECTOR_COLUMNS = ("r_deg", "theta", "alarm")
+
 #: the trace columns kept for search runs (worst case, C_LF): what the criteria, the
-#: maps and a look at the flight need; a campaign's grid runs keep every column
+#: maps and a look at the flight need; a campaign's grid runs keep every column but
+#: :data:`DETECTOR_COLUMNS`
 SEARCH_TRACE_COLUMNS = (
     "t_s",
     "u_deg",
     "x_deg",
     "y_deg",
-    "r_deg",
-    "theta",
-    "alarm",
     "altitude_ft",
     "cas_kt",
     "mach",
@@ -106,7 +112,8 @@ def execute_run(
     The trace is written first, the record last (the record is the proof the run is
     finished). A run without rows (trim failure, early error) has no trace file.
     ``trace_columns`` keeps only those columns in the trace (the summary metrics are
-    computed from all of them first); None keeps every column. ``stop_rule`` (search
+    computed from all of them first); None keeps every column but the online
+    detector's (:data:`DETECTOR_COLUMNS`). ``stop_rule`` (search
     runs, :mod:`fddflight.execution.stop`) ends a fault run at the last row its criteria
     read; the record then holds ``stop_rule``, ``stopped_at_s`` and ``stop_reason``.
     """
@@ -128,11 +135,11 @@ def execute_run(
             meta = trace_metadata_of(run, status, reason, result.metadata, fdd_config)
             if stop_rule is not None:
                 meta["stop"] = stopped
-            kept = (
-                columns
-                if trace_columns is None
-                else {k: v for k, v in columns.items() if k in trace_columns}
-            )
+            kept = {
+                k: v
+                for k, v in columns.items()
+                if k not in DETECTOR_COLUMNS and (trace_columns is None or k in trace_columns)
+            }
             written = write_trace(store_dir, run.run_id, kept, meta)
             trace = (f"traces/{written.path.name}", *written[1:])
         onset = None if run.fault is None else float(run.fault.onset_s)
@@ -234,6 +241,7 @@ class FinishedRecord:
 __all__ = [
     "FinishedRecord",
     "PRELOAD",
+    "DETECTOR_COLUMNS",
     "SEARCH_TRACE_COLUMNS",
     "STOP_FIELDS",
     "RunTask",

@@ -8,9 +8,10 @@ both (``fddflight.store.integrity``), so a corrupted trace is refused, never rea
 Columns: ``run_id`` (dictionary-encoded string, the same value on every row) followed
 by the plant's columns in the plant's order, stored as :data:`STORED_DTYPES` says: the
 FDD signals (u, x, y, r, theta) at float64, bit for bit; logged-only flight-state
-columns at float32; ``t_s`` left out when it is ``n * dt`` (it always is for the plant)
-and given back by the reader (:func:`read_verified`), which also widens float32 columns
-to float64, so a caller sees what the plant wrote, to the precision of ``docs/store.md``.
+columns at float32, each rounded to its stated resolution (:data:`RESOLUTION`); ``t_s``
+left out when it is ``n * dt`` (it always is for the plant) and given back by the reader
+(:func:`read_verified`), which also widens float32 columns to float64, so a caller sees
+what the plant wrote, to the precision of ``docs/store.md``.
 The key ``fddflight.trace`` of the metadata (:data:`TRACE_KEY`) says what was done; a
 file without it (written before) is read as it is. The run's inputs
 and the plant's metadata are JSON strings in the file's key-value metadata (keys
@@ -43,15 +44,16 @@ COMPRESSION = "zstd"
 COMPRESSION_LEVEL = 3
 #: the trace-format marker in a file's key-value metadata (absent: format 1, as written)
 TRACE_KEY = f"{META_PREFIX}trace"
-TRACE_FORMAT = 2
+#: 3: float32 columns rounded to :data:`RESOLUTION` (2: to nearest float32); both read alike
+TRACE_FORMAT = 3
 #: columns left out of the file and derived by the reader (``t_s = n * dt``)
 DERIVED = ("t_s",)
 #: how each plant column is stored (the one table of ``docs/store.md``). float64: what
 #: the FDD criteria read (the residual reads ``u_deg`` and ``y_deg``; ``x_deg`` is the
-#: rod), the online detector's output, and ``mach`` (the report's maps read it from the
-#: trace, ``load_traces(columns=("mach",))``), exact. float32 (relative precision
-#: 2**-24, 6e-8: 40,000 ft to 0.002 ft): logged only, read by no verdict, table or map
-#: (plots only). A column not listed keeps the dtype it is given.
+#: rod), the online detector's output when a caller stores it, and ``mach`` (the
+#: report's maps read it from the trace, ``load_traces(columns=("mach",))``), exact.
+#: float32 at the resolution of :data:`RESOLUTION`: logged only, read by no verdict,
+#: table or map (plots only). A column not listed keeps the dtype it is given.
 STORED_DTYPES: dict[str, str] = {
     "u_deg": "float64",
     "x_deg": "float64",
@@ -62,26 +64,28 @@ STORED_DTYPES: dict[str, str] = {
     "pos_limited": "bool",
     "rate_limited": "bool",
     "alarm": "bool",
+}
+#: the stated precision of each float32 column: the step, in the column's unit, that its
+#: values are rounded to (half to even) before the cast. Powers of two, so the rounded
+#: value is exact in float32 (below 2**24 steps) and the error is at most half a step;
+#: each is far finer than what an air-data or inertial unit sends on the avionics bus
+#: (ARINC 429 BNR words: pressure altitude to 1 ft, altitude rate to 16 ft/min, angular
+#: rates to 0.015 deg/s; these steps are about 60 times finer). The noise bits below a
+#: step are what kept the columns from compressing (``docs/store.md``, "Trace size").
+RESOLUTION: dict[str, float] = {
+    "actuator_gain_1ps": 2.0**-12,  # 1/s
+    "hinge_load_N": 2.0**-2,  # N
+    "altitude_ft": 2.0**-6,  # ft, 0.016
+    "cas_kt": 2.0**-8,  # kt, 0.004
+    "qbar_psf": 2.0**-8,  # lbf/ft^2
+    **dict.fromkeys(
+        ("alpha_deg", "pitch_deg", "bank_deg", "beta_deg", "heading_deg"), 2.0**-12
+    ),  # deg, 0.00024
+    **dict.fromkeys(("nx_g", "ny_g", "nz_g", "load_factor"), 2.0**-16),  # g, 1.5e-5
+    **dict.fromkeys(("q_dps", "p_dps", "r_dps"), 2.0**-12),  # deg/s, 0.00024
+    "hdot_fps": 2.0**-8,  # ft/s, 0.004
     **dict.fromkeys(
         (
-            "actuator_gain_1ps",
-            "hinge_load_N",
-            "altitude_ft",
-            "cas_kt",
-            "qbar_psf",
-            "alpha_deg",
-            "pitch_deg",
-            "bank_deg",
-            "beta_deg",
-            "heading_deg",
-            "nx_g",
-            "ny_g",
-            "nz_g",
-            "load_factor",
-            "q_dps",
-            "p_dps",
-            "r_dps",
-            "hdot_fps",
             "aileron_norm",
             "rudder_norm",
             "throttle_norm",
@@ -89,9 +93,18 @@ STORED_DTYPES: dict[str, str] = {
             "flap_pos_norm",
             "speedbrake_pos_norm",
         ),
-        "float32",
-    ),
+        2.0**-16,
+    ),  # normalised, 1.5e-5
 }
+STORED_DTYPES.update(dict.fromkeys(RESOLUTION, "float32"))
+
+
+def at_resolution(values: np.ndarray, step: float) -> np.ndarray:
+    """``values`` rounded (half to even) to a multiple of ``step`` and cast to float32:
+    the error is at most ``max(step / 2, 2**-24 |v|)``; NaN and infinities pass as they are.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (np.rint(np.asarray(values, dtype=np.float64) / step) * step).astype(np.float32)
 
 
 class TraceError(ValueError):
@@ -140,10 +153,11 @@ def stored_columns(columns: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], d
     """The columns as a trace file stores them, and the marker saying how (:data:`TRACE_KEY`).
 
     ``t_s`` is left out when it equals ``arange(n) * dt`` bit for bit, with ``dt`` its
-    row 1 (kept as stored otherwise); float columns are cast to :data:`STORED_DTYPES`.
+    row 1 (kept as stored otherwise); float columns are cast to :data:`STORED_DTYPES`,
+    those with a :data:`RESOLUTION` rounded to it first (the marker lists the steps).
     """
     out: dict[str, np.ndarray] = {}
-    marker: dict[str, Any] = {"format": TRACE_FORMAT, "derived": [], "dt_s": None}
+    marker: dict[str, Any] = {"format": TRACE_FORMAT, "derived": [], "dt_s": None, "resolution": {}}
     for name, values in columns.items():
         arr = np.asarray(values)
         if name == "t_s" and arr.ndim == 1 and arr.dtype.kind == "f":
@@ -153,7 +167,11 @@ def stored_columns(columns: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], d
                 marker["dt_s"] = dt
                 continue
         want = STORED_DTYPES.get(name)
-        if want is not None and arr.dtype.kind == "f" and arr.dtype != want:
+        step = RESOLUTION.get(name)
+        if step is not None and arr.dtype.kind == "f":
+            arr = at_resolution(arr, step)
+            marker["resolution"][name] = step
+        elif want is not None and arr.dtype.kind == "f" and arr.dtype != want:
             arr = arr.astype(want)
         out[name] = arr
     return out, marker
