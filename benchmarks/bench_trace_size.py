@@ -32,8 +32,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from fddflight.execution.worker import DETECTOR_COLUMNS
-from fddflight.store.compact import _encode_part, _with_keys
-from fddflight.store.traces import STORED_DTYPES, stored_columns, trace_table
+from fddflight.store.rowgroups import empty_file_of, layout_of, source_of, write_part
+from fddflight.store.traces import STORED_DTYPES, stored_columns, trace_bytes, trace_table
 
 EXACT = {c for c, d in STORED_DTYPES.items() if d == "float64"}
 
@@ -97,9 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         rid = str(old.column("run_id")[0])
         every = {n: old.column(n).to_numpy() for n in old.column_names if n != "run_id"}
         kept = {n: v for n, v in every.items() if n not in DETECTOR_COLUMNS}
-        new = trace_table(rid, stored_columns(kept)[0])
-        with_detector = trace_table(rid, stored_columns(every)[0])
-        new_tables.append(_with_keys(new, {}))
+        new = trace_table(rid, stored_columns(kept)[0], keys={})
+        with_detector = trace_table(rid, stored_columns(every)[0], keys={})
+        new_tables.append(new)
         for label, table, kw in (
             ("format 3, zstd 3 (written)", new, {}),
             ("format 3, zstd 1", new, {"level": 1}),
@@ -114,9 +114,13 @@ def main(argv: list[str] | None = None) -> int:
             cpu[label] += time.process_time() - t0
             sizes[label] += len(data)
             groups.setdefault(label, Counter()).update(_groups(data))
-    part = _encode_part(new_tables, new_tables[0].schema).size
+    # a compacted part: the per-run files' row groups copied (store.rowgroups)
+    layout = layout_of(empty_file_of(new_tables[0].schema, trace_bytes))
+    sink = pa.BufferOutputStream()
+    write_part(sink, layout, (source_of(trace_bytes(t).to_pybytes(), layout) for t in new_tables))
+    part = sink.getvalue().size
     one = pa.concat_tables(new_tables, promote_options="default").unify_dictionaries()
-    whole = _encode_part([one.combine_chunks()], one.schema).size
+    whole = trace_bytes(one.combine_chunks()).size
     minutes = rows * float(pq.read_table(files[0], columns=["t_s"]).column(0)[1].as_py()) / 60
     print(f"{len(files)} traces, {rows} rows, {minutes:.1f} simulated minutes")
     for label, b in sizes.items():

@@ -419,13 +419,70 @@ def test_regression_a_failed_part_writer_left_its_read_ahead_running(
     root = _copy(uncompacted, tmp_path)
     before = set(threading.enumerate())
 
-    def encode_one_then_fail(tables, schema, sink=None):
-        next(iter(tables))
+    def copy_one_then_fail(sink, layout, sources):
+        next(iter(sources))
         raise OSError(28, "No space left on device (injected)")
 
-    monkeypatch.setattr(compact_mod, "_encode_part", encode_one_then_fail)
+    monkeypatch.setattr(compact_mod, "write_part", copy_one_then_fail)
     with pytest.raises(OSError) as caught:
         compact(root)
     assert caught.value is not None  # the exception, and its traceback, still alive
     assert set(threading.enumerate()) <= before
     assert len(_per_run_files(root)) == N_RUNS and _parts(root) == []
+
+
+def test_every_run_of_a_new_store_is_copied_into_its_part_byte_for_byte(
+    tmp_path, uncompacted, monkeypatch
+):
+    """A per-run file is in the part's layout: its row group is copied, never decoded."""
+    import fddflight.store.compact as compact_mod
+
+    def no_decode(data):
+        raise AssertionError("a run was decoded and re-encoded")
+
+    monkeypatch.setattr(compact_mod, "_stored_table", no_decode)
+    out = _copy(uncompacted, tmp_path)
+    sources = {p.stem: p.read_bytes() for p in (out / "traces").glob("*.parquet")}
+    assert compact(out).runs == N_RUNS
+    part = (parts_dir(out) / _parts(out)[0]).read_bytes()
+    for rid, entries in load_index(out).items():
+        (e,) = entries
+        data = sources[rid]
+        footer = len(data) - 8 - int.from_bytes(data[-8:-4], "little")
+        assert part[e.range_offset : e.range_offset + e.range_length] == data[4:footer], rid
+    want = _tables(uncompacted)
+    assert all(t.equals(want[r]) for r, t in _tables(out).items())
+
+
+def test_a_trace_written_before_the_key_columns_is_re_encoded_into_the_same_part(
+    tmp_path, uncompacted
+):
+    """A store flown by an older fddflight (per-run files without the key columns) is
+    compacted too: such a run is decoded and encoded in the part's layout, and reads
+    back, with its metadata, as the copied runs do."""
+    import pyarrow.parquet as pq
+
+    from fddflight.store import KEY_COLUMNS
+    from fddflight.store.integrity import digest
+    from fddflight.store.parts import entry_metadata
+    from fddflight.store.traces import trace_bytes
+
+    old, new = _copy(uncompacted, tmp_path / "old"), _copy(uncompacted, tmp_path / "new")
+    rid = sorted(_ids(old))[3]
+    path = old / "traces" / f"{rid}.parquet"
+    table = pq.read_table(path)
+    assert set(KEY_COLUMNS) <= set(table.column_names)
+    data = trace_bytes(table.drop_columns(list(KEY_COLUMNS))).to_pybytes()
+    path.write_bytes(data)
+    rec_path = old / "runs" / f"{rid}.json"
+    rec = json.loads(rec_path.read_text())
+    rec.update(trace_checksum=digest(data), trace_bytes=len(data))
+    rec_path.write_text(json.dumps(rec))
+    assert not set(KEY_COLUMNS) & set(pq.read_schema(path).names)
+    assert compact(old).parts == compact(new).parts == 1
+    want = _tables(uncompacted)
+    assert all(t.equals(want[r]) for r, t in _tables(old).items())
+    a, b = load_index(old)[rid][0], load_index(new)[rid][0]
+    assert entry_metadata(old, a) == entry_metadata(new, b)
+    keys = pq.ParquetFile(parts_dir(old) / a.part).read_row_group(a.row_group, KEY_COLUMNS)
+    assert keys.column("maneuver_id")[0].as_py() == rec["maneuver_id"]

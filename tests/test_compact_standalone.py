@@ -154,12 +154,12 @@ def test_a_full_disk_in_a_standalone_compaction_exits_3_and_loses_nothing(
 
     root = tmp_path / "syn"
     synthetic_store(root)
-    real = compact_mod._encode_part
+    real = compact_mod.write_part
 
-    def full(tables, schema, sink=None):
-        raise OSError(errno.ENOSPC, "No space left on device", str(sink))
+    def full(sink, layout, sources):
+        raise OSError(errno.ENOSPC, "No space left on device", str(sink.name))
 
-    monkeypatch.setattr(compact_mod, "_encode_part", full)
+    monkeypatch.setattr(compact_mod, "write_part", full)
     assert main(["tune", str(root), "--clf", *TUNE]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fddflight: error:" in err[0], err
@@ -168,7 +168,7 @@ def test_a_full_disk_in_a_standalone_compaction_exits_3_and_loses_nothing(
     assert flown and _parts(clf) == []  # every run kept in its per-run file
     assert not [p for p in clf.rglob("*.tmp")]  # and nothing half-written
     table1 = _table1(root)  # the tuning itself was written before the compaction
-    monkeypatch.setattr(compact_mod, "_encode_part", real)
+    monkeypatch.setattr(compact_mod, "write_part", real)
     assert main(["tune", str(root), "--clf", *TUNE]) == 0  # the rerun compacts them
     assert _per_run_traces(clf) == [] and len(_parts(clf)) == 1
     assert _table1(root) == table1

@@ -21,7 +21,7 @@ from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
 from fddflight.execution.executor import one_line
 from fddflight.execution.stop import StopRule, stop_for, stopped_fields
-from fddflight.store import parse_record, record_path, write_record, write_trace
+from fddflight.store import KEY_COLUMNS, parse_record, record_path, write_record, write_trace
 
 Simulate = Callable[..., Any]
 
@@ -140,7 +140,8 @@ def execute_run(
                 for k, v in columns.items()
                 if k not in DETECTOR_COLUMNS and (trace_columns is None or k in trace_columns)
             }
-            written = write_trace(store_dir, run.run_id, kept, meta)
+            keys = {k: record.get(k) for k in KEY_COLUMNS}  # what the run is, for a filter
+            written = write_trace(store_dir, run.run_id, kept, meta, keys=keys)
             trace = (f"traces/{written.path.name}", *written[1:])
         onset = None if run.fault is None else float(run.fault.onset_s)
         thr = None if monitor is None else float(monitor.threshold)

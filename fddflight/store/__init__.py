@@ -44,6 +44,7 @@ from fddflight.store.store import (
     software_versions,
 )
 from fddflight.store.traces import (
+    KEY_COLUMNS,
     TraceError,
     canonical_json,
     read_columns,
@@ -56,6 +57,7 @@ from fddflight.store.traces import (
 
 __all__ = [
     "CHECKSUM_KEY",
+    "KEY_COLUMNS",
     "NONDETERMINISTIC_COLUMNS",
     "RETRY_STATUSES",
     "STATUSES",

@@ -32,11 +32,10 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import closing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import xxhash
@@ -76,22 +75,30 @@ from fddflight.store.parts import (
     parts_dir,
 )
 from fddflight.store.records import parse_record, record_files
+from fddflight.store.rowgroups import (
+    RowGroupSource,
+    empty_file_of,
+    layout_of,
+    source_of,
+    write_part,
+)
 from fddflight.store.traces import (
     COMPRESSION,
-    COMPRESSION_LEVEL,
     TRACES_DIR,
     canonical_json,
+    key_arrays,
+    trace_bytes,
     trace_path,
 )
 
 #: a part is closed at this many runs or bytes (sum of the per-run files), whichever
-#: comes first: 60 s full traces (0.63 MB) give about 160 runs per part, search traces
-#: more; the parent holds one part's bytes in memory per part it writes at once
+#: comes first: 60 s full traces (0.35 MB) give about 270 runs per part, search traces
+#: more
 PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
-#: parts written at once (one per core; each holds PREFETCH + 2 runs decoded at most)
+#: parts written at once (one per core; each holds PREFETCH + 2 runs' files at most)
 COMPACT_THREADS = max(1, min(4, os.cpu_count() or 1))
-#: runs of a part read and decoded ahead of the one being encoded (``_prefetched``)
+#: runs of a part read and parsed ahead of the one being copied (``_prefetched``)
 PREFETCH = 2
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
@@ -132,67 +139,53 @@ def _stored_table(data: bytes) -> pa.Table:
 
 
 def _with_keys(table: pa.Table, record: Mapping[str, Any]) -> pa.Table:
-    """``table`` with the key columns after ``run_id``, dictionary strings of one value
-    (null where the record has none), and no metadata: one table built, not one per
+    """``table`` with the key columns (``traces.key_arrays`` of ``record``) after
+    ``run_id``, in place of any it has, and no metadata: one table built, not one per
     added column (0.05 ms a run against 0.47 ms, which held the GIL)."""
-    n = table.num_rows
-    zeros = pa.array(np.zeros(n, np.int32))  # the indices from numpy, zero-copy
-    nulls = None
-    keys = []
-    for key in KEY_COLUMNS:
-        value = record.get(key)
-        if value is None or (isinstance(value, float) and value != value):
-            nulls = pa.nulls(n, pa.int32()) if nulls is None else nulls
-            keys.append(pa.DictionaryArray.from_arrays(nulls, pa.array([""], type=pa.string())))
-        else:
-            keys.append(
-                pa.DictionaryArray.from_arrays(zeros, pa.array([str(value)], type=pa.string()))
-            )
-    names = table.column_names
-    columns = [table.column(0), *keys, *table.columns[1:]]
-    return pa.Table.from_arrays(columns, names=[names[0], *KEY_COLUMNS, *names[1:]])
+    keys = key_arrays(table.num_rows, record)
+    kept = [(n, c) for n, c in zip(table.column_names, table.columns, strict=True)]
+    kept = [(n, c) for n, c in kept if n not in KEY_COLUMNS]
+    names = [kept[0][0], *KEY_COLUMNS, *(n for n, _ in kept[1:])]
+    return pa.Table.from_arrays([kept[0][1], *keys, *(c for _, c in kept[1:])], names=names)
 
 
-def _encode_part(tables: Iterable[pa.Table], schema: pa.Schema, sink: Any = None) -> Any:
-    """Encode a part (each table one row group, as a trace file is) into ``sink`` (a
-    path), or into memory and return the bytes (``sink`` None)."""
-    floats = [f.name for f in schema if pa.types.is_floating(f.type)]
-    out = pa.BufferOutputStream() if sink is None else sink
-    with pq.ParquetWriter(
-        out,
-        schema,
-        compression=COMPRESSION,
-        compression_level=COMPRESSION_LEVEL,
-        use_dictionary=["run_id", *KEY_COLUMNS],
-        use_byte_stream_split=floats or False,
-        write_page_checksum=True,
-    ) as writer:
-        for t in tables:
-            writer.write_table(t, row_group_size=max(1, t.num_rows))
-    return out.getvalue() if sink is None else None
+def _part_schema(schema: pa.Schema) -> pa.Schema:
+    """The schema of a part holding runs stored with ``schema``: the key columns after
+    ``run_id`` (files written before them lack them), no metadata."""
+    keys = _with_keys(schema.remove_metadata().empty_table(), {}).schema
+    return keys.remove_metadata()
 
 
-def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
-    """Write one part atomically from the runs of ``chunk``; return its index entries.
+def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema) -> list[Entry]:
+    """Write one part atomically from the runs of ``chunk`` (stored with ``schema``, as
+    :func:`_part_schema` gives it); return its index entries.
 
-    Each run's per-run file is read (and checked against its record) once more here,
-    decoded and appended as a row group straight to the part's temporary file (a few
-    runs in memory: :func:`_prefetched`); a run whose file changed since is left out.
-    The checksums are then taken from the part as it is on disk, after its fsync and
-    rename.
+    Each run's per-run file is read (and checked against its record) once more here and
+    its row group copied into the part's temporary file as it is
+    (``store.rowgroups``); a file in another layout (written before the key columns)
+    is decoded and re-encoded into the part's first. A few runs are in memory at once
+    (:func:`_prefetched`); a run whose file changed since is left out. The checksums
+    are then taken from the part as it is on disk, after its fsync and rename.
     """
+    layout = layout_of(empty_file_of(schema, trace_bytes))
     runs: list[tuple[str, str, str]] = []
 
-    def load(item: tuple[str, dict, int]) -> tuple[str, str, str, pa.Table] | None:
+    def load(item: tuple[str, dict, int]) -> tuple[str, str, str, RowGroupSource] | None:
         rid, record, _ = item
         data = _verified_source(store_dir, rid, record)
         if data is None:
             return None
-        stored = _stored_table(data)
-        meta = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
-        return rid, record[CHECKSUM_KEY], canonical_json(meta), _with_keys(stored, record)
+        src = source_of(data, layout)
+        if src is None:  # another layout: decoded, keys added, encoded as a per-run file
+            stored = _stored_table(data)
+            kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+            src = source_of(trace_bytes(_with_keys(stored, record)).to_pybytes(), layout)
+            if src is None:
+                raise ValueError(f"run {rid}: its trace does not fit its part's schema")
+            src = replace(src, metadata=kv)
+        return rid, record[CHECKSUM_KEY], canonical_json(src.metadata), src
 
-    def tables() -> Any:
+    def sources() -> Any:
         # closed on the way out, a writer's error too: no read-ahead outlives the part
         with closing(_prefetched(load, chunk)) as loaded_runs:
             for loaded in loaded_runs:
@@ -200,13 +193,12 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any]) -> list[Entry]:
                     runs.append(loaded[:3])
                     yield loaded[3]
 
-    first = _with_keys(_stored_table(trace_path(store_dir, chunk[0][0]).read_bytes()), {})
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as sink, closing(sources()) as part_sources:
+            write_part(sink, layout, part_sources)
+
     path = parts_dir(store_dir) / name
-    size = sum(item[2] for item in chunk)
-    with closing(tables()) as part_tables:
-        atomic_write_with(
-            path, lambda tmp: _encode_part(part_tables, first.schema, str(tmp)), size=size
-        )
+    atomic_write_with(path, write, size=sum(item[2] for item in chunk))
     return _entries(path, runs)
 
 
@@ -356,23 +348,29 @@ def _compact_traces(
     # one schema per part: group runs by their stored schema (without metadata), in
     # run-id order; each part is encoded run by run, so only a few runs are decoded at once
     groups: dict[str, list[Any]] = {}
+    schemas: dict[str, pa.Schema] = {}
+    part_schemas: dict[str, pa.Schema] = {}  # a stored schema's part schema, made once
     for item in todo:
-        schema = pq.read_schema(trace_path(store_dir, item[0])).remove_metadata()
+        stored = pq.read_schema(trace_path(store_dir, item[0])).remove_metadata()
+        schema = part_schemas.get(stored.to_string())
+        if schema is None:
+            schema = part_schemas[stored.to_string()] = _part_schema(stored)
         groups.setdefault(schema.to_string(), []).append(item)
+        schemas.setdefault(schema.to_string(), schema)
     gen = _next_generation(store_dir)
     index_dir(store_dir).mkdir(parents=True, exist_ok=True)
-    jobs: list[tuple[str, list[Any]]] = []  # (part name, its runs), in run-id order
-    for items in groups.values():
+    jobs: list[tuple[str, list[Any], pa.Schema]] = []  # (part name, runs, schema)
+    for key, items in groups.items():
         chunk: list[Any] = []
         size = 0
         for j, item in enumerate(items):
             chunk.append(item)
             size += item[2]
             if j == len(items) - 1 or len(chunk) >= max_runs or size >= max_bytes:
-                jobs.append((f"part-{gen:05d}-{len(jobs) + 1:04d}.parquet", chunk))
+                jobs.append((f"part-{gen:05d}-{len(jobs) + 1:04d}.parquet", chunk, schemas[key]))
                 chunk, size = [], 0
-    # Parts are written COMPACT_THREADS at a time: pyarrow decodes and encodes without
-    # the GIL. A part written but not yet indexed when a sibling fails (or the process
+    # Parts are written COMPACT_THREADS at a time: reading, hashing and copying run
+    # without the GIL. A part written but not yet indexed when a sibling fails (or the process
     # is killed) is one that recover() removes, as for a single writer.
     written: list[Entry] = []
     with ThreadPoolExecutor(max_workers=min(COMPACT_THREADS, len(jobs))) as pool:

@@ -21,11 +21,10 @@ import pyarrow.parquet as pq
 
 from fddflight.store._fs import location
 from fddflight.store.integrity import CHECKSUM_KEY, digest
+from fddflight.store.traces import KEY_COLUMNS
 
 PARTS_DIR = "trace_parts"
 INDEX_DIR = "_index"  # inside PARTS_DIR: dataset readers skip names starting with "_"
-#: the columns a part adds after ``run_id`` (from the run's record; null when absent)
-KEY_COLUMNS = ("fault_id", "maneuver_id", "disturbance_id")
 INDEX_SCHEMA = pa.schema(
     [
         ("run_id", pa.string()),

@@ -5,8 +5,10 @@ Page checksums (CRC-32) are on, and :func:`write_trace` returns the checksum of 
 file's bytes for the run's record; :func:`read_trace` and :func:`read_columns` verify
 both (``fddflight.store.integrity``), so a corrupted trace is refused, never read.
 
-Columns: ``run_id`` (dictionary-encoded string, the same value on every row) followed
-by the plant's columns in the plant's order, stored as :data:`STORED_DTYPES` says: the
+Columns: ``run_id`` and the :data:`KEY_COLUMNS` (``fault_id``, ``maneuver_id``,
+``disturbance_id``: dictionary-encoded strings, the same value on every row, so that a
+filter needs no join and a compacted part's row group is the file's own, copied as it
+is) followed by the plant's columns in the plant's order, stored as :data:`STORED_DTYPES` says: the
 FDD signals (u, x, y, r, theta) at float64, bit for bit; logged-only flight-state
 columns at float32, each rounded to its stated resolution (:data:`RESOLUTION`); ``t_s``
 left out when it is ``n * dt`` (it always is for the plant) and given back by the reader
@@ -44,8 +46,12 @@ COMPRESSION = "zstd"
 COMPRESSION_LEVEL = 3
 #: the trace-format marker in a file's key-value metadata (absent: format 1, as written)
 TRACE_KEY = f"{META_PREFIX}trace"
-#: 3: float32 columns rounded to :data:`RESOLUTION` (2: to nearest float32); both read alike
+#: 3: float32 columns rounded to :data:`RESOLUTION` and the key columns after ``run_id``
+#: (2: float32 to nearest, no key columns); every format is read alike
 TRACE_FORMAT = 3
+#: the columns after ``run_id`` that say what a run is (from its record; null when absent);
+#: readers of one run leave them out (its record has them)
+KEY_COLUMNS = ("fault_id", "maneuver_id", "disturbance_id")
 #: columns left out of the file and derived by the reader (``t_s = n * dt``)
 DERIVED = ("t_s",)
 #: how each plant column is stored (the one table of ``docs/store.md``). float64: what
@@ -178,11 +184,15 @@ def stored_columns(columns: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], d
 
 
 def restore_columns(table: pa.Table, columns: Sequence[str] | None = None) -> pa.Table:
-    """A stored trace as the plant wrote it: derived columns back, float32 widened.
+    """A stored trace as the plant wrote it: key columns left out, derived columns back,
+    float32 widened.
 
     ``columns`` (None: all) are those asked for; ``t_s`` goes back in its place after
     ``run_id``. A file without the marker (format 1) is returned as it is.
     """
+    keys = [n for n in KEY_COLUMNS if n in table.column_names]
+    if keys:
+        table = table.drop_columns(keys)
     raw = (table.schema.metadata or {}).get(TRACE_KEY.encode())
     if raw is None:
         return table
@@ -203,10 +213,30 @@ def trace_path(store_dir: Location | str, run_id: str) -> Location:
     return location(store_dir) / TRACES_DIR / f"{run_id}.parquet"
 
 
+def key_arrays(n: int, keys: Mapping[str, Any]) -> list[pa.DictionaryArray]:
+    """The :data:`KEY_COLUMNS` of ``n`` rows: dictionary strings of one value each, null
+    where ``keys`` has none (or NaN); the indices from numpy, zero-copy."""
+    zeros = pa.array(np.zeros(n, np.int32))
+    nulls = None
+    out = []
+    for key in KEY_COLUMNS:
+        value = keys.get(key)
+        if value is None or (isinstance(value, float) and value != value):
+            nulls = pa.nulls(n, pa.int32()) if nulls is None else nulls
+            out.append(pa.DictionaryArray.from_arrays(nulls, pa.array([""], type=pa.string())))
+        else:
+            out.append(pa.DictionaryArray.from_arrays(zeros, pa.array([str(value)], pa.string())))
+    return out
+
+
 def trace_table(
-    run_id: str, columns: Mapping[str, Any], metadata: Mapping[str, Any] | None = None
+    run_id: str,
+    columns: Mapping[str, Any],
+    metadata: Mapping[str, Any] | None = None,
+    keys: Mapping[str, Any] | None = None,
 ) -> pa.Table:
-    """The Arrow table written for one run (see the module docstring)."""
+    """The Arrow table written for one run (see the module docstring); ``keys`` (the
+    run's record, or what of it names the run) adds the :data:`KEY_COLUMNS`."""
     if "run_id" in columns:
         raise TraceError("the plant's columns must not contain 'run_id'")
     arrays: dict[str, pa.Array] = {}
@@ -224,7 +254,10 @@ def trace_table(
     run_col = pa.DictionaryArray.from_arrays(
         pa.array(np.zeros(n, dtype=np.int32)), pa.array([run_id], type=pa.string())
     )
-    table = pa.table({"run_id": run_col, **arrays})
+    head: dict[str, pa.Array] = {"run_id": run_col}
+    if keys is not None:
+        head.update(zip(KEY_COLUMNS, key_arrays(n, keys), strict=True))
+    table = pa.table({**head, **arrays})
     kv = {f"{META_PREFIX}{k}": canonical_json(v) for k, v in (metadata or {}).items()}
     return table.replace_schema_metadata(kv)
 
@@ -248,7 +281,7 @@ def trace_bytes(table: pa.Table, *, page_checksums: bool = True) -> pa.Buffer:
         sink,
         compression=COMPRESSION,
         compression_level=COMPRESSION_LEVEL,
-        use_dictionary=["run_id"],
+        use_dictionary=[n for n in ("run_id", *KEY_COLUMNS) if n in table.column_names],
         use_byte_stream_split=floats or False,
         write_page_checksum=page_checksums,
     )
@@ -261,9 +294,13 @@ def write_trace(
     columns: Mapping[str, Any],
     metadata: Mapping[str, Any] | None = None,
     *,
+    keys: Mapping[str, Any] | None = None,
     checksums: bool = True,
 ) -> WrittenTrace:
     """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes, checksum).
+
+    ``keys`` give the :data:`KEY_COLUMNS` (null where absent: every file has them, so
+    that compaction copies its row group as it is).
 
     The file is built in memory and its checksum (XXH3-128) taken over exactly the bytes then
     written (not re-read). ``metadata`` values are stored as JSON under
@@ -272,7 +309,7 @@ def write_trace(
     exists only so ``benchmarks/bench_checksums.py`` can measure what they cost.
     """
     stored, marker = stored_columns(columns)
-    table = trace_table(run_id, stored, {**(metadata or {})})
+    table = trace_table(run_id, stored, {**(metadata or {})}, keys or {})
     kv = dict(table.schema.metadata or {})
     kv[TRACE_KEY.encode()] = canonical_json(marker).encode()
     table = table.replace_schema_metadata(kv)
