@@ -29,6 +29,7 @@ from fddflight.execution.executor import WORKER_CRASHED, execute
 from fddflight.execution.expand import derive_seed, expand
 from fddflight.execution.fake import FakePlant
 from fddflight.execution.worker import DETECTOR_COLUMNS, execute_run
+from fddflight.plant.sim import MONITOR_COLUMNS
 from fddflight.scenario import Scenario
 from fddflight.store import Store, read_trace, trace_metadata
 
@@ -119,6 +120,7 @@ def test_execute_run_writes_trace_then_record(tmp_path):
     assert {"u_deg", "y_deg"} <= set(table.column_names)
     # the online detector's columns are not stored: the trace's u and y give them back
     assert not set(DETECTOR_COLUMNS) & set(table.column_names)
+    assert set(DETECTOR_COLUMNS) == set(MONITOR_COLUMNS)  # what the plant adds with a monitor
     y, u = (table.column(c).to_numpy() for c in ("y_deg", "u_deg"))
     r, theta, _ = build_detector(scenario.fdd, run.sim.dt_s).offline(y, u)
     assert theta.max() == pytest.approx(record["max_theta"], rel=1e-12)

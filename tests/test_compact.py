@@ -486,3 +486,58 @@ def test_a_trace_written_before_the_key_columns_is_re_encoded_into_the_same_part
     assert entry_metadata(old, a) == entry_metadata(new, b)
     keys = pq.ParquetFile(parts_dir(old) / a.part).read_row_group(a.row_group, KEY_COLUMNS)
     assert keys.column("maneuver_id")[0].as_py() == rec["maneuver_id"]
+
+
+def test_key_columns_that_are_not_the_records_are_taken_from_the_record(tmp_path, uncompacted):
+    """A per-run file written without keys (``write_trace`` called without them) holds
+    null key columns: its part gets the record's, as when every run was re-encoded."""
+    import pyarrow.parquet as pq
+
+    from fddflight.store import KEY_COLUMNS, write_trace
+    from fddflight.store.integrity import digest
+
+    out = _copy(uncompacted, tmp_path)
+    rid = sorted(_ids(out))[-1]
+    table = read_trace(out, rid)
+    cols = {c: table.column(c).to_numpy() for c in table.column_names if c != "run_id"}
+    write_trace(out, rid, cols)  # no keys: null key columns
+    rec_path = out / "runs" / f"{rid}.json"
+    rec = json.loads(rec_path.read_text())
+    data = (out / "traces" / f"{rid}.parquet").read_bytes()
+    rec.update(trace_checksum=digest(data), trace_bytes=len(data))
+    rec_path.write_text(json.dumps(rec))
+    assert rec["maneuver_id"] and pq.read_table(out / "traces" / f"{rid}.parquet").column(
+        "maneuver_id"
+    ).null_count == len(cols["t_s"])
+    compact(out)
+    (e,) = load_index(out)[rid]
+    got = pq.ParquetFile(parts_dir(out) / e.part).read_row_group(e.row_group, KEY_COLUMNS)
+    assert got.column("maneuver_id")[0].as_py() == rec["maneuver_id"]
+    assert got.column("disturbance_id")[0].as_py() == rec["disturbance_id"]
+
+
+def test_a_parts_footer_describes_each_row_group_as_its_per_run_file_did(tmp_path, uncompacted):
+    """The footer written by the Thrift codec, read by pyarrow: each row group's column
+    metadata is the per-run file's but for the offsets, all moved by one amount."""
+    import pyarrow.parquet as pq
+
+    out = _copy(uncompacted, tmp_path)
+    files = {p.stem: pq.read_metadata(p) for p in (out / "traces").glob("*.parquet")}
+    compact(out)
+    part = pq.read_metadata(parts_dir(out) / _parts(out)[0])
+    assert part.num_rows == sum(m.num_rows for m in files.values())
+    assert part.schema.to_arrow_schema().names == files[next(iter(files))].schema.names
+    offsets = ("data_page_offset", "dictionary_page_offset", "file_offset")
+    for rid, entries in load_index(out).items():
+        (e,) = entries
+        a, b = files[rid].row_group(0).to_dict(), part.row_group(e.row_group).to_dict()
+        assert a["num_rows"] == b["num_rows"] and len(a["columns"]) == len(b["columns"])
+        shifts = set()
+        for ca, cb in zip(a["columns"], b["columns"], strict=True):
+            assert {k: v for k, v in ca.items() if k not in offsets} == {
+                k: v for k, v in cb.items() if k not in offsets
+            }, rid
+            shifts.add(cb["data_page_offset"] - ca["data_page_offset"])
+            if ca["dictionary_page_offset"] is not None:
+                shifts.add(cb["dictionary_page_offset"] - ca["dictionary_page_offset"])
+        assert shifts == {e.range_offset - 4}, rid

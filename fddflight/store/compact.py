@@ -29,7 +29,7 @@ from __future__ import annotations
 import os
 import threading
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import closing
 from dataclasses import dataclass, field, replace
@@ -165,10 +165,12 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
     (``store.rowgroups``); a file in another layout (written before the key columns)
     is decoded and re-encoded into the part's first. A few runs are in memory at once
     (:func:`_prefetched`); a run whose file changed since is left out. The checksums
-    are then taken from the part as it is on disk, after its fsync and rename.
+    are then taken from the part as it is on disk, after its fsync and rename, and each
+    run's row group there is checked against the bytes copied.
     """
     layout = layout_of(empty_file_of(schema, trace_bytes))
     runs: list[tuple[str, str, str]] = []
+    bodies: list[str] = []  # each copied row group's checksum, checked in the part
 
     def load(item: tuple[str, dict, int]) -> tuple[str, str, str, RowGroupSource] | None:
         rid, record, _ = item
@@ -176,21 +178,24 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
         if data is None:
             return None
         src = source_of(data, layout)
-        if src is None:  # another layout: decoded, keys added, encoded as a per-run file
+        if src is None or not _keys_match(src, record):
+            # another layout (or key columns that are not the record's): decoded, the
+            # record's keys put in, encoded as a per-run file; left out if even that fails
             stored = _stored_table(data)
             kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
             src = source_of(trace_bytes(_with_keys(stored, record)).to_pybytes(), layout)
             if src is None:
-                raise ValueError(f"run {rid}: its trace does not fit its part's schema")
+                return None  # e.g. longer than one row group holds: stays a per-run file
             src = replace(src, metadata=kv)
         return rid, record[CHECKSUM_KEY], canonical_json(src.metadata), src
 
-    def sources() -> Any:
+    def sources() -> Iterator[RowGroupSource]:
         # closed on the way out, a writer's error too: no read-ahead outlives the part
         with closing(_prefetched(load, chunk)) as loaded_runs:
             for loaded in loaded_runs:
                 if loaded is not None:
                     runs.append(loaded[:3])
+                    bodies.append(digest(loaded[3].body))
                     yield loaded[3]
 
     def write(tmp: Path) -> None:
@@ -199,14 +204,32 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
 
     path = parts_dir(store_dir) / name
     atomic_write_with(path, write, size=sum(item[2] for item in chunk))
-    return _entries(path, runs)
+    entries = _entries(path, runs)
+    for e, body in zip(entries, bodies, strict=True):
+        if e.range_checksum != body:  # never indexed, so nothing is lost: the files stay
+            path.unlink()
+            raise ValueError(f"part {name}: run {e.run_id}'s row group was not copied intact")
+    return entries
+
+
+def _keys_match(src: RowGroupSource, record: Mapping[str, Any]) -> bool:
+    """Whether the key columns of a per-run file hold its record's values (a file
+    written by another caller of ``write_trace`` may hold none): the part's keys are
+    the record's, as they were when every run was decoded and encoded."""
+    for key in KEY_COLUMNS:
+        value = record.get(key)
+        missing = value is None or (isinstance(value, float) and value != value)
+        known, held = src.constant(key)
+        if not known or held != (None if missing else str(value).encode()):
+            return False
+    return True
 
 
 def _prefetched(load: Callable[[Any], Any], items: Sequence[Any], ahead: int = PREFETCH) -> Any:
     """``load(item)`` for each item, in order, the next ``ahead`` loaded in a thread while
-    the caller works on the current one: a part's reads and decodes overlap its encoding
-    (both in pyarrow, without the GIL), and at most ``ahead + 2`` runs are in memory (the
-    caller's last, the one it takes, and ``ahead`` loaded or loading)."""
+    the caller works on the current one: a part's reads and footer parses overlap its
+    writing, and at most ``ahead + 2`` runs are in memory (the caller's last, the one it
+    takes, and ``ahead`` loaded or loading)."""
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending: deque[Future[Any]] = deque()
         try:
@@ -345,8 +368,8 @@ def _compact_traces(
     result.removed += _remove_sources(store_dir, redundant)
     if not todo:
         return result
-    # one schema per part: group runs by their stored schema (without metadata), in
-    # run-id order; each part is encoded run by run, so only a few runs are decoded at once
+    # one schema per part: group runs by the part schema their stored schema gives (the
+    # key columns added to a file without them), in run-id order
     groups: dict[str, list[Any]] = {}
     schemas: dict[str, pa.Schema] = {}
     part_schemas: dict[str, pa.Schema] = {}  # a stored schema's part schema, made once
@@ -369,9 +392,9 @@ def _compact_traces(
             if j == len(items) - 1 or len(chunk) >= max_runs or size >= max_bytes:
                 jobs.append((f"part-{gen:05d}-{len(jobs) + 1:04d}.parquet", chunk, schemas[key]))
                 chunk, size = [], 0
-    # Parts are written COMPACT_THREADS at a time: reading, hashing and copying run
-    # without the GIL. A part written but not yet indexed when a sibling fails (or the process
-    # is killed) is one that recover() removes, as for a single writer.
+    # Parts are written COMPACT_THREADS at a time: file reads, hashing and writes release
+    # the GIL (the footer parses hold it). A part written but not yet indexed when a sibling
+    # fails (or the process is killed) is one that recover() removes, as for one writer.
     written: list[Entry] = []
     with ThreadPoolExecutor(max_workers=min(COMPACT_THREADS, len(jobs))) as pool:
         for entries in pool.map(lambda job: _write_part(store_dir, *job), jobs):
@@ -464,8 +487,8 @@ class BackgroundCompaction:
 
     The campaign compacts a stage's search store during the next stage, which reads and
     writes only its own store (``campaign.runner.STAGE_STORES``): the workers are idle
-    between a search's generations and during the report, and pyarrow decodes and
-    encodes without the GIL. A kill at any moment is one during a compaction (the
+    between a search's generations and during the report, and a part's file reads and
+    writes release the GIL. A kill at any moment is one during a compaction (the
     module docstring): the next compaction or :meth:`Store.open_for` finishes or rolls it
     back. :meth:`wait` joins the thread and raises what the compaction raised.
     """

@@ -5,37 +5,45 @@ files, one after another, and a footer that lists them. Every per-run file has o
 group in the part's layout (``run_id``, the key columns, the plant's columns;
 ``fddflight.store.traces``), so its column chunks are the part's bytes already: they
 are copied, and only the footer is written anew, with each chunk's offsets moved to
-where it now lies. Decoding and encoding each run again cost 5.5 ms a 60 s run of the
-parent's CPU; a copy costs about 0.4 ms.
+where it now lies. On 156 real 60 s runs the whole compaction took a quarter to a fifth
+of the time it took to decode and encode every run (``docs/store.md``).
 
 The footer is Parquet's Thrift ``FileMetaData``, read and written with fastparquet's
-codec (``fastparquet.cencoding``: no other well-kept Python library writes one).
-Fields that codec does not know (newer optional ones, such as size statistics) are
-left out of the part's footer; nothing fddflight or a reader needs is among them
-(tested against pyarrow, pandas and DuckDB in ``tests/test_compact.py``).
+codec (``fastparquet.cencoding``: no other well-kept Python library writes one). That
+codec leaves out fields it does not know (newer optional ones: size and geospatial
+statistics, logical types from UUID on), so :func:`layout_of` refuses a schema whose
+footer does not read back, through pyarrow, as the schema it was made from; for the
+float, bool and string columns of a trace nothing a reader needs is lost (tested
+against pyarrow's own metadata, pandas and DuckDB in ``tests/test_compact.py``).
 
-A file that does not fit (written before the key columns, with a page index or a bloom
-filter, or by a writer whose schema elements differ) is re-encoded into the part's
-layout by :func:`fddflight.store.traces.trace_bytes` first: the copy is then of that.
+A file that does not fit (written before the key columns, by another writer, with a
+page index or a bloom filter) is re-encoded into the part's layout first by the caller.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import cache
 from typing import Any, BinaryIO
 
 import pyarrow as pa
-
-with warnings.catch_warnings():  # fastparquet asks pandas for an option pandas 3 deprecates
-    warnings.simplefilter("ignore", DeprecationWarning)
-    from fastparquet import cencoding
+import pyarrow.parquet as pq
 
 MAGIC = b"PAR1"
 ARROW_SCHEMA_KEY = b"ARROW:schema"
 
 __all__ = ["Layout", "RowGroupSource", "empty_file_of", "layout_of", "source_of", "write_part"]
+
+
+@cache
+def _codec() -> Any:
+    """fastparquet's Thrift codec, imported on first use (it imports pandas)."""
+    with warnings.catch_warnings():  # it asks pandas for an option pandas 3 deprecates
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from fastparquet import cencoding
+    return cencoding
 
 
 def _footer(data: bytes | memoryview) -> tuple[Any, int]:
@@ -46,32 +54,35 @@ def _footer(data: bytes | memoryview) -> tuple[Any, int]:
     start = len(data) - 8 - n
     if start < 4:
         raise ValueError("not a Parquet file (footer length out of range)")
-    return cencoding.from_buffer(bytes(data[start : len(data) - 8]), "FileMetaData"), start
-
-
-def _schema_bytes(meta: Any) -> bytes:
-    return b"".join(element.to_bytes() for element in meta.schema)
+    return _codec().from_buffer(bytes(data[start : len(data) - 8]), "FileMetaData"), start
 
 
 @dataclass(frozen=True)
 class Layout:
-    """What a part's footer takes from an empty file of its schema (written by
-    ``trace_bytes``): the schema elements, and the Arrow schema without any run's
-    metadata."""
+    """A part's footer before its row groups: what an empty file of the part's Arrow
+    schema (written by the per-run writer) holds: the schema elements, the writer, and
+    the Arrow schema without any run's metadata."""
 
     meta: Any
-    schema: bytes
-    names: list[str]
-
-
-def _names(meta: Any) -> list[str]:
-    return [element.name for element in meta.schema]
 
 
 def layout_of(empty_file: bytes) -> Layout:
-    """The :class:`Layout` of a part from an empty Parquet file of its Arrow schema."""
+    """The :class:`Layout` of a part from an empty Parquet file of its Arrow schema.
+
+    Raises
+    ------
+    ValueError
+        The codec cannot write this schema's footer faithfully (it does not read back
+        through pyarrow as the file's own schema).
+    """
     meta, _ = _footer(empty_file)
-    return Layout(meta, _schema_bytes(meta), _names(meta))
+    layout = Layout(meta)
+    sink = pa.BufferOutputStream()
+    write_part(sink, layout, ())
+    want = pq.read_schema(pa.BufferReader(empty_file))
+    if not pq.read_schema(pa.BufferReader(sink.getvalue())).equals(want, check_metadata=True):
+        raise ValueError(f"a part of this schema cannot be written by the footer codec: {want}")
+    return layout
 
 
 @dataclass(frozen=True)
@@ -84,22 +95,40 @@ class RowGroupSource:
     #: the file's key-value metadata but the Arrow schema (what a reader of the run sees)
     metadata: dict[str, str]
 
+    @property
+    def body(self) -> memoryview:
+        """The row group's bytes (every column chunk), as they go into the part."""
+        return memoryview(self.data)[len(MAGIC) : self.body_end]
+
+    def constant(self, column: str) -> tuple[bool, bytes | None]:
+        """Whether ``column`` holds one value on every row, by its statistics, and that
+        value (None: null on every row); ``(False, None)`` when the statistics do not say.
+        """
+        (group,) = self.meta.row_groups
+        for chunk in group.columns:
+            md = chunk.meta_data
+            if md.path_in_schema != [column]:
+                continue
+            stats = md.statistics
+            if stats is None or stats.null_count is None:
+                return False, None
+            if stats.null_count == group.num_rows:
+                return True, None
+            if stats.null_count == 0 and stats.min_value is not None:
+                return stats.min_value == stats.max_value, stats.min_value
+        return False, None
+
 
 def source_of(data: bytes, layout: Layout) -> RowGroupSource | None:
-    """``data`` as a :class:`RowGroupSource` in ``layout``, or None when it does not fit
-    (other schema elements, several row groups, a page index, a bloom filter).
-
-    ``data``'s columns must have the types of ``layout``'s where they have its names
-    (compaction groups its runs so): then only a file from another writer has its
-    schema elements compared.
-    """
+    """``data`` as a :class:`RowGroupSource` in ``layout``, or None when it does not fit:
+    another writer (``created_by``), other schema elements, several row groups, a page
+    index, a bloom filter."""
     meta, body_end = _footer(data)
-    if len(meta.row_groups) != 1 or _names(meta) != layout.names:
-        return None
-    # the caller groups runs by the part's Arrow schema, so the same columns are the same
-    # types: the same writer (its version is in created_by) gives them the layout's schema
-    # elements; another one's are compared
-    if meta.created_by != layout.meta.created_by and _schema_bytes(meta) != layout.schema:
+    if (
+        len(meta.row_groups) != 1
+        or meta.created_by != layout.meta.created_by
+        or meta.schema != layout.meta.schema
+    ):
         return None
     for chunk in meta.row_groups[0].columns:
         md = chunk.meta_data
@@ -123,7 +152,8 @@ def write_part(sink: BinaryIO, layout: Layout, sources: Iterable[RowGroupSource]
     """Write a Parquet file of the sources' row groups, in order, to ``sink``; return
     the row groups written. Each source's column chunks are copied byte for byte (page
     headers, CRC-32 page checksums and statistics with them); the footer is the
-    layout's with the row groups' offsets moved by where each now starts."""
+    layout's with the row groups' offsets moved by where each now starts. The sources'
+    parsed footers are changed in place (each is used once)."""
     sink.write(MAGIC)
     pos = len(MAGIC)
     groups = []
@@ -131,7 +161,7 @@ def write_part(sink: BinaryIO, layout: Layout, sources: Iterable[RowGroupSource]
     for src in sources:
         (group,) = src.meta.row_groups
         shift = pos - len(MAGIC)  # the file's row group started at byte 4 too
-        sink.write(memoryview(src.data)[len(MAGIC) : src.body_end])
+        sink.write(src.body)
         pos += src.body_end - len(MAGIC)
         for chunk in group.columns:
             md = chunk.meta_data
@@ -142,22 +172,21 @@ def write_part(sink: BinaryIO, layout: Layout, sources: Iterable[RowGroupSource]
                 chunk.file_offset += shift
         if group.file_offset is not None:
             group.file_offset += shift
-        if group.ordinal is not None:
-            group.ordinal = len(groups)
+        group.ordinal = None  # only for encrypted files; the codec would widen its i16
         groups.append(group)
         rows += group.num_rows
     meta = layout.meta
-    meta.row_groups = groups
-    meta.num_rows = rows
-    footer = meta.to_bytes()
+    try:
+        meta.row_groups, meta.num_rows = groups, rows
+        footer = meta.to_bytes()
+    finally:
+        meta.row_groups, meta.num_rows = [], 0
     sink.write(footer)
     sink.write(len(footer).to_bytes(4, "little"))
     sink.write(MAGIC)
-    meta.row_groups = []
-    meta.num_rows = 0
     return len(groups)
 
 
-def empty_file_of(schema: pa.Schema, encode: Any) -> bytes:
-    """``encode`` (the per-run writer) of no rows of ``schema`` without its metadata."""
+def empty_file_of(schema: pa.Schema, encode: Callable[[pa.Table], pa.Buffer]) -> bytes:
+    """``encode`` (the per-run writer) of no rows of ``schema``, without its metadata."""
     return encode(schema.remove_metadata().empty_table()).to_pybytes()

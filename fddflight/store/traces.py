@@ -8,12 +8,13 @@ both (``fddflight.store.integrity``), so a corrupted trace is refused, never rea
 Columns: ``run_id`` and the :data:`KEY_COLUMNS` (``fault_id``, ``maneuver_id``,
 ``disturbance_id``: dictionary-encoded strings, the same value on every row, so that a
 filter needs no join and a compacted part's row group is the file's own, copied as it
-is) followed by the plant's columns in the plant's order, stored as :data:`STORED_DTYPES` says: the
-FDD signals (u, x, y, r, theta) at float64, bit for bit; logged-only flight-state
-columns at float32, each rounded to its stated resolution (:data:`RESOLUTION`); ``t_s``
-left out when it is ``n * dt`` (it always is for the plant) and given back by the reader
-(:func:`read_verified`), which also widens float32 columns to float64, so a caller sees
-what the plant wrote, to the precision of ``docs/store.md``.
+is) followed by the plant's columns in the plant's order, stored as
+:data:`STORED_DTYPES` says: the FDD signals (u, x, y; the online detector's r and theta
+when a caller stores them) at float64, bit for bit; logged-only flight-state columns at
+float32, each rounded to its stated resolution (:data:`RESOLUTION`); ``t_s`` left out
+when it is ``n * dt`` (it always is for the plant) and given back by the reader
+(:func:`read_verified`), which also drops the key columns and widens float32 columns to
+float64, so a caller sees what the plant wrote, to the precision of ``docs/store.md``.
 The key ``fddflight.trace`` of the metadata (:data:`TRACE_KEY`) says what was done; a
 file without it (written before) is read as it is. The run's inputs
 and the plant's metadata are JSON strings in the file's key-value metadata (keys
@@ -300,7 +301,8 @@ def write_trace(
     """Write ``traces/<run_id>.parquet`` atomically; return (path, rows, bytes, checksum).
 
     ``keys`` give the :data:`KEY_COLUMNS` (null where absent: every file has them, so
-    that compaction copies its row group as it is).
+    that compaction copies its row group as it is; it checks them against the run's
+    record first and encodes a file whose keys are not the record's again).
 
     The file is built in memory and its checksum (XXH3-128) taken over exactly the bytes then
     written (not re-read). ``metadata`` values are stored as JSON under
