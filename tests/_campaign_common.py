@@ -90,3 +90,15 @@ def assert_same_store(a: Path, b: Path) -> None:
 def probe_stage(ctx: Any) -> str:
     """A later stage for the stage-hook test: sees the finished simulation and the store."""
     return f"saw {ctx.simulation.totals.get('ok', 0)} ok runs in {ctx.store.root.name}"
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a CLI started to be sent Ctrl-C: SIGINT as a terminal gives it.
+
+    A shell without job control starts a background command with SIGINT ignored, and
+    every child inherits that (``.ci/run &``: the CLI then never saw the test's Ctrl-C
+    and ran to its end, exit 0); the CLI rightly keeps an ignored SIGINT ignored.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -13,7 +13,7 @@ import time
 
 import psutil
 import pytest
-from _campaign_common import N_RUNS, assert_same_store, temp_files, write_scenario
+from _campaign_common import N_RUNS, assert_same_store, default_sigint, temp_files, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.execution.fake import FakePlant
@@ -41,6 +41,7 @@ def _start(scenario_file, out, fake):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_sigint,
     )
 
 

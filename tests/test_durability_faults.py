@@ -22,7 +22,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from _campaign_common import temp_files, trace_bytes, write_scenario
+from _campaign_common import default_sigint, temp_files, trace_bytes, write_scenario
 
 from fddflight import pipeline
 from fddflight.cli import EXIT_DISK, main
@@ -327,6 +327,7 @@ def test_ctrl_c_at_start_up_one_line_exit_130(tmp_path):
             stderr=subprocess.PIPE,
             text=True,
             start_new_session=True,
+            preexec_fn=default_sigint,
         )
         procs.append((p, delay, out, time.perf_counter()))
     for p, delay, _, t0 in sorted(procs, key=lambda x: x[1]):
