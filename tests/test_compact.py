@@ -541,3 +541,33 @@ def test_a_parts_footer_describes_each_row_group_as_its_per_run_file_did(tmp_pat
             if ca["dictionary_page_offset"] is not None:
                 shifts.add(cb["dictionary_page_offset"] - ca["dictionary_page_offset"])
         assert shifts == {e.range_offset - 4}, rid
+
+
+def test_regression_a_column_the_footer_codec_cannot_write_is_compacted_by_pyarrow(
+    tmp_path, uncompacted
+):
+    """fastparquet's codec widens 8- and 16-bit Thrift fields: a part with an int8
+    column did not parse, and every compaction of the store failed. Such a part is
+    written by pyarrow's writer now, each run decoded and encoded."""
+    import numpy as np
+
+    from fddflight.store import write_trace
+    from fddflight.store.integrity import digest
+
+    out = _copy(uncompacted, tmp_path)
+    rid = sorted(_ids(out))[0]
+    table = read_trace(out, rid)
+    cols = {c: table.column(c).to_numpy() for c in table.column_names if c != "run_id"}
+    cols["mode"] = (np.arange(len(cols["t_s"])) % 3).astype(np.int8)
+    rec_path = out / "runs" / f"{rid}.json"
+    rec = json.loads(rec_path.read_text())
+    write_trace(out, rid, cols, keys=rec)
+    data = (out / "traces" / f"{rid}.parquet").read_bytes()
+    rec.update(trace_checksum=digest(data), trace_bytes=len(data))
+    rec_path.write_text(json.dumps(rec))
+    done = compact(out)
+    assert (done.parts, done.runs) == (2, N_RUNS) and _per_run_files(out) == []
+    got = read_trace(out, rid)
+    np.testing.assert_array_equal(got.column("mode").to_numpy(), cols["mode"])
+    want = _tables(uncompacted)
+    assert all(t.equals(want[r]) for r, t in _tables(out).items() if r != rid)

@@ -87,6 +87,7 @@ from fddflight.store.traces import (
     TRACES_DIR,
     canonical_json,
     key_arrays,
+    parquet_options,
     trace_bytes,
     trace_path,
 )
@@ -168,7 +169,10 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
     are then taken from the part as it is on disk, after its fsync and rename, and each
     run's row group there is checked against the bytes copied.
     """
-    layout = layout_of(empty_file_of(schema, trace_bytes))
+    try:
+        layout = layout_of(empty_file_of(schema, trace_bytes))
+    except ValueError:  # a column type the footer codec cannot write: pyarrow writes it
+        return _write_encoded_part(store_dir, name, chunk, schema)
     runs: list[tuple[str, str, str]] = []
     bodies: list[str] = []  # each copied row group's checksum, checked in the part
 
@@ -204,12 +208,53 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
 
     path = parts_dir(store_dir) / name
     atomic_write_with(path, write, size=sum(item[2] for item in chunk))
-    entries = _entries(path, runs)
+    entries = _entries_or_none(path, runs)
     for e, body in zip(entries, bodies, strict=True):
         if e.range_checksum != body:  # never indexed, so nothing is lost: the files stay
             path.unlink()
             raise ValueError(f"part {name}: run {e.run_id}'s row group was not copied intact")
     return entries
+
+
+def _write_encoded_part(
+    store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema
+) -> list[Entry]:
+    """:func:`_write_part` for a schema the footer codec cannot write: every run decoded
+    and encoded by pyarrow's writer, one row group each, with the per-run files' options
+    (``traces.parquet_options``)."""
+    runs: list[tuple[str, str, str]] = []
+
+    def load(item: tuple[str, dict, int]) -> tuple[str, str, str, pa.Table] | None:
+        rid, record, _ = item
+        data = _verified_source(store_dir, rid, record)
+        if data is None:
+            return None
+        stored = _stored_table(data)
+        kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+        return rid, record[CHECKSUM_KEY], canonical_json(kv), _with_keys(stored, record)
+
+    def write(tmp: Path) -> None:
+        with (
+            closing(_prefetched(load, chunk)) as loaded_runs,
+            pq.ParquetWriter(str(tmp), schema, **parquet_options(schema)) as writer,
+        ):
+            for loaded in loaded_runs:
+                if loaded is not None:
+                    runs.append(loaded[:3])
+                    writer.write_table(loaded[3], row_group_size=max(1, loaded[3].num_rows))
+
+    path = parts_dir(store_dir) / name
+    atomic_write_with(path, write, size=sum(item[2] for item in chunk))
+    return _entries_or_none(path, runs)
+
+
+def _entries_or_none(path: Path, runs: list[tuple[str, str, str]]) -> list[Entry]:
+    """The part's index entries; a part that holds no run (every file changed or could
+    not be put in its layout) is removed at once: no index would ever name it."""
+    if runs:
+        return _entries(path, runs)
+    path.unlink()
+    return []
 
 
 def _keys_match(src: RowGroupSource, record: Mapping[str, Any]) -> bool:
@@ -399,10 +444,11 @@ def _compact_traces(
     with ThreadPoolExecutor(max_workers=min(COMPACT_THREADS, len(jobs))) as pool:
         for entries in pool.map(lambda job: _write_part(store_dir, *job), jobs):
             written += entries
-            result.parts += 1
+            result.parts += 1 if entries else 0
             result.runs += len(entries)
             _kill_point("part")
-    _write_index(store_dir, gen, written)
+    if written:
+        _write_index(store_dir, gen, written)
     _kill_point("index")
     result.removed += _remove_sources(store_dir, written)
     return result

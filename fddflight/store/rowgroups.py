@@ -10,11 +10,12 @@ of the time it took to decode and encode every run (``docs/store.md``).
 
 The footer is Parquet's Thrift ``FileMetaData``, read and written with fastparquet's
 codec (``fastparquet.cencoding``: no other well-kept Python library writes one). That
-codec leaves out fields it does not know (newer optional ones: size and geospatial
-statistics, logical types from UUID on), so :func:`layout_of` refuses a schema whose
-footer does not read back, through pyarrow, as the schema it was made from; for the
-float, bool and string columns of a trace nothing a reader needs is lost (tested
-against pyarrow's own metadata, pandas and DuckDB in ``tests/test_compact.py``).
+codec writes only the field ids it knows (size and geospatial statistics are left out)
+and widens 8- and 16-bit fields, so :func:`layout_of` refuses a schema whose footer does
+not read back, through pyarrow, as the Parquet and Arrow schemas it was made from (the
+caller then writes that part with pyarrow); for the float, bool and string columns of a
+trace nothing a reader needs is lost (tested against pyarrow's own metadata, pandas and
+DuckDB in ``tests/test_compact.py``).
 
 A file that does not fit (written before the key columns, by another writer, with a
 page index or a bloom filter) is re-encoded into the part's layout first by the caller.
@@ -22,6 +23,7 @@ page index or a bloom filter) is re-encoded into the part's layout first by the 
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -37,10 +39,14 @@ ARROW_SCHEMA_KEY = b"ARROW:schema"
 __all__ = ["Layout", "RowGroupSource", "empty_file_of", "layout_of", "source_of", "write_part"]
 
 
+_CODEC_LOCK = threading.Lock()
+
+
 @cache
 def _codec() -> Any:
-    """fastparquet's Thrift codec, imported on first use (it imports pandas)."""
-    with warnings.catch_warnings():  # it asks pandas for an option pandas 3 deprecates
+    """fastparquet's Thrift codec, imported on first use (it imports pandas), by one
+    thread at a time (parts are written by several)."""
+    with _CODEC_LOCK, warnings.catch_warnings():  # it asks pandas for a deprecated option
         warnings.simplefilter("ignore", DeprecationWarning)
         from fastparquet import cencoding
     return cencoding
@@ -72,16 +78,24 @@ def layout_of(empty_file: bytes) -> Layout:
     Raises
     ------
     ValueError
-        The codec cannot write this schema's footer faithfully (it does not read back
-        through pyarrow as the file's own schema).
+        The codec cannot write this schema's footer faithfully: it does not read back
+        through pyarrow as the file's own Parquet and Arrow schemas (the codec widens
+        8- and 16-bit Thrift fields, so e.g. an int8 column's footer does not parse).
     """
     meta, _ = _footer(empty_file)
     layout = Layout(meta)
     sink = pa.BufferOutputStream()
     write_part(sink, layout, ())
-    want = pq.read_schema(pa.BufferReader(empty_file))
-    if not pq.read_schema(pa.BufferReader(sink.getvalue())).equals(want, check_metadata=True):
-        raise ValueError(f"a part of this schema cannot be written by the footer codec: {want}")
+    want = pq.ParquetFile(pa.BufferReader(empty_file))
+    try:
+        got = pq.ParquetFile(pa.BufferReader(sink.getvalue()))
+        same = got.schema.equals(want.schema) and got.schema_arrow.equals(
+            want.schema_arrow, check_metadata=True
+        )
+    except (OSError, pa.ArrowException):
+        same = False
+    if not same:
+        raise ValueError(f"the footer codec cannot write a part of {want.schema_arrow}")
     return layout
 
 

@@ -272,20 +272,24 @@ class WrittenTrace(NamedTuple):
     checksum: str | None
 
 
+def parquet_options(schema: pa.Schema, *, page_checksums: bool = True) -> dict[str, Any]:
+    """How a trace of ``schema`` is encoded (a per-run file, a part's row group): zstd,
+    dictionaries for ``run_id`` and the keys only, BYTE_STREAM_SPLIT floats (about 20 %
+    smaller than plain before zstd, and faster), CRC-32 page checksums."""
+    floats = [f.name for f in schema if pa.types.is_floating(f.type)]
+    return {
+        "compression": COMPRESSION,
+        "compression_level": COMPRESSION_LEVEL,
+        "use_dictionary": [n for n in ("run_id", *KEY_COLUMNS) if n in schema.names],
+        "use_byte_stream_split": floats or False,
+        "write_page_checksum": page_checksums,
+    }
+
+
 def trace_bytes(table: pa.Table, *, page_checksums: bool = True) -> pa.Buffer:
-    """The Parquet file of one run's table, in memory (zstd, BYTE_STREAM_SPLIT floats)."""
-    # floats: BYTE_STREAM_SPLIT before zstd (about 20 % smaller than plain, and faster)
-    floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+    """The Parquet file of one run's table, in memory (:func:`parquet_options`)."""
     sink = pa.BufferOutputStream()
-    pq.write_table(
-        table,
-        sink,
-        compression=COMPRESSION,
-        compression_level=COMPRESSION_LEVEL,
-        use_dictionary=[n for n in ("run_id", *KEY_COLUMNS) if n in table.column_names],
-        use_byte_stream_split=floats or False,
-        write_page_checksum=page_checksums,
-    )
+    pq.write_table(table, sink, **parquet_options(table.schema, page_checksums=page_checksums))
     return sink.getvalue()
 
 
