@@ -103,13 +103,18 @@ def test_a_t_s_that_is_not_n_dt_is_kept_as_given(tmp_path):
     np.testing.assert_array_equal(read_trace(tmp_path, "r").column("t_s").to_numpy(), t)
 
 
+def _write_as_is(root, run_id, table):
+    """``table`` as a per-run file, bypassing write_trace's format (an older writer's)."""
+    path = trace_path(root, run_id)
+    path.parent.mkdir(parents=True)
+    atomic_write_bytes(path, trace_bytes(table).to_pybytes())
+
+
 def test_a_trace_of_format_1_reads_as_it_was_written(tmp_path):
     cols = _plant_like(100)
     table = trace_table("old", cols, {"run": {"seed": 1}})  # no format marker, float64
     assert TRACE_KEY.encode() not in (table.schema.metadata or {})
-    path = trace_path(tmp_path, "old")
-    path.parent.mkdir(parents=True)
-    atomic_write_bytes(path, trace_bytes(table).to_pybytes())
+    _write_as_is(tmp_path, "old", table)
     back = read_trace(tmp_path, "old")
     assert back.column_names == ["run_id", *cols]
     for name, want in cols.items():
@@ -124,9 +129,7 @@ def test_a_trace_of_format_2_float32_to_nearest_reads_as_it_was_written(tmp_path
     table = table.replace_schema_metadata(
         {**table.schema.metadata, TRACE_KEY.encode(): json.dumps(marker).encode()}
     )
-    path = trace_path(tmp_path, "f2")
-    path.parent.mkdir(parents=True)
-    atomic_write_bytes(path, trace_bytes(table).to_pybytes())
+    _write_as_is(tmp_path, "f2", table)
     back = read_trace(tmp_path, "f2")
     assert back.column_names == ["run_id", *cols]
     for name, want in stored.items():

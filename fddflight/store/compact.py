@@ -150,6 +150,14 @@ def _with_keys(table: pa.Table, record: Mapping[str, Any]) -> pa.Table:
     return pa.Table.from_arrays([kept[0][1], *keys, *(c for _, c in kept[1:])], names=names)
 
 
+def _decoded(data: bytes, record: Mapping[str, Any]) -> tuple[dict[str, str], pa.Table]:
+    """A per-run file decoded for a part: its key-value metadata (what the index keeps)
+    and its table with the record's key columns, without metadata."""
+    stored = _stored_table(data)
+    kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
+    return kv, _with_keys(stored, record)
+
+
 def _part_schema(schema: pa.Schema) -> pa.Schema:
     """The schema of a part holding runs stored with ``schema``: the key columns after
     ``run_id`` (files written before them lack them), no metadata."""
@@ -185,9 +193,8 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
         if src is None or not _keys_match(src, record):
             # another layout (or key columns that are not the record's): decoded, the
             # record's keys put in, encoded as a per-run file; left out if even that fails
-            stored = _stored_table(data)
-            kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
-            src = source_of(trace_bytes(_with_keys(stored, record)).to_pybytes(), layout)
+            kv, table = _decoded(data, record)
+            src = source_of(trace_bytes(table).to_pybytes(), layout)
             if src is None:
                 return None  # e.g. longer than one row group holds: stays a per-run file
             src = replace(src, metadata=kv)
@@ -229,9 +236,8 @@ def _write_encoded_part(
         data = _verified_source(store_dir, rid, record)
         if data is None:
             return None
-        stored = _stored_table(data)
-        kv = {k.decode(): v.decode() for k, v in (stored.schema.metadata or {}).items()}
-        return rid, record[CHECKSUM_KEY], canonical_json(kv), _with_keys(stored, record)
+        kv, table = _decoded(data, record)
+        return rid, record[CHECKSUM_KEY], canonical_json(kv), table
 
     def write(tmp: Path) -> None:
         with (
