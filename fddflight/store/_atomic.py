@@ -20,6 +20,14 @@ from fddflight.store._killpoint import kill_point
 from fddflight.store.integrity import digest, disk_errors
 
 TEMP_SUFFIX = ".tmp"
+
+#: a run's per-run trace and record are renamed into place without fsync (``durable``
+#: False): a power loss can lose the runs finished in the last seconds before it (the
+#: kernel writes dirty pages back within about 30 s), and a rerun finds each of them
+#: missing or failing its record's checksum and flies it again. No result is ever
+#: wrong, and the four fsyncs were about 2 ms of a 60 s run's 50-60. What outlives
+#: the per-run files is durable: parts, indexes, ``runs.parquet``, the manifest.
+RUN_FILES_DURABLE = False
 _HOST = socket.gethostname().replace(".", "_") or "host"
 
 
@@ -47,8 +55,11 @@ def atomic_write_with(
 ) -> None:
     """Call ``write(tmp)`` to produce the file at a temporary name, then rename it to ``path``.
 
-    ``write`` must create the file at the path it is given. The file is fsync'd
-    before the rename and, with ``durable``, the directory after it. A full disk (or
+    ``write`` must create the file at the path it is given. With ``durable`` the file
+    is fsync'd before the rename and the directory after it, so that a power loss
+    keeps it too; without, the rename is as atomic for every reader and against any
+    crash of a process, and the kernel writes the file back in its own time (a
+    run's per-run files: ``docs/store.md``, "Durability"). A full disk (or
     a read-only filesystem) raises :class:`~fddflight.store.integrity.DiskFull` naming
     the folder (and ``size``, the bytes being written, as the space needed); the
     old file, if any, is kept and no temporary file is left.
@@ -58,11 +69,12 @@ def atomic_write_with(
     try:
         with disk_errors(path.parent, needed=size, what=path.name):
             write(tmp)
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            if durable:
+                fd = os.open(tmp, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
             os.replace(tmp, path)
     except BaseException:
         try:

@@ -22,6 +22,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fddflight.store._atomic import RUN_FILES_DURABLE
 from fddflight.store._fs import (
     Location,
     ObjectPath,
@@ -106,7 +107,7 @@ def write_record(store_dir: Location | str, record: Mapping[str, Any]) -> Locati
     ).encode()
     path = record_path(store_dir, run_id)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(path, data + b"\n")
+    write_bytes_atomic(path, data + b"\n", durable=RUN_FILES_DURABLE)
     return path
 
 

@@ -38,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from fddflight.store._atomic import RUN_FILES_DURABLE
 from fddflight.store._fs import Location, location, write_bytes_atomic
 from fddflight.store.integrity import TraceCorrupt, digest, verified_bytes
 
@@ -323,7 +324,7 @@ def write_trace(
     path.parent.mkdir(parents=True, exist_ok=True)
     data = trace_bytes(table, page_checksums=checksums)
     checksum = digest(data) if checksums else None
-    write_bytes_atomic(path, data)
+    write_bytes_atomic(path, data, durable=RUN_FILES_DURABLE)
     return WrittenTrace(path, table.num_rows, data.size, checksum)
 
 
