@@ -26,6 +26,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fddflight.plant.actuator import HydraulicActuator, LinearActuator
 from fddflight.plant.control import ControlLaw
 
@@ -40,14 +42,15 @@ class LoopInputs:
 
     n_steps: int
     dt: float
-    #: the references, one value per step (lists of floats)
-    bank_rad: list
-    altitude_ft: list
-    hdot_fps: list
-    cas_kt: list
-    elevator_pilot_deg: list
-    aileron_pilot_norm: list
-    noise: list
+    #: the references, one float64 value per step (arrays; ``fly_python`` iterates
+    #: them as lists, the compiled loop reads their buffers: no conversion per run)
+    bank_rad: np.ndarray
+    altitude_ft: np.ndarray
+    hdot_fps: np.ndarray
+    cas_kt: np.ndarray
+    elevator_pilot_deg: np.ndarray
+    aileron_pilot_norm: np.ndarray
+    noise: np.ndarray
     #: bound ``get_double_value`` of the 18 flight-state properties, in this order:
     #: h, hdot, vt, cas, mach, qbar, alpha, beta, theta, phi, psi, nx, ny, nz, phidot,
     #: p, q, r
@@ -190,13 +193,18 @@ def fly_python(inp: LoopInputs) -> LoopEnd:
     diverged = None
     refs = zip(
         range(n_steps),
-        inp.bank_rad,
-        inp.altitude_ft,
-        inp.hdot_fps,
-        inp.cas_kt,
-        inp.elevator_pilot_deg,
-        inp.aileron_pilot_norm,
-        inp.noise,
+        *(
+            np.asarray(v, dtype=np.float64).tolist()  # Python floats: faster arithmetic
+            for v in (
+                inp.bank_rad,
+                inp.altitude_ft,
+                inp.hdot_fps,
+                inp.cas_kt,
+                inp.elevator_pilot_deg,
+                inp.aileron_pilot_norm,
+                inp.noise,
+            )
+        ),
         strict=True,
     )
     for n, bank_r, alt_r, hdot_r, cas_r, elev_p, ail_p, noise_n in refs:

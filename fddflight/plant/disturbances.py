@@ -60,8 +60,8 @@ def gust_profile(gust, n_steps: int, dt: float) -> np.ndarray:
     return np.where(inside, 0.5 * gust.amplitude_fps * (1.0 - np.cos(2.0 * math.pi * tau)), 0.0)
 
 
-def sensor_noise(std_deg: float, n_steps: int, rng: np.random.Generator) -> list[float]:
+def sensor_noise(std_deg: float, n_steps: int, rng: np.random.Generator) -> np.ndarray:
     """White measurement noise (deg) on the rod position, one value per step."""
     if std_deg == 0.0:
-        return [0.0] * n_steps
-    return (std_deg * rng.standard_normal(n_steps)).tolist()
+        return np.zeros(n_steps)
+    return std_deg * rng.standard_normal(n_steps)

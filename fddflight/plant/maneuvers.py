@@ -31,14 +31,15 @@ VERTICAL_ACCEL_FPS2 = 0.1 * 32.174
 
 @dataclass(frozen=True)
 class Profiles:
-    """Reference signals, one value per simulation step (plain lists for the loop)."""
+    """Reference signals, one float64 value per simulation step (arrays: the compiled
+    loop reads their buffers; the Python reference turns them into lists itself)."""
 
-    bank_rad: list[float]
-    altitude_ft: list[float]
-    hdot_fps: list[float]
-    cas_kt: list[float]
-    elevator_pilot_deg: list[float]
-    aileron_pilot_norm: list[float]
+    bank_rad: np.ndarray
+    altitude_ft: np.ndarray
+    hdot_fps: np.ndarray
+    cas_kt: np.ndarray
+    elevator_pilot_deg: np.ndarray
+    aileron_pilot_norm: np.ndarray
     heading_rad: float | None  # target heading of a heading change, else None
     heading_start: int  # first step of the heading mode
     max_bank_rad: float
@@ -152,12 +153,12 @@ def reference_profiles(
     else:
         raise ValueError(f"unknown maneuver kind {kind!r}")
     return Profiles(
-        bank.tolist(),
-        alt.tolist(),
-        hdot.tolist(),
-        cas.tolist(),
-        elev_pilot.tolist(),
-        ail_pilot.tolist(),
+        bank,
+        alt,
+        hdot,
+        cas,
+        elev_pilot,
+        ail_pilot,
         heading,
         heading_start,
         max_bank,
