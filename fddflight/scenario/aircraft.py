@@ -24,6 +24,8 @@ from pathlib import Path
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from .base import FastSafeLoader
+
 __all__ = [
     "AIRCRAFT_PATH_ENV",
     "PROJECT_AIRCRAFT_DIR",
@@ -128,7 +130,7 @@ def read_mapping(
     except OSError as exc:
         raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=FastSafeLoader)  # noqa: S506 - the safe constructor
     except yaml.YAMLError as exc:
         raise error(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):

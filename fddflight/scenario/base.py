@@ -1,9 +1,11 @@
-"""The scenario models' building blocks: frozen base, checked number types, located errors."""
+"""The scenario models' building blocks: frozen base, checked number types, located errors,
+the YAML loader."""
 
 from __future__ import annotations
 
 from typing import Annotated, Any
 
+import yaml
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -87,3 +89,9 @@ def _check_range(value: tuple[float, float]) -> tuple[float, float]:
 
 #: the four envelope axes, in the order used everywhere (sampling, tables, maps)
 ENVELOPE_AXES: tuple[str, ...] = ("altitude_ft", "cas_kt", "mass_t", "cg_mac")
+
+
+#: libyaml's parser under PyYAML's safe constructor and resolver when PyYAML was built
+#: with it: the same objects as ``yaml.SafeLoader``, about ten times faster (a worker's
+#: first run spent 47 ms reading its aircraft's YAML files with the Python scanner)
+FastSafeLoader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)

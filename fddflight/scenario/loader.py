@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from .base import LocatedError, format_loc
+from .base import FastSafeLoader, LocatedError, format_loc
 from .models import Scenario
 
 __all__ = [
@@ -66,7 +66,7 @@ class ScenarioError(ValueError):
 # --------------------------------------------------------------------------- YAML
 
 
-class _StrictLoader(yaml.SafeLoader):
+class _StrictLoader(FastSafeLoader):  # type: ignore[misc,valid-type]
     """SafeLoader that refuses duplicate mapping keys (PyYAML keeps the last silently)."""
 
 
