@@ -400,11 +400,11 @@ class Store:
         return record if problem is None else None
 
     def checked(
-        self, run_ids: Iterable[str] | None = None, *, threads: int = 8
+        self, run_ids: Iterable[str] | None = None, *, threads: int = 8, traces: bool = True
     ) -> Iterator[tuple[str, dict[str, Any] | None, BadRun | None]]:
         """``(run_id, record, bad)`` of every record (of ``run_ids``, default all), its
-        trace's checksum checked: ``bad`` is None for an intact run, else the
-        :class:`BadRun` (``record`` None then).
+        trace's checksum checked (``traces``; False: the records alone): ``bad`` is None
+        for an intact run, else the :class:`BadRun` (``record`` None then).
 
         Files are read and hashed ``threads`` at a time (reading and hashing release the
         GIL), :data:`SCAN_CHUNK` at once: a caller that keeps only counts holds a chunk
@@ -419,6 +419,9 @@ class Store:
         scan: dict = {}  # the parts whose footer this scan has checked, and its problem
 
         def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
+            if not traces:
+                record = parse_record(path)
+                return record, None if record is not None else record_problem(path)
             return self.check_record(path, scan)
 
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
@@ -521,8 +524,11 @@ class Store:
         ]
         return int(sum(sizes) / len(sizes)) if sizes else 0
 
-    def status(self, *, max_failed: int = 50) -> StoreStatus:
-        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete."""
+    def status(self, *, max_failed: int = 50, traces: bool = True) -> StoreStatus:
+        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete.
+
+        ``traces=False`` checks the records alone (:meth:`checked`): for a caller that has
+        just verified every trace it wrote, as a stage's end after its compaction."""
         expected = self.expected_run_ids()
         expected_set = set(expected) if expected is not None else None
         counts: Counter[str] = Counter()
@@ -532,7 +538,8 @@ class Store:
         if expected_set is not None:
             extra = sum(1 for p in files if p.stem not in expected_set)
         bad_runs: list[BadRun] = []
-        for rid, record, bad in self.checked(expected_set):  # counts only: records let go
+        # counts only: records let go
+        for rid, record, bad in self.checked(expected_set, traces=traces):
             if bad is not None:
                 bad_runs.append(bad)
                 continue
