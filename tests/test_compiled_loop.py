@@ -8,6 +8,7 @@ the default (compiled) loop to the digests frozen before any speed work.
 
 from __future__ import annotations
 
+import os
 import sys
 import types
 from pathlib import Path
@@ -83,6 +84,35 @@ def test_every_golden_run_is_bit_identical_under_both_loops(monkeypatch, with_mo
         _assert_same(compiled, python)
         statuses.add(python.status)
     assert statuses == {RunStatus.OK, RunStatus.DIVERGED}  # the hardover diverges
+
+
+def test_the_inline_detector_ends_in_the_state_its_own_steps_reach(monkeypatch):
+    """The compiled loop steps a first-order detector inline (OnlineDetector.folded) and
+    hands its state back: the same r, theta and alarm bits as the reference (which calls
+    step) and the same final state, so that it steps on identically."""
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "turn.yaml")
+    fdd = scenario.fdd.model_copy(update={"threshold": 5.0})  # theta reaches about 15 deg
+    jam = Jam(id="jam", onset_s=2.0, maneuver="turn")
+    run = _run(Turn(id="turn", bank_deg=30, direction="right", start_s=1.0), fault=jam)
+    monitors, steps = [], []
+
+    def fly():
+        monitors.append(build_detector(fdd, run.sim.dt_s))
+        steps.append(monitors[-1].step)
+        if not os.environ.get(_loop.PURE_PYTHON_ENV):  # inline: step is never called
+
+            def not_called(y, u):
+                raise AssertionError("the compiled loop called the detector's step")
+
+            monitors[-1].step = not_called
+        return simulate(run, monitor=monitors[-1])
+
+    compiled, python = _both(monkeypatch, fly)
+    _assert_same(compiled, python)
+    alarm = python.columns["alarm"]
+    assert monitors[0].folded() is not None and alarm.any() and not alarm.all()
+    assert monitors[0].state() == monitors[1].state()
+    assert steps[0](1.0, 2.0) == steps[1](1.0, 2.0)  # and it steps on identically
 
 
 @pytest.mark.parametrize("cls", [HydraulicActuator, LinearActuator])

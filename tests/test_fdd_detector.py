@@ -86,6 +86,41 @@ def test_reset_starts_a_new_trace_and_returns_python_types() -> None:
     assert abs(r) < 1e-12 and theta < 1e-12 and alarm is False
 
 
+def test_a_state_handed_over_continues_bit_for_bit() -> None:
+    """state() / set_state() (what the compiled loop takes over and hands back) continue
+    a trace exactly where its own steps would; folded() gives step's constants."""
+    y, u = nonlinear_actuator_trace(3_000, seed=8)
+    make = lambda: OnlineDetector(  # noqa: E731
+        LinearResidual.actuator_first_order(5.0, 15.7, DT), Narendra(0.1, 1.0, 0.2, DT), 0.05
+    )
+    whole = run_online(make(), y, u)
+    first, second = make(), make()
+    first.reset(float(y[0]), float(u[0]))
+    head = [first.step(a, b) for a, b in zip(y[:1700].tolist(), u[:1700].tolist(), strict=True)]
+    second.set_state(first.state())
+    tail = [second.step(a, b) for a, b in zip(y[1700:].tolist(), u[1700:].tolist(), strict=True)]
+    for col, (want, got) in enumerate(zip(whole, zip(*head, strict=True), strict=False)):
+        assert np.array_equal(want[:1700], np.array(got)), col
+    for col, got in enumerate(zip(*tail, strict=True)):
+        assert np.array_equal(whole[col][1700:], np.array(got)), col
+    assert whole[2].any()  # the jam rings the alarm in the tail
+    folded = make().folded()
+    assert folded is not None and set(folded) == {
+        "by0", "by1", "bu1", "na1", "alpha", "beta", "e", "g", "threshold"
+    }  # fmt: skip
+    assert folded["threshold"] == 0.05 and folded["alpha"] == 0.1
+
+
+def test_a_higher_order_detector_folds_nothing() -> None:
+    res = LinearResidual.from_continuous(
+        [20.0 / 15.7, 20.0], [1.0, 20.0], [-20.0, 0.0, 0.0], [1.0, 30.0, 200.0], DT
+    )
+    det = OnlineDetector(res, Narendra(1.0, 0.2, 0.5, DT), threshold=1.0)
+    assert det.folded() is None
+    with pytest.raises(ValueError, match="first-order"):
+        det.set_state((0.0, 0.0, 0.0, 0.0))
+
+
 def test_validation() -> None:
     res = LinearResidual.actuator_first_order(5.0, 15.7, DT)
     with pytest.raises(ValueError, match="differs"):

@@ -76,6 +76,7 @@ class OnlineDetector:
         "_general",
         "step",
         "_load",
+        "_state",
     )
 
     def __init__(self, residual: LinearResidual, narendra: Narendra, threshold: float) -> None:
@@ -103,7 +104,7 @@ class OnlineDetector:
         self._e = narendra.decay
         self._g = narendra.gain
         self._general: ResidualStepper | None = residual.stepper() if residual.order > 1 else None
-        self.step, self._load = self._build_step()
+        self.step, self._load, self._state = self._build_step()
         self.reset(0.0, 0.0)
 
     def _build_step(self):
@@ -117,9 +118,12 @@ class OnlineDetector:
         general = self._general
         yp = up = rp = i = 0.0
 
-        def load(y0: float, u0: float, r0: float) -> None:
+        def load(y0: float, u0: float, r0: float, i0: float = 0.0) -> None:
             nonlocal yp, up, rp, i
-            yp, up, rp, i = y0, u0, r0, 0.0
+            yp, up, rp, i = y0, u0, r0, i0
+
+        def state() -> tuple[float, float, float, float]:
+            return yp, up, rp, i
 
         def step(y: float, u: float) -> tuple[float, float, bool]:
             """One row: residual, evaluation and alarm from ``y_n`` and ``u_n``.
@@ -140,7 +144,31 @@ class OnlineDetector:
             i = ar * g + e * i
             return r, theta, theta >= threshold
 
-        return step, load
+        return step, load, state
+
+    def folded(self) -> dict[str, float] | None:
+        """The first-order step's constants, for a compiled loop that does ``step``'s
+        very arithmetic inline (:mod:`fddflight.plant._cloop`, tested bit for bit
+        against this class); None for a higher order (call :attr:`step` then).
+
+        With :meth:`state` and :meth:`set_state` (``(y, u, r)`` of the last row and the
+        evaluation integral) the caller takes the state over after :meth:`reset` and
+        hands it back at its end.
+        """
+        if self._general is not None:
+            return None
+        names = ("by0", "by1", "bu1", "na1", "alpha", "beta", "e", "g", "threshold")
+        return {n: getattr(self, f"_{n}") for n in names}
+
+    def state(self) -> tuple[float, float, float, float]:
+        """``(y_n, u_n, r_n, I_{n+1})``: what the next :attr:`step` starts from."""
+        return self._state()
+
+    def set_state(self, state: tuple[float, float, float, float]) -> None:
+        """Continue from ``state`` (as :meth:`state` gives it; first order only)."""
+        if self._general is not None:
+            raise ValueError("set_state is for a first-order residual")
+        self._load(*(float(v) for v in state))
 
     @property
     def residual(self) -> LinearResidual:

@@ -8,8 +8,9 @@ control law's closures in ``control.py``, ``HydraulicActuator.advance`` and the 
 reference's (no ``-ffast-math``, and ``-ffp-contract=off`` so that no multiply-add is
 fused; ``tests/test_compiled_loop.py`` compares whole traces). Python's float semantics
 are kept where C's differ: ``%`` (:func:`_py_mod`), a division by zero and ``cos``/``sin``
-of an infinity raise as ``math`` and ``/`` do. JSBSim, the fault, the monitor and the
-stop stay Python calls.
+of an infinity raise as ``math`` and ``/`` do. The monitor's step is inline when it is a
+first-order ``OnlineDetector`` (its ``folded`` constants, ``step``'s arithmetic); JSBSim,
+the fault, any other monitor and the stop stay Python calls.
 """
 
 from libc.math cimport copysign, cos, exp, fmod, isinf, sin, sqrt
@@ -138,6 +139,18 @@ def fly(inp):
     monitor, stop = inp.monitor, inp.stop
     cdef bint with_monitor = monitor is not None
     monitor_step = monitor.step if with_monitor else None
+    # -- a first-order OnlineDetector (fdd.detector): its step inline, the same arithmetic
+    # (OnlineDetector.folded); any other monitor is called row by row
+    folded_monitor = getattr(monitor, "folded", None) if with_monitor else None
+    fm = folded_monitor() if folded_monitor is not None else None
+    cdef bint inline_monitor = fm is not None, monitor_started = False
+    cdef double m_by0 = 0.0, m_by1 = 0.0, m_bu1 = 0.0, m_na1 = 0.0, m_alpha = 0.0
+    cdef double m_beta = 0.0, m_e = 0.0, m_g = 0.0, m_threshold = 0.0
+    if inline_monitor:
+        m_by0, m_by1, m_bu1, m_na1 = fm["by0"], fm["by1"], fm["bu1"], fm["na1"]
+        m_alpha, m_beta, m_e, m_g = fm["alpha"], fm["beta"], fm["e"], fm["g"]
+        m_threshold = fm["threshold"]
+    cdef double m_yp = 0.0, m_up = 0.0, m_rp = 0.0, m_i = 0.0, m_r, m_ar, m_theta
     cdef Py_ssize_t gust_first = inp.gust_first, gust_last = inp.gust_last
     cdef list gust_values = list(inp.gust_values)
     set_gust = inp.set_gust
@@ -329,8 +342,24 @@ def fly(inp):
         if with_monitor:
             if n == 0:
                 monitor.reset(y, u)
-            r_o, theta_o, alarm_o = monitor_step(y, u)
-            r_fdd, theta_fdd, alarm_fdd = r_o, theta_o, alarm_o
+                monitor_started = True
+                if inline_monitor:
+                    m_yp, m_up, m_rp, m_i = monitor.state()
+            if inline_monitor:
+                # OnlineDetector.step, first order
+                m_r = m_by0 * y + m_by1 * m_yp + m_bu1 * m_up + m_na1 * m_rp
+                m_yp = y
+                m_up = u
+                m_rp = m_r
+                m_ar = m_r if m_r >= 0.0 else -m_r
+                m_theta = m_alpha * m_ar + m_beta * m_i
+                m_i = m_ar * m_g + m_e * m_i
+                r_fdd = m_r
+                theta_fdd = m_theta
+                alarm_fdd = m_theta >= m_threshold
+            else:
+                r_o, theta_o, alarm_o = monitor_step(y, u)
+                r_fdd, theta_fdd, alarm_fdd = r_o, theta_o, alarm_o
         j = row * width
         out[j] = u
         out[j + 1] = x
@@ -378,4 +407,6 @@ def fly(inp):
     act.restore(
         (xa, rate, k, pos_lim, rate_lim, u_applied, na, dt if stepped else state[7], state[8])
     )
+    if inline_monitor and monitor_started:
+        monitor.set_state((m_yp, m_up, m_rp, m_i))  # where its own steps would have left it
     return LoopEnd(row, diverged)
