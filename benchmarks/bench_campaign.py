@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -46,8 +47,17 @@ def _noop(payload: int) -> dict:
 
 
 def warm_up(jobs: int) -> None:
-    """Start the forkserver (with its preloaded modules) so no timing includes it."""
-    execute([(str(i), i) for i in range(jobs)], _noop, jobs=jobs, quiet=True, preload=PRELOAD)
+    """Start the forkserver (with its preloaded modules) so no timing includes it.
+
+    A local worker runs the benchmark script again as ``__mp_main__`` (multiprocessing's
+    spawn protocol), so the modules the script imported are preloaded too: a pool then
+    starts as under the ``fddflight`` command, whose entry script imports next to
+    nothing (10 ms to a pool's first task here, against 60 ms with a benchmark's
+    imports made again in every worker of every stage's pool).
+    """
+    imported = sorted(m for m in sys.modules if m.startswith(("fddflight", "bench_", "scipy")))
+    preload = (*PRELOAD, *(m for m in imported if m not in PRELOAD))
+    execute([(str(i), i) for i in range(jobs)], _noop, jobs=jobs, quiet=True, preload=preload)
 
 
 def write_scenario(directory: Path, name: str, **overrides: object) -> Path:
