@@ -115,6 +115,43 @@ def test_the_inline_detector_ends_in_the_state_its_own_steps_reach(monkeypatch):
     assert steps[0](1.0, 2.0) == steps[1](1.0, 2.0)  # and it steps on identically
 
 
+class _Called:
+    """A monitor without ``folded`` (as a search run's RunStop): stepped row by row."""
+
+    def __init__(self, detector):
+        self.detector = detector
+
+    def reset(self, y0, u0):
+        self.detector.reset(y0, u0)
+
+    def step(self, y, u):
+        return self.detector.step(y, u)
+
+
+def test_a_monitor_without_folded_constants_is_called_each_row(monkeypatch):
+    """The compiled loop's per-row monitor call: the reference's bits, and the bits of
+    the same detector stepped inline."""
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "turn.yaml")
+    fdd = scenario.fdd.model_copy(update={"threshold": 5.0})
+    jam = Jam(id="jam", onset_s=2.0, maneuver="turn")
+    run = _run(Turn(id="turn", bank_deg=30, direction="right", start_s=1.0), fault=jam)
+    calls = []
+
+    def fly():
+        monitor = _Called(build_detector(fdd, run.sim.dt_s))
+        real = monitor.step
+        monitor.step = lambda y, u: (calls.append(1), real(y, u))[1]
+        return simulate(run, monitor=monitor)
+
+    compiled, python = _both(monkeypatch, fly)
+    _assert_same(compiled, python)
+    assert len(calls) == 2 * compiled.n_rows  # every row, under both loops
+    inline = simulate(run, monitor=build_detector(fdd, run.sim.dt_s))
+    for name in ("r_deg", "theta", "alarm"):
+        assert inline.columns[name].tobytes() == compiled.columns[name].tobytes(), name
+    assert compiled.columns["alarm"].any()
+
+
 @pytest.mark.parametrize("cls", [HydraulicActuator, LinearActuator])
 def test_an_actuator_passed_in_ends_in_the_same_state(monkeypatch, cls):
     params = load_aircraft("fdd737").actuator

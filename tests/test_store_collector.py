@@ -24,9 +24,12 @@ def test_the_collector_is_off_inside_and_as_it_was_after(enabled_before):
         (gc.enable if was else gc.disable)()
 
 
-def test_compaction_runs_with_the_collector_paused(tmp_path, monkeypatch):
-    """compact() parses every footer with the collector off (a third of its time)."""
+def test_a_stages_compaction_runs_with_the_collector_paused(tmp_path, monkeypatch):
+    """Store.compact (a stage's own, in the foreground) parses every footer with the
+    collector off; compact() itself, which a background compaction runs while the next
+    stage goes on, leaves it alone (the pause would be the whole process's)."""
     import fddflight.store.compact as compact_module
+    from fddflight.store import Store
 
     seen = []
     real = compact_module._compact_traces
@@ -36,10 +39,12 @@ def test_compaction_runs_with_the_collector_paused(tmp_path, monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(compact_module, "_compact_traces", spy)
+    store = Store.open_for(tmp_path / "s", name="s", scenario={}, scenario_hash="h")
     was = gc.isenabled()
     gc.enable()
     try:
-        compact_module.compact(tmp_path)
-        assert seen == [False] and gc.isenabled()
+        store.compact()
+        compact_module.compact(store.root)
+        assert seen == [False, True] and gc.isenabled()
     finally:
         (gc.enable if was else gc.disable)()

@@ -410,9 +410,7 @@ def run_campaign(
         if compaction_enabled(store.root) and not summary.interrupted:
             store.compact()  # per-run traces into a few parts (docs/store.md)
         store.consolidate(types=METRIC_TYPES)
-        # the simulate stage checked every finished run's trace before flying the rest,
-        # and compaction each new one it moved: the counts need the records alone
-        status = store.status(traces="simulate" not in wanted)
+        status = store.status()
         summary.totals = status.counts
         summary.missing = status.missing or 0
         summary.failures = _named_failures(root, status.failed_ids)

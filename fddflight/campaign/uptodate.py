@@ -165,9 +165,12 @@ def stamp_time(root: Path, stage: str) -> str:
 
 
 def write_stamp(root: Path, stage: str, inputs: Mapping[str, str]) -> Path:
-    """Record ``inputs`` as what ``stage``'s output was made from (atomically)."""
-    from fddflight.store import atomic_write_bytes
+    """Record ``inputs`` as what ``stage``'s output was made from (atomically), once
+    that output is durable: its runs' per-run files and its figures are written without
+    fsync (``store._atomic.sync_filesystem``; ``docs/store.md``, "Durability")."""
+    from fddflight.store import atomic_write_bytes, sync_filesystem
 
+    sync_filesystem(root)
     path = _stamp_path(root, stage)
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {

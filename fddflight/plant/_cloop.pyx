@@ -62,8 +62,9 @@ cdef inline void _finite_angle(double a) except *:
         raise ValueError("math domain error")
 
 
-cdef double[::1] _array(object values, Py_ssize_t n, str name) except *:
-    cdef double[::1] out = np.asarray(values, dtype=np.float64)
+cdef const double[::1] _array(object values, Py_ssize_t n, str name) except *:
+    # const: a read-only array (or a list, copied) is read as it is, never written
+    cdef const double[::1] out = np.ascontiguousarray(values, dtype=np.float64)
     if out.shape[0] != n:
         raise ValueError(f"loop input {name}: {out.shape[0]} values for {n} steps")
     return out
@@ -74,13 +75,17 @@ def fly(inp):
     cdef Py_ssize_t n_steps = inp.n_steps
     cdef double dt = inp.dt
     cdef double inv_dt = 1.0 / dt
-    cdef double[::1] bank_ref = _array(inp.bank_rad, n_steps, "bank_rad")
-    cdef double[::1] alt_ref = _array(inp.altitude_ft, n_steps, "altitude_ft")
-    cdef double[::1] hdot_ref = _array(inp.hdot_fps, n_steps, "hdot_fps")
-    cdef double[::1] cas_ref = _array(inp.cas_kt, n_steps, "cas_kt")
-    cdef double[::1] elev_pilot = _array(inp.elevator_pilot_deg, n_steps, "elevator_pilot_deg")
-    cdef double[::1] ail_pilot = _array(inp.aileron_pilot_norm, n_steps, "aileron_pilot_norm")
-    cdef double[::1] noise = _array(inp.noise, n_steps, "noise")
+    cdef const double[::1] bank_ref = _array(inp.bank_rad, n_steps, "bank_rad")
+    cdef const double[::1] alt_ref = _array(inp.altitude_ft, n_steps, "altitude_ft")
+    cdef const double[::1] hdot_ref = _array(inp.hdot_fps, n_steps, "hdot_fps")
+    cdef const double[::1] cas_ref = _array(inp.cas_kt, n_steps, "cas_kt")
+    cdef const double[::1] elev_pilot = _array(
+        inp.elevator_pilot_deg, n_steps, "elevator_pilot_deg"
+    )
+    cdef const double[::1] ail_pilot = _array(
+        inp.aileron_pilot_norm, n_steps, "aileron_pilot_norm"
+    )
+    cdef const double[::1] noise = _array(inp.noise, n_steps, "noise")
     (
         get_h, get_hdot, get_vt, get_cas, get_mach, get_qbar, get_alpha, get_beta,
         get_theta, get_phi, get_psi, get_nx, get_ny, get_nz, get_phidot, get_p, get_q, get_r,

@@ -108,9 +108,9 @@ def reference_profiles(
         The aircraft's aileron travel per unit command (a roll doublet is in degrees).
     """
     t = np.arange(n_steps) * dt
-    zeros = np.zeros(n_steps)
-    bank, alt, hdot, cas = zeros, np.full(n_steps, altitude_ft), zeros, np.full(n_steps, cas_kt)
-    elev_pilot, ail_pilot = zeros, zeros
+    # an array each: one shared zeros array would change with any edit of one of them
+    bank, hdot, elev_pilot, ail_pilot = (np.zeros(n_steps) for _ in range(4))
+    alt, cas = np.full(n_steps, altitude_ft), np.full(n_steps, cas_kt)
     heading, heading_start, max_bank = None, n_steps, math.radians(30.0)
     kind = maneuver.kind
     start = maneuver.start_s if kind != "level" else 0.0
@@ -143,7 +143,7 @@ def reference_profiles(
         # vertical-speed capture does.
         width = max(1, int(round(vs / VERTICAL_ACCEL_FPS2 / dt)))
         alt = altitude_ft + _causal_mean(ramp, width)
-        hdot = np.gradient(alt, dt) if n_steps > 1 else zeros
+        hdot = np.gradient(alt, dt) if n_steps > 1 else np.zeros(n_steps)
     elif kind == "heading_change":
         heading = heading_rad + math.radians(maneuver.delta_deg)
         heading_start = min(int(math.ceil(start / dt - 1e-9)), n_steps)

@@ -25,9 +25,42 @@ TEMP_SUFFIX = ".tmp"
 #: False): a power loss can lose the runs finished in the last seconds before it (the
 #: kernel writes dirty pages back within about 30 s), and a rerun finds each of them
 #: missing or failing its record's checksum and flies it again. No result is ever
-#: wrong, and the four fsyncs were about 2 ms of a 60 s run's 50-60. What outlives
-#: the per-run files is durable: parts, indexes, ``runs.parquet``, the manifest.
+#: wrong, and the four fsyncs were about 2 ms of a 60 s run's 50-60. What summarises
+#: them is written only after :func:`sync_filesystem` (``runs.parquet``, a stage's
+#: stamp), and compaction fsyncs its parts before it removes a per-run file.
 RUN_FILES_DURABLE = False
+
+
+def sync_filesystem(path: Path | str) -> None:
+    """Write back every dirty page of the filesystem holding ``path`` (Linux ``syncfs``;
+    elsewhere ``os.sync``): the barrier between files written without fsync (a run's
+    per-run files, figures) and a durable file that names them. No-op for a path that
+    is not a local directory (an object store's PUTs are durable)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except (OSError, TypeError):
+        return
+    try:
+        if _syncfs is not None and _syncfs(fd) == 0:
+            return
+    finally:
+        os.close(fd)
+    if hasattr(os, "sync"):
+        os.sync()
+
+
+def _load_syncfs() -> Callable[[int], int] | None:
+    # glibc's syncfs(2), which the os module does not wrap: only the store's filesystem,
+    # where os.sync() would wait for every filesystem's dirty pages
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).syncfs
+    except (OSError, AttributeError):
+        return None
+
+
+_syncfs = _load_syncfs()
 _HOST = socket.gethostname().replace(".", "_") or "host"
 
 

@@ -47,7 +47,6 @@ from fddflight.store._atomic import (
     fsync_dir,
     remove_unchanged,
 )
-from fddflight.store._collector import collector_paused
 
 # the kill tests' hook, KILL_ENV = "<step>:<n>": SIGKILL at the n-th time ``step`` is
 # reached (``part``: after a part is written; ``index``: after the index; ``unlink``:
@@ -396,13 +395,10 @@ def compact(
     """
     store_dir = Path(store_dir)
     run_ids = None if run_ids is None else list(run_ids)  # read twice: traces, records
-    # the parsed footers are thousands of small objects a run, none in a cycle: the
-    # collections they set off walked the whole parent (a third of a compaction's time)
-    with collector_paused():
-        result = _compact_traces(store_dir, run_ids, max_runs, max_bytes)
-        # records after traces: a record is moved only once its trace is (the traces'
-        # compaction finds the record of each trace it moves, and a part it names)
-        result.records = compact_records(store_dir, run_ids=run_ids, max_runs=record_max_runs)
+    result = _compact_traces(store_dir, run_ids, max_runs, max_bytes)
+    # records after traces: a record is moved only once its trace is (the traces'
+    # compaction finds the record of each trace it moves, and a part it names)
+    result.records = compact_records(store_dir, run_ids=run_ids, max_runs=record_max_runs)
     return result
 
 

@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.store import lock as _lock
-from fddflight.store._atomic import clean_temp_files
+from fddflight.store._atomic import clean_temp_files, sync_filesystem
+from fddflight.store._collector import collector_paused
 from fddflight.store._fs import Location, ObjectPath, listdir, location, write_bytes_atomic
 from fddflight.store._versions import software_versions, utc_now
 from fddflight.store.compact import compact
@@ -400,11 +401,11 @@ class Store:
         return record if problem is None else None
 
     def checked(
-        self, run_ids: Iterable[str] | None = None, *, threads: int = 8, traces: bool = True
+        self, run_ids: Iterable[str] | None = None, *, threads: int = 8
     ) -> Iterator[tuple[str, dict[str, Any] | None, BadRun | None]]:
         """``(run_id, record, bad)`` of every record (of ``run_ids``, default all), its
-        trace's checksum checked (``traces``; False: the records alone): ``bad`` is None
-        for an intact run, else the :class:`BadRun` (``record`` None then).
+        trace's checksum checked: ``bad`` is None for an intact run, else the
+        :class:`BadRun` (``record`` None then).
 
         Files are read and hashed ``threads`` at a time (reading and hashing release the
         GIL), :data:`SCAN_CHUNK` at once: a caller that keeps only counts holds a chunk
@@ -419,9 +420,6 @@ class Store:
         scan: dict = {}  # the parts whose footer this scan has checked, and its problem
 
         def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
-            if not traces:
-                record = parse_record(path)
-                return record, None if record is not None else record_problem(path)
             return self.check_record(path, scan)
 
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
@@ -487,8 +485,12 @@ class Store:
         return ver.records
 
     def consolidate(self, **kwargs: Any) -> tuple[Location, int]:
-        """Rebuild ``runs.parquet`` (kept to the expected run ids when known)."""
+        """Rebuild ``runs.parquet`` (kept to the expected run ids when known), once the
+        records it tabulates are durable (``_atomic.sync_filesystem``: they are written
+        without fsync, ``docs/store.md``, "Durability")."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
+        if isinstance(self.root, Path):
+            sync_filesystem(self.root)
         return consolidate(self.root, **kwargs)
 
     def compact(self) -> Any:
@@ -497,7 +499,11 @@ class Store:
         not leave parts in a store an older fddflight would read without them."""
         if self.manifest.get("format_version", 1) < FORMAT_VERSION:
             self.update_manifest(format_version=FORMAT_VERSION)
-        with disk_errors(self.root):
+        # in the foreground, nothing else running: the parsed footers are thousands of
+        # small objects a run, none in a cycle, and the collections they set off walked
+        # the whole process (a third of a compaction's time). Not in a background
+        # compaction: the pause is the process's, and the next stage runs meanwhile
+        with disk_errors(self.root), collector_paused():
             return compact(self.root, run_ids=self.expected_run_ids())
 
     def _consolidated(self) -> bool:
@@ -524,11 +530,8 @@ class Store:
         ]
         return int(sum(sizes) / len(sizes)) if sizes else 0
 
-    def status(self, *, max_failed: int = 50, traces: bool = True) -> StoreStatus:
-        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete.
-
-        ``traces=False`` checks the records alone (:meth:`checked`): for a caller that has
-        just verified every trace it wrote, as a stage's end after its compaction."""
+    def status(self, *, max_failed: int = 50) -> StoreStatus:
+        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete."""
         expected = self.expected_run_ids()
         expected_set = set(expected) if expected is not None else None
         counts: Counter[str] = Counter()
@@ -538,8 +541,7 @@ class Store:
         if expected_set is not None:
             extra = sum(1 for p in files if p.stem not in expected_set)
         bad_runs: list[BadRun] = []
-        # counts only: records let go
-        for rid, record, bad in self.checked(expected_set, traces=traces):
+        for rid, record, bad in self.checked(expected_set):  # counts only: records let go
             if bad is not None:
                 bad_runs.append(bad)
                 continue

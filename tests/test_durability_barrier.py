@@ -1,0 +1,82 @@
+"""Which writes are fsync'd: a run's per-run files are not, what names them waits.
+
+``docs/store.md`` ("Durability"): a run's trace and record are renamed into place
+without fsync; parts and indexes are fsync'd, and ``runs.parquet`` and a stage's stamp
+are written only after a ``syncfs`` of the store's filesystem, so that after a power
+loss no durable summary names a run whose files were lost.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from _campaign_common import write_scenario
+
+import fddflight.store._atomic as atomic
+from fddflight.campaign import uptodate
+from fddflight.execution.expand import expand
+from fddflight.execution.worker import execute_run
+from fddflight.scenario import load_scenario
+from fddflight.store import Store
+
+PER_RUN_TRACE_FILES = False  # compaction on (tests/conftest.py)
+
+
+@pytest.fixture
+def events(monkeypatch):
+    """Each fsync'd path and each filesystem sync, in order, in this process."""
+    seen: list[tuple[str, str]] = []
+    real_fsync, real_sync = os.fsync, atomic.sync_filesystem
+
+    def fsync(fd):
+        seen.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def sync_filesystem(path):
+        seen.append(("syncfs", str(path)))
+        return real_sync(path)
+
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    monkeypatch.setattr(atomic, "sync_filesystem", sync_filesystem)
+    import fddflight.store as store_pkg
+    import fddflight.store.store as store_module
+
+    monkeypatch.setattr(store_module, "sync_filesystem", sync_filesystem)
+    monkeypatch.setattr(store_pkg, "sync_filesystem", sync_filesystem)
+    return seen
+
+
+def test_a_runs_files_are_renamed_without_fsync_and_what_names_them_waits(tmp_path, events):
+    if not Path("/proc/self/fd").is_dir():
+        pytest.skip("needs /proc to name an fsync'd descriptor")
+    scenario = load_scenario(write_scenario(tmp_path))
+    runs = list(expand(scenario))[:3]
+    store = Store.open_for(tmp_path / "s", name="mini", scenario={}, scenario_hash="h")
+    store.write_run_ids([r.run_id for r in runs])
+    events.clear()
+    for run in runs:  # what a worker does for each run
+        assert execute_run(run, scenario.fdd, store.root)["status"] == "ok"
+    assert events == []  # neither the traces, the records nor their folders
+    store.compact()
+    store.consolidate()
+    uptodate.write_stamp(store.root, "tune", {"x": "y"})
+    synced = [p for kind, p in events if kind == "fsync"]
+    for folder in ("trace_parts", "record_parts"):
+        assert any(f"/{folder}/.part-" in p for p in synced), folder  # its temporary name
+        assert any(f"/{folder}/_index/." in p for p in synced), folder
+    assert not any("/traces/" in p or "/runs/" in p for p in synced)
+    # runs.parquet and the stamp come each after a sync of the store's filesystem
+    order = [kind if kind == "syncfs" else Path(p).name for kind, p in events]
+    runs_parquet = next(i for i, n in enumerate(order) if n.startswith(".runs.parquet"))
+    stamp = next(i for i, n in enumerate(order) if n.startswith(f".{uptodate.STAMP_FILE}"))
+    assert "syncfs" in order[:runs_parquet] and "syncfs" in order[runs_parquet:stamp]
+
+
+def test_sync_filesystem_flushes_a_folder_and_ignores_what_is_not_one(tmp_path):
+    (tmp_path / "f").write_bytes(b"x")
+    atomic.sync_filesystem(tmp_path)  # syncfs(2), or os.sync where there is none
+    atomic.sync_filesystem(tmp_path / "missing")  # no such folder: nothing to do
+    atomic.sync_filesystem("s3://bucket/prefix")  # not local: PUTs are durable
+    assert (tmp_path / "f").read_bytes() == b"x"
