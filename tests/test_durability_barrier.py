@@ -21,8 +21,6 @@ from fddflight.execution.worker import execute_run
 from fddflight.scenario import load_scenario
 from fddflight.store import Store
 
-PER_RUN_TRACE_FILES = False  # compaction on (tests/conftest.py)
-
 
 @pytest.fixture
 def events(monkeypatch):
