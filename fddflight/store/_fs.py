@@ -48,6 +48,7 @@ __all__ = [
     "check_object_store",
     "exists",
     "filesystem",
+    "folder_stamp",
     "is_remote",
     "is_url",
     "listdir",
@@ -441,6 +442,30 @@ def listdir(directory: Location | str, *, suffix: str = "") -> list[Entry]:
                 entries.append(Entry(e.name, None if is_dir else st.st_size, st.st_mtime, is_dir))
         entries.sort()
     return [e for e in entries if not e.name.startswith(".") and e.name.endswith(suffix)]
+
+
+def folder_stamp(folder: Path, suffix: str) -> tuple[tuple[str, int, int, int], ...] | None:
+    """``(name, inode, size, mtime_ns)`` of the ``suffix`` files in a local ``folder``, by
+    name (dot-names left out), or None when there is no such folder.
+
+    The key of a per-process cache of what those files hold (the compaction indexes): one
+    ``scandir`` and a ``stat`` a file, no ``pathlib``, as it is checked on every lookup
+    of a run (a ``resolve`` and two ``stat`` calls a file were a quarter of the worst-case
+    stage's reading).
+    """
+    try:
+        with os.scandir(folder) as it:
+            files = []
+            for e in it:
+                if e.name.endswith(suffix) and not e.name.startswith("."):
+                    try:
+                        st = e.stat()
+                    except FileNotFoundError:  # removed since the listing
+                        continue
+                    files.append((e.name, st.st_ino, st.st_size, st.st_mtime_ns))
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    return tuple(sorted(files))
 
 
 def size(path: Location | str) -> int | None:

@@ -19,7 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._fs import location
+from fddflight.store._fs import folder_stamp, location
 from fddflight.store.integrity import CHECKSUM_KEY, digest
 from fddflight.store.traces import KEY_COLUMNS
 
@@ -106,15 +106,15 @@ _CACHE_LOCK = threading.Lock()
 
 
 def _index_key(store_dir: Path | str) -> tuple[list[Path], tuple[Any, ...], str]:
-    files = index_files(store_dir)
-    key = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files)
-    return files, key, str(Path(store_dir).resolve())
+    d = index_dir(store_dir)
+    key = folder_stamp(d, ".parquet") if isinstance(location(store_dir), Path) else None
+    return [d / f[0] for f in key or ()], key or (), os.path.abspath(d)
 
 
 def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
     """Every index entry of a store by run id (later generations last), without the runs'
     metadata (:func:`entry_metadata`); cached per process while the index folder's
-    files are unchanged."""
+    files are unchanged (:func:`~fddflight.store._fs.folder_stamp`)."""
     files, key, name = _index_key(store_dir)
     with _CACHE_LOCK:
         hit = _CACHE.get(name)
@@ -257,7 +257,7 @@ def read_entry_bytes(
     hashed again for each of its runs).
     """
     path = parts_dir(store_dir) / e.part
-    key = (str(path.resolve()), e.footer_checksum)
+    key = (os.path.abspath(path), e.footer_checksum)
     meta = _FOOTERS.get(key) if cached else None
     check_footer = meta is None
     if check_footer and scan is not None:

@@ -27,7 +27,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._fs import location
+from fddflight.store._fs import folder_stamp, location
 from fddflight.store.integrity import digest
 
 RECORD_PARTS_DIR = "record_parts"
@@ -93,23 +93,16 @@ _LOCK = threading.Lock()
 def load_record_index(store_dir: Path | str) -> dict[str, RecordEntry]:
     """The newest entry of every compacted run, by run id.
 
-    Cached per process while the index folder's files are the same (names, inodes,
-    sizes, mtimes: one ``scandir``, no ``pathlib``, as it serves a lookup per run in
+    Cached per process while the index folder's files are the same
+    (:func:`~fddflight.store._fs.folder_stamp`: it serves a lookup per run in
     ``find_record``).
     """
     if not isinstance(location(store_dir), Path):
         return {}
     d = record_index_dir(store_dir)
-    try:
-        with os.scandir(d) as it:
-            files = [
-                (e.name, (st := e.stat()).st_ino, st.st_size, st.st_mtime_ns)
-                for e in it
-                if e.name.endswith(".parquet") and not e.name.startswith(".")
-            ]
-    except FileNotFoundError:
+    key = folder_stamp(d, ".parquet")
+    if key is None:
         return {}
-    key = tuple(sorted(files))
     name = os.path.abspath(d)
     with _LOCK:
         hit = _INDEX_CACHE.get(name)
