@@ -407,10 +407,12 @@ def run_campaign(
                 else "skipped (not requested)"
             )
         store.clean_temp()
+        verified: set[str] = set()  # traces the compaction just checked, under our lock
         if compaction_enabled(store.root) and not summary.interrupted:
-            store.compact()  # per-run traces into a few parts (docs/store.md)
+            # per-run traces into a few parts (docs/store.md)
+            verified = store.compact().verified
         store.consolidate(types=METRIC_TYPES)
-        status = store.status()
+        status = store.status(verified=verified)
         summary.totals = status.counts
         summary.missing = status.missing or 0
         summary.failures = _named_failures(root, status.failed_ids)

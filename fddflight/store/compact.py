@@ -130,6 +130,10 @@ class CompactResult:
     records: RecordCompactResult = field(default_factory=RecordCompactResult)
     #: search stores :func:`compact_stores` left alone: a stage was using them
     skipped: list[str] = field(default_factory=list)
+    #: runs whose trace this compaction checked against its record and found intact in a
+    #: part (copied and checked again, or already there): a status taken at once under
+    #: the same lock need not read them again (``Store.status(verified=...)``)
+    verified: set[str] = field(default_factory=set)
 
 
 # --------------------------------------------------------------------------- writing
@@ -417,6 +421,7 @@ def _compact_traces(
         else:
             todo.append((rid, record, size))  # new, or its part is damaged: a new part
     result.removed += _remove_sources(store_dir, redundant)
+    result.verified.update(e.run_id for e in redundant)
     if not todo:
         return result
     # one schema per part: group runs by the part schema their stored schema gives (the
@@ -457,6 +462,7 @@ def _compact_traces(
         _write_index(store_dir, gen, written)
     _kill_point("index")
     result.removed += _remove_sources(store_dir, written)
+    result.verified.update(e.run_id for e in written)
     return result
 
 

@@ -23,7 +23,7 @@ import datetime as _dt
 import json
 import os
 from collections import Counter
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Collection, Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -370,7 +370,7 @@ class Store:
 
     # ------------------------------------------------------------------ records
     def check_record(
-        self, path: Location, scan: dict | None = None
+        self, path: Location, scan: dict | None = None, *, trace_checked: bool = False
     ) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
@@ -380,12 +380,14 @@ class Store:
         the size and checksum the record noted, or is in a compacted part whose bytes
         match the index (``fddflight.store.compact``); else one line saying why.
         ``scan`` (a dict shared by the checks of one scan) checks a part's footer once.
+        ``trace_checked``: the caller has just checked this record's trace (a compaction
+        under the same lock, ``CompactResult.verified``); only the record is read.
         """
         record = parse_record(path)
         if record is None:
             return None, record_problem(path)
         name = record.get("trace_file")
-        if not name:
+        if not name or trace_checked:
             return record, None
         try:
             data = (self.root / name).read_bytes()
@@ -401,7 +403,11 @@ class Store:
         return record if problem is None else None
 
     def checked(
-        self, run_ids: Iterable[str] | None = None, *, threads: int = 8
+        self,
+        run_ids: Iterable[str] | None = None,
+        *,
+        threads: int = 8,
+        verified: Collection[str] = (),
     ) -> Iterator[tuple[str, dict[str, Any] | None, BadRun | None]]:
         """``(run_id, record, bad)`` of every record (of ``run_ids``, default all), its
         trace's checksum checked: ``bad`` is None for an intact run, else the
@@ -410,6 +416,8 @@ class Store:
         Files are read and hashed ``threads`` at a time (reading and hashing release the
         GIL), :data:`SCAN_CHUNK` at once: a caller that keeps only counts holds a chunk
         of records, never the store's (8-10 KB a record: 10 GB at 10^6 runs).
+        ``verified``: runs whose trace the caller has just checked (``check_record``'s
+        ``trace_checked``).
         """
         files = record_files(self.root)
         if run_ids is not None:
@@ -420,7 +428,7 @@ class Store:
         scan: dict = {}  # the parts whose footer this scan has checked, and its problem
 
         def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
-            return self.check_record(path, scan)
+            return self.check_record(path, scan, trace_checked=path.stem in verified)
 
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
             for start in range(0, len(files), SCAN_CHUNK):
@@ -530,8 +538,13 @@ class Store:
         ]
         return int(sum(sizes) / len(sizes)) if sizes else 0
 
-    def status(self, *, max_failed: int = 50) -> StoreStatus:
-        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete."""
+    def status(self, *, max_failed: int = 50, verified: Collection[str] = ()) -> StoreStatus:
+        """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete.
+
+        ``verified``: runs whose trace the caller has just checked, under this store's
+        lock (the compaction before a stage's status: ``CompactResult.verified``); their
+        traces are not read again. Every other run's trace is checked.
+        """
         expected = self.expected_run_ids()
         expected_set = set(expected) if expected is not None else None
         counts: Counter[str] = Counter()
@@ -541,7 +554,8 @@ class Store:
         if expected_set is not None:
             extra = sum(1 for p in files if p.stem not in expected_set)
         bad_runs: list[BadRun] = []
-        for rid, record, bad in self.checked(expected_set):  # counts only: records let go
+        # counts only: records let go
+        for rid, record, bad in self.checked(expected_set, verified=verified):
             if bad is not None:
                 bad_runs.append(bad)
                 continue
