@@ -8,6 +8,7 @@ loss no durable summary names a run whose files were lost.
 
 from __future__ import annotations
 
+import errno
 import os
 from pathlib import Path
 
@@ -16,10 +17,11 @@ from _campaign_common import write_scenario
 
 import fddflight.store._atomic as atomic
 from fddflight.campaign import uptodate
+from fddflight.cli import main
 from fddflight.execution.expand import expand
 from fddflight.execution.worker import execute_run
 from fddflight.scenario import load_scenario
-from fddflight.store import Store
+from fddflight.store import DiskFull, Store, WritebackFailed
 
 
 @pytest.fixture
@@ -32,9 +34,9 @@ def events(monkeypatch):
         seen.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
         return real_fsync(fd)
 
-    def sync_filesystem(path):
+    def sync_filesystem(path, what=""):
         seen.append(("syncfs", str(path)))
-        return real_sync(path)
+        return real_sync(path, what)
 
     monkeypatch.setattr(atomic.os, "fsync", fsync)
     monkeypatch.setattr(atomic, "sync_filesystem", sync_filesystem)
@@ -78,3 +80,33 @@ def test_sync_filesystem_flushes_a_folder_and_ignores_what_is_not_one(tmp_path):
     atomic.sync_filesystem(tmp_path / "missing")  # no such folder: nothing to do
     atomic.sync_filesystem("s3://bucket/prefix")  # not local: PUTs are durable
     assert (tmp_path / "f").read_bytes() == b"x"
+
+
+@pytest.mark.parametrize(
+    ("code", "error"), [(errno.EIO, WritebackFailed), (errno.ENOSPC, DiskFull)]
+)
+def test_a_failed_write_back_stops_before_the_durable_file(tmp_path, monkeypatch, code, error):
+    # syncfs(2) reports the pages it could not write (Linux >= 5.8): the barrier raises,
+    # and the file that would name those runs is not written
+    monkeypatch.setattr(atomic, "_syncfs", lambda fd: code)
+    with pytest.raises(error) as caught:
+        atomic.sync_filesystem(tmp_path, "runs.parquet")
+    assert str(tmp_path) in str(caught.value) and "runs.parquet" in str(caught.value)
+    assert len(str(caught.value).splitlines()) == 1
+    monkeypatch.setattr(atomic, "_syncfs", lambda fd: errno.ENOSYS)  # no syncfs here
+    atomic.sync_filesystem(tmp_path)  # falls back to os.sync
+
+
+def test_a_campaign_whose_write_back_fails_ends_in_one_line_and_resumes(
+    tmp_path, monkeypatch, capsys
+):
+    scenario, out = write_scenario(tmp_path), tmp_path / "out"
+    monkeypatch.setattr(atomic, "_syncfs", lambda fd: errno.EIO)
+    code = main(["campaign", "run", str(scenario), "--out", str(out), "--jobs", "1", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 3 and len(err) == 1, err
+    assert str(out) in err[0] and "failed to write back" in err[0] and "rerun" in err[0]
+    assert not (out / "runs.parquet").exists()  # no summary names the unsynced runs
+    monkeypatch.undo()
+    code = main(["campaign", "run", str(scenario), "--out", str(out), "--jobs", "1", "--quiet"])
+    assert code == 0 and Store.open(out).status().complete

@@ -170,7 +170,7 @@ def write_stamp(root: Path, stage: str, inputs: Mapping[str, str]) -> Path:
     fsync (``store._atomic.sync_filesystem``; ``docs/store.md``, "Durability")."""
     from fddflight.store import atomic_write_bytes, sync_filesystem
 
-    sync_filesystem(root)
+    sync_filesystem(root, f"the {stage} stage's stamp")
     path = _stamp_path(root, stage)
     path.parent.mkdir(parents=True, exist_ok=True)
     doc = {

@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: exit code of a command stopped by a full disk, a quota or a read-only filesystem
+#: exit code of a command stopped by a full disk, a quota, a read-only filesystem or a
+#: failed write-back (``store.integrity.WritebackFailed``)
 EXIT_DISK = 3
 #: errno values of :data:`EXIT_DISK` (ENOSPC, EDQUOT, EROFS)
 _DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
@@ -217,7 +218,8 @@ def _main(argv: list[str] | None, interrupted: bool = False) -> int:
         print("fddflight: interrupted; finished work is kept, rerun to resume", file=sys.stderr)
         code = 130
     except OSError as exc:
-        if exc.errno not in _DISK_ERRNOS:
+        # a disk that refuses writes: no space, a quota, read-only, a failed write-back
+        if exc.errno not in _DISK_ERRNOS and not getattr(exc, "stop_execution", False):
             raise
         print(f"fddflight: error: {disk_message(exc)}", file=sys.stderr)
         return EXIT_DISK

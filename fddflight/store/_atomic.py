@@ -9,6 +9,7 @@ whose they are.
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
 import socket
@@ -17,7 +18,13 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from fddflight.store._killpoint import kill_point
-from fddflight.store.integrity import digest, disk_errors
+from fddflight.store.integrity import (
+    DISK_ERRNOS,
+    DiskFull,
+    WritebackFailed,
+    digest,
+    disk_errors,
+)
 
 TEMP_SUFFIX = ".tmp"
 
@@ -31,33 +38,52 @@ TEMP_SUFFIX = ".tmp"
 RUN_FILES_DURABLE = False
 
 
-def sync_filesystem(path: Path | str) -> None:
+def sync_filesystem(path: Path | str, what: str = "") -> None:
     """Write back every dirty page of the filesystem holding ``path`` (Linux ``syncfs``;
     elsewhere ``os.sync``): the barrier between files written without fsync (a run's
-    per-run files, figures) and a durable file that names them. No-op for a path that
-    is not a local directory (an object store's PUTs are durable)."""
+    per-run files, figures) and a durable file that names them (``what``, for the
+    error). No-op for a path that is not a local directory (an object store's PUTs are
+    durable).
+
+    Raises
+    ------
+    DiskFull, WritebackFailed
+        The filesystem says some of those pages were not written (no space, a quota,
+        an I/O error: ``syncfs`` reports write-back errors since Linux 5.8); the durable
+        file must not be written.
+    """
     try:
         fd = os.open(path, os.O_RDONLY)
     except (OSError, TypeError):
         return
     try:
-        if _syncfs is not None and _syncfs(fd) == 0:
-            return
+        failed = _syncfs(fd) if _syncfs is not None else errno.ENOSYS
     finally:
         os.close(fd)
-    if hasattr(os, "sync"):
+    if failed == 0:
+        return
+    if failed in DISK_ERRNOS:
+        raise DiskFull(str(path), failed, what=f" writing back the files before {what}")
+    if failed == errno.EIO:
+        raise WritebackFailed(str(path), failed, what)
+    if hasattr(os, "sync"):  # no syncfs here (ENOSYS), or not for this file (EBADF, ...)
         os.sync()
 
 
 def _load_syncfs() -> Callable[[int], int] | None:
     # glibc's syncfs(2), which the os module does not wrap: only the store's filesystem,
-    # where os.sync() would wait for every filesystem's dirty pages
+    # where os.sync() would wait for every filesystem's dirty pages. Returns 0 or errno.
     try:
         import ctypes
 
-        return ctypes.CDLL(None, use_errno=True).syncfs
+        syncfs = ctypes.CDLL(None, use_errno=True).syncfs
     except (OSError, AttributeError):
         return None
+
+    def call(fd: int) -> int:
+        return 0 if syncfs(fd) == 0 else ctypes.get_errno()
+
+    return call
 
 
 _syncfs = _load_syncfs()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 
@@ -29,4 +30,20 @@ class ObjectStoreError(StoreError):
         return (type(self), (self.url, self.why))
 
 
-__all__ = ["ObjectStoreError", "StoreError"]
+class ScenarioMismatch(StoreError):
+    """The store holds results of another scenario (a different scenario hash)."""
+
+
+class CorruptStore(StoreError):
+    """Runs whose record or trace is damaged; one line naming the first of them."""
+
+    def __init__(self, root: Path | str, bad: list[Any]):
+        self.bad = list(bad)
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        super().__init__(
+            f"{root}: {bad[0].describe()}{more}; rerun `fddflight campaign run` to "
+            "re-simulate (`fddflight campaign verify` lists them all)"
+        )
+
+
+__all__ = ["CorruptStore", "ObjectStoreError", "ScenarioMismatch", "StoreError"]

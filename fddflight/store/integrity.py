@@ -220,6 +220,32 @@ class DiskFull(OSError):
         )
 
 
+class WritebackFailed(OSError):
+    """The filesystem reported that files written without fsync were not written back
+    (``syncfs`` failed with EIO): before a durable file names them, the command stops.
+
+    ``str()`` is one line: the folder, what failed and what to do. ``stop_execution``
+    as :class:`DiskFull` (the CLI's exit code for a disk that refuses writes).
+    """
+
+    stop_execution = True
+
+    def __init__(self, folder: str, code: int = errno.EIO, what: str = ""):
+        super().__init__(code, os.strerror(code))
+        self.folder = str(folder)
+        self.what = what
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.folder, self.errno, self.what))
+
+    def __str__(self) -> str:
+        return (
+            f"{self.folder}: the disk failed to write back the store's files before "
+            f"{self.what or 'a summary'} ({self.strerror}); no summary names them: check "
+            "the disk and rerun to resume (every run is checked, a lost one flown again)"
+        )
+
+
 def as_disk_full(
     exc: BaseException, folder: Path | str | None = None, needed: int | None = None
 ) -> DiskFull | None:

@@ -35,7 +35,7 @@ from fddflight.store._collector import collector_paused
 from fddflight.store._fs import Location, ObjectPath, listdir, location, write_bytes_atomic
 from fddflight.store._versions import software_versions, utc_now
 from fddflight.store.compact import compact
-from fddflight.store.errors import StoreError
+from fddflight.store.errors import CorruptStore, ScenarioMismatch, StoreError
 from fddflight.store.integrity import (
     BadRun,
     Verification,
@@ -71,10 +71,6 @@ FORMAT_VERSION = 3
 RETRY_STATUSES = frozenset({"error"})
 
 
-class ScenarioMismatch(StoreError):
-    """The store holds results of another scenario (a different scenario hash)."""
-
-
 def _aside_name(root: Path) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%dT%H%M%S")
     candidate = root.with_name(f"{root.name}.old-{stamp}")
@@ -83,18 +79,6 @@ def _aside_name(root: Path) -> Path:
         candidate = root.with_name(f"{root.name}.old-{stamp}-{i}")
         i += 1
     return candidate
-
-
-class CorruptStore(StoreError):
-    """Runs whose record or trace is damaged; one line naming the first of them."""
-
-    def __init__(self, root: Path | str, bad: list[BadRun]):
-        self.bad = list(bad)
-        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-        super().__init__(
-            f"{root}: {bad[0].describe()}{more}; rerun `fddflight campaign run` to "
-            "re-simulate (`fddflight campaign verify` lists them all)"
-        )
 
 
 @dataclass
@@ -498,7 +482,7 @@ class Store:
         without fsync, ``docs/store.md``, "Durability")."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
         if isinstance(self.root, Path):
-            sync_filesystem(self.root)
+            sync_filesystem(self.root, RUNS_PARQUET)
         return consolidate(self.root, **kwargs)
 
     def compact(self) -> Any:
