@@ -215,6 +215,26 @@ def test_finished_record_ignores_records_from_before(tmp_path):
     assert recover("a", None, 1.5e9)["status"] == "error"
 
 
+def test_regression_a_finished_record_beside_a_torn_trace_was_kept(tmp_path):
+    # a node that died before its files were written back can leave a record whose
+    # trace does not match it: the run is flown again, not taken as finished
+    from fddflight.execution.worker import execute_run
+
+    scenario = load_scenario(write_scenario(tmp_path))
+    run = next(iter_runs(scenario))
+    since = time.time() - 1.0
+    record = execute_run(run, scenario.fdd, tmp_path / "s", simulate=FakePlant())
+    recover = FinishedRecord(str(tmp_path / "s"))
+    assert recover(run.run_id, None, since) == record
+    trace = tmp_path / "s" / record["trace_file"]
+    data = bytearray(trace.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # the size kept, the checksum not
+    trace.write_bytes(bytes(data))
+    assert recover(run.run_id, None, since) is None
+    trace.unlink()
+    assert recover(run.run_id, None, since) is None
+
+
 def test_full_disk_mid_batch_stops_the_campaign(tmp_path, cluster, tmpfs):
     """ENOSPC inside a batch reaches the parent as DiskFull: the runs recorded before it
     are intact, none is recorded as failed, nothing more is attempted."""

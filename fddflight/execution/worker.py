@@ -21,7 +21,7 @@ from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
 from fddflight.execution.executor import one_line
 from fddflight.execution.stop import StopRule, stop_for, stopped_fields
-from fddflight.store import KEY_COLUMNS, parse_record, record_path, write_record, write_trace
+from fddflight.store import KEY_COLUMNS, Store, record_path, write_record, write_trace
 
 Simulate = Callable[..., Any]
 
@@ -220,17 +220,21 @@ class FinishedRecord:
     """The executor's ``recover`` (Dask batches): the stored record of a run finished
     at or after ``since`` (Unix time), else None.
 
-    What a worker death mid-batch keeps: a run with such a record is not flown again.
-    A record from before (a failed run that this execution redoes) does not count. The
-    record's ``finished_at`` is the worker's clock, ``since`` the parent's: clocks may
-    differ by less than the time between two executions (NTP keeps them to ms).
+    What a worker death mid-batch keeps: a run with such a record, and its trace intact
+    (the record's size and checksum: a node that died with its files not yet written
+    back can leave a record beside a torn trace), is not flown again. A record from
+    before (a failed run that this execution redoes) does not count. The record's
+    ``finished_at`` is the worker's clock, ``since`` the parent's: clocks may differ by
+    less than the time between two executions (NTP keeps them to ms).
     """
 
     store_dir: str
 
     def __call__(self, run_id: str, payload: Any, since: float) -> dict[str, Any] | None:
-        record = parse_record(record_path(self.store_dir, run_id))
-        if record is None:
+        record, problem = Store(self.store_dir, {}).check_record(
+            record_path(self.store_dir, run_id)
+        )
+        if record is None or problem is not None:
             return None
         try:
             finished = _dt.datetime.fromisoformat(str(record.get("finished_at")))
