@@ -60,3 +60,31 @@ def test_the_final_status_reads_no_trace_the_compaction_checked(tmp_path, monkey
     assert reads == []  # every run was compacted (and checked) by this campaign
     assert Store.open(tmp_path / "out").status().complete  # a status of its own reads all
     assert sorted(reads) == sorted(Store.open(tmp_path / "out").expected_run_ids())
+
+
+def test_a_trace_changed_while_compaction_removed_it_is_named_by_the_final_status(
+    tmp_path, monkeypatch
+):
+    # compaction removes a per-run file only when it is unchanged since it was checked
+    # (``remove_unchanged``): one changed in between stays, and is checked again
+    monkeypatch.setenv(ENABLE_ENV, "1")
+    from fddflight.store import compact as compact_module
+
+    real = compact_module._remove_sources
+    changed: list[str] = []
+
+    def remove_sources(store_dir, entries):
+        entries = list(entries)
+        if entries and not changed:
+            trace = store_dir / "traces" / f"{entries[0].run_id}.parquet"
+            data = bytearray(trace.read_bytes())
+            data[len(data) // 2] ^= 0xFF
+            trace.write_bytes(bytes(data))
+            changed.append(entries[0].run_id)
+        return real(store_dir, entries)
+
+    monkeypatch.setattr(compact_module, "_remove_sources", remove_sources)
+    scenario = write_scenario(tmp_path)
+    summary = run_campaign(scenario, tmp_path / "out", jobs=1, quiet=True, simulate=FakePlant())
+    assert len(changed) == 1 and (tmp_path / "out" / "traces" / f"{changed[0]}.parquet").exists()
+    assert not summary.all_ok and sum(summary.totals.values()) == N_RUNS - 1

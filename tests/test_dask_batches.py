@@ -235,6 +235,27 @@ def test_regression_a_finished_record_beside_a_torn_trace_was_kept(tmp_path):
     assert recover(run.run_id, None, since) is None
 
 
+def test_a_finished_record_on_an_object_store_is_checked_the_same_way(tmp_path):
+    from fddflight.execution.worker import execute_run
+    from fddflight.store import location
+    from fddflight.store._fs import read_bytes, remove, write_bytes_atomic
+
+    scenario = load_scenario(write_scenario(tmp_path))
+    run = next(iter_runs(scenario))
+    url = f"memory://finished-record-{time.time_ns()}/s"
+    since = time.time() - 1.0
+    record = execute_run(run, scenario.fdd, url, simulate=FakePlant())
+    recover = FinishedRecord(url)
+    assert recover(run.run_id, None, since) == record
+    trace = location(url) / record["trace_file"]
+    data = bytearray(read_bytes(trace))
+    data[len(data) // 2] ^= 0xFF
+    write_bytes_atomic(trace, bytes(data))
+    assert recover(run.run_id, None, since) is None
+    remove(trace)  # no part to look in on an object store: missing, not a crash
+    assert recover(run.run_id, None, since) is None
+
+
 def test_full_disk_mid_batch_stops_the_campaign(tmp_path, cluster, tmpfs):
     """ENOSPC inside a batch reaches the parent as DiskFull: the runs recorded before it
     are intact, none is recorded as failed, nothing more is attempted."""

@@ -21,7 +21,7 @@ from fddflight.cli import main
 from fddflight.execution.expand import expand
 from fddflight.execution.worker import execute_run
 from fddflight.scenario import load_scenario
-from fddflight.store import DiskFull, Store, WritebackFailed
+from fddflight.store import Store, WritebackFailed
 
 
 @pytest.fixture
@@ -82,19 +82,49 @@ def test_sync_filesystem_flushes_a_folder_and_ignores_what_is_not_one(tmp_path):
     assert (tmp_path / "f").read_bytes() == b"x"
 
 
-@pytest.mark.parametrize(
-    ("code", "error"), [(errno.EIO, WritebackFailed), (errno.ENOSPC, DiskFull)]
-)
-def test_a_failed_write_back_stops_before_the_durable_file(tmp_path, monkeypatch, code, error):
+@pytest.mark.parametrize("code", [errno.EIO, errno.ENOSPC, errno.EDQUOT, errno.ESTALE])
+def test_a_failed_write_back_stops_before_the_durable_file(tmp_path, monkeypatch, code):
     # syncfs(2) reports the pages it could not write (Linux >= 5.8): the barrier raises,
     # and the file that would name those runs is not written
     monkeypatch.setattr(atomic, "_syncfs", lambda fd: code)
-    with pytest.raises(error) as caught:
+    with pytest.raises(WritebackFailed) as caught:
         atomic.sync_filesystem(tmp_path, "runs.parquet")
+    assert caught.value.errno == code and caught.value.stop_execution
     assert str(tmp_path) in str(caught.value) and "runs.parquet" in str(caught.value)
     assert len(str(caught.value).splitlines()) == 1
-    monkeypatch.setattr(atomic, "_syncfs", lambda fd: errno.ENOSYS)  # no syncfs here
-    atomic.sync_filesystem(tmp_path)  # falls back to os.sync
+
+
+@pytest.mark.parametrize("code", [errno.ENOSYS, errno.EINVAL, errno.EBADF, errno.EOPNOTSUPP])
+def test_without_a_usable_syncfs_every_filesystem_is_synced(tmp_path, monkeypatch, code):
+    synced: list[int] = []
+    monkeypatch.setattr(atomic, "_syncfs", lambda fd: code)
+    monkeypatch.setattr(atomic.os, "sync", lambda: synced.append(1))
+    atomic.sync_filesystem(tmp_path)
+    assert synced == [1]
+
+
+def test_the_real_syncfs_gives_its_errno():
+    if atomic._syncfs is None:
+        pytest.skip("no syncfs(2) here")
+    assert atomic._syncfs(-1) == errno.EBADF  # the ctypes errno, read in this thread
+
+
+def test_a_watched_folder_is_synced_through_the_descriptor_opened_first(tmp_path, monkeypatch):
+    # Linux reports to a descriptor only the write-back errors after its opening: the
+    # store's lock holds one from the start, and every barrier of the campaign uses it
+    fds: list[int] = []
+    monkeypatch.setattr(atomic, "_syncfs", lambda fd: fds.append(fd) or 0)
+    with atomic.watched(tmp_path):
+        with atomic.watched(tmp_path):  # nested: the same descriptor
+            atomic.sync_filesystem(tmp_path)
+        atomic.sync_filesystem(str(tmp_path))
+        held = atomic._WATCHED[os.path.abspath(tmp_path)]
+    assert fds == [held, held] and os.path.abspath(tmp_path) not in atomic._WATCHED
+    with pytest.raises(OSError):
+        os.fstat(held)  # closed with the last use
+    store = Store.open_for(tmp_path / "s", name="mini", scenario={}, scenario_hash="h")
+    with store.locked():
+        assert os.path.abspath(store.root) in atomic._WATCHED
 
 
 def test_a_campaign_whose_write_back_fails_ends_in_one_line_and_resumes(

@@ -407,7 +407,7 @@ def run_campaign(
                 else "skipped (not requested)"
             )
         store.clean_temp()
-        verified: set[str] = set()  # traces the compaction just checked, under our lock
+        verified: dict[str, str] = {}  # traces the compaction just checked, under our lock
         if compaction_enabled(store.root) and not summary.interrupted:
             # per-run traces into a few parts (docs/store.md)
             verified = store.compact().verified

@@ -184,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run one command; the exit code (0 ok, 1 not all ok, 2 bad input, 3 disk, 130 Ctrl-C).
 
     Whatever goes wrong in the environment ends in one line on stderr, also with
-    ``--quiet``: a full disk or read-only filesystem (exit 3), Ctrl-C (exit 130, also
+    ``--quiet``: a full disk, a read-only filesystem or a failed write-back (exit 3),
+    Ctrl-C (exit 130, also
     during imports: :class:`InterruptOutsideImports`).
     """
     current = signal.getsignal(signal.SIGINT)

@@ -9,22 +9,17 @@ whose they are.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import secrets
 import socket
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from fddflight.store._killpoint import kill_point
-from fddflight.store.integrity import (
-    DISK_ERRNOS,
-    DiskFull,
-    WritebackFailed,
-    digest,
-    disk_errors,
-)
+from fddflight.store.integrity import WritebackFailed, digest, disk_errors
 
 TEMP_SUFFIX = ".tmp"
 
@@ -38,6 +33,32 @@ TEMP_SUFFIX = ".tmp"
 RUN_FILES_DURABLE = False
 
 
+#: errno values of a ``syncfs`` that cannot be used here (none, or not on this file):
+#: ``os.sync`` instead. Any other failure is a write-back error.
+_NO_SYNCFS = frozenset({errno.ENOSYS, errno.EINVAL, errno.EBADF, errno.EOPNOTSUPP})
+#: a descriptor of each watched folder, open since its store was locked (:func:`watched`)
+_WATCHED: dict[str, int] = {}
+
+
+@contextlib.contextmanager
+def watched(path: Path | str) -> Iterator[None]:
+    """Keep a descriptor of the local folder ``path`` open meanwhile, so that
+    :func:`sync_filesystem` on it reports every write-back error since: Linux tells an
+    open file the errors after its opening only (a background write-back that failed
+    before a fresh open would go unseen). Nested uses share one descriptor."""
+    key = os.path.abspath(path) if isinstance(path, (str, Path)) else None
+    fd = None
+    if key is not None and key not in _WATCHED:
+        with contextlib.suppress(OSError):
+            fd = _WATCHED[key] = os.open(key, os.O_RDONLY)
+    try:
+        yield
+    finally:
+        if fd is not None:
+            del _WATCHED[key]
+            os.close(fd)
+
+
 def sync_filesystem(path: Path | str, what: str = "") -> None:
     """Write back every dirty page of the filesystem holding ``path`` (Linux ``syncfs``;
     elsewhere ``os.sync``): the barrier between files written without fsync (a run's
@@ -47,26 +68,31 @@ def sync_filesystem(path: Path | str, what: str = "") -> None:
 
     Raises
     ------
-    DiskFull, WritebackFailed
-        The filesystem says some of those pages were not written (no space, a quota,
-        an I/O error: ``syncfs`` reports write-back errors since Linux 5.8); the durable
-        file must not be written.
+    WritebackFailed
+        The filesystem says pages were not written back since ``path`` was
+        :func:`watched` (or opened here): an I/O error, no space, a lost server (Linux
+        reports them through ``syncfs`` since 5.8); the durable file must not be written.
     """
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except (OSError, TypeError):
+    if not isinstance(path, (str, Path)):
         return
+    key = os.path.abspath(path)
+    fd = _WATCHED.get(key)
+    own = fd is None
+    if own:
+        try:
+            fd = os.open(key, os.O_RDONLY)
+        except OSError:
+            return
     try:
         failed = _syncfs(fd) if _syncfs is not None else errno.ENOSYS
     finally:
-        os.close(fd)
+        if own:
+            os.close(fd)
     if failed == 0:
         return
-    if failed in DISK_ERRNOS:
-        raise DiskFull(str(path), failed, what=f" writing back the files before {what}")
-    if failed == errno.EIO:
+    if failed not in _NO_SYNCFS:
         raise WritebackFailed(str(path), failed, what)
-    if hasattr(os, "sync"):  # no syncfs here (ENOSYS), or not for this file (EBADF, ...)
+    if hasattr(os, "sync"):
         os.sync()
 
 

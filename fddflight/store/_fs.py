@@ -27,6 +27,7 @@ Listing caches are off: workers in other processes write into the same prefix.
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
 import fnmatch
 import os
 import posixpath
@@ -45,6 +46,7 @@ __all__ = [
     "Entry",
     "Location",
     "ObjectPath",
+    "aside_name",
     "check_object_store",
     "exists",
     "filesystem",
@@ -466,6 +468,18 @@ def folder_stamp(folder: Path, suffix: str) -> tuple[tuple[str, int, int, int], 
     except (FileNotFoundError, NotADirectoryError):
         return None
     return tuple(sorted(files))
+
+
+def aside_name(root: Path) -> Path:
+    """A free name beside ``root`` for the folder a restart moves aside:
+    ``<name>.old-<local time>`` (``-<k>`` added while taken)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%dT%H%M%S")
+    candidate = root.with_name(f"{root.name}.old-{stamp}")
+    i = 1
+    while candidate.exists():
+        candidate = root.with_name(f"{root.name}.old-{stamp}-{i}")
+        i += 1
+    return candidate
 
 
 def size(path: Location | str) -> int | None:

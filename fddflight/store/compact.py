@@ -68,6 +68,7 @@ from fddflight.store.parts import (
     PARTS_DIR,
     Entry,
     compacted_problem,
+    entry_for,
     entry_problem,
     index_dir,
     index_files,
@@ -130,10 +131,11 @@ class CompactResult:
     records: RecordCompactResult = field(default_factory=RecordCompactResult)
     #: search stores :func:`compact_stores` left alone: a stage was using them
     skipped: list[str] = field(default_factory=list)
-    #: runs whose trace this compaction checked against its record and found intact in a
-    #: part (copied and checked again, or already there): a status taken at once under
-    #: the same lock need not read them again (``Store.status(verified=...)``)
-    verified: set[str] = field(default_factory=set)
+    #: run id -> the trace checksum of its record, for the runs whose trace this
+    #: compaction read and checked against that record and left in a part (the entry a
+    #: reader takes): a status taken at once under the same lock need not read them
+    #: again while the record names that trace (``Store.status(verified=...)``)
+    verified: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- writing
@@ -418,10 +420,11 @@ def _compact_traces(
         good = [e for e in held if entry_problem(store_dir, e) is None]
         if good:
             redundant.append(good[-1])  # flown again with the same bytes: the part holds it
+            if good[-1] == entry_for(store_dir, rid, record):  # the one a reader takes
+                result.verified[rid] = record[CHECKSUM_KEY]
         else:
             todo.append((rid, record, size))  # new, or its part is damaged: a new part
     result.removed += _remove_sources(store_dir, redundant)
-    result.verified.update(e.run_id for e in redundant)
     if not todo:
         return result
     # one schema per part: group runs by the part schema their stored schema gives (the
@@ -462,7 +465,7 @@ def _compact_traces(
         _write_index(store_dir, gen, written)
     _kill_point("index")
     result.removed += _remove_sources(store_dir, written)
-    result.verified.update(e.run_id for e in written)
+    result.verified.update((e.run_id, e.source_checksum) for e in written)
     return result
 
 

@@ -44,6 +44,10 @@ class CorruptStore(StoreError):
             f"{root}: {bad[0].describe()}{more}; rerun `fddflight campaign run` to "
             "re-simulate (`fddflight campaign verify` lists them all)"
         )
+        self.root = str(root)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.root, self.bad))
 
 
 __all__ = ["CorruptStore", "ObjectStoreError", "ScenarioMismatch", "StoreError"]

@@ -9,7 +9,9 @@
 - **A full disk.** :func:`disk_errors` turns an ``OSError`` with errno ENOSPC, EDQUOT
   or EROFS into :class:`DiskFull`, whose ``str()`` is one line naming the folder and
   the free space needed. It carries ``stop_execution = True``: the executor stops the
-  whole execution at once instead of recording the run as failed.
+  whole execution at once instead of recording the run as failed. A write-back the
+  filesystem reports failed (``store._atomic.sync_filesystem``) is
+  :class:`WritebackFailed`, with the same flag.
 - **Paths.** :func:`check_out_dir` refuses a results folder that cannot be created
   (an existing file, a path below a file, an unwritable parent) before anything is
   written.
@@ -50,6 +52,7 @@ __all__ = [
     "DISK_ERRNOS",
     "DiskFull",
     "TraceCorrupt",
+    "WritebackFailed",
     "as_disk_full",
     "check_out_dir",
     "checksum_matches",
@@ -222,7 +225,8 @@ class DiskFull(OSError):
 
 class WritebackFailed(OSError):
     """The filesystem reported that files written without fsync were not written back
-    (``syncfs`` failed with EIO): before a durable file names them, the command stops.
+    (``syncfs`` failed: EIO, ENOSPC, a lost server...): before a durable file names
+    them, the command stops.
 
     ``str()`` is one line: the folder, what failed and what to do. ``stop_execution``
     as :class:`DiskFull` (the CLI's exit code for a disk that refuses writes).
@@ -240,9 +244,11 @@ class WritebackFailed(OSError):
 
     def __str__(self) -> str:
         return (
-            f"{self.folder}: the disk failed to write back the store's files before "
-            f"{self.what or 'a summary'} ({self.strerror}); no summary names them: check "
-            "the disk and rerun to resume (every run is checked, a lost one flown again)"
+            f"{self.folder}: the filesystem failed to write back the store's files before "
+            f"{self.what or 'a summary'} ({self.strerror}), so none was written and recent "
+            "runs may be lost: fix the disk, remount it (the page cache still shows the "
+            "unwritten bytes) and rerun to resume (every run is checked, a lost one flown "
+            "again)"
         )
 
 

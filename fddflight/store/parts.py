@@ -106,9 +106,11 @@ _CACHE_LOCK = threading.Lock()
 
 
 def _index_key(store_dir: Path | str) -> tuple[list[Path], tuple[Any, ...], str]:
+    if not isinstance(location(store_dir), Path):  # an object store: never compacted
+        return [], (), str(store_dir)
     d = index_dir(store_dir)
-    key = folder_stamp(d, ".parquet") if isinstance(location(store_dir), Path) else None
-    return [d / f[0] for f in key or ()], key or (), os.path.abspath(d)
+    key = folder_stamp(d, ".parquet") or ()
+    return [d / f[0] for f in key], key, os.path.abspath(d)
 
 
 def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:

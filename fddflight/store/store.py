@@ -19,24 +19,31 @@ unless ``restart=True``, which moves the old folder aside (``<name>.old-<time>``
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
 import json
 import os
 from collections import Counter
-from collections.abc import Collection, Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fddflight.store import lock as _lock
-from fddflight.store._atomic import clean_temp_files, sync_filesystem
+from fddflight.store._atomic import clean_temp_files, sync_filesystem, watched
 from fddflight.store._collector import collector_paused
-from fddflight.store._fs import Location, ObjectPath, listdir, location, write_bytes_atomic
+from fddflight.store._fs import (
+    Location,
+    ObjectPath,
+    aside_name,
+    listdir,
+    location,
+    write_bytes_atomic,
+)
 from fddflight.store._versions import software_versions, utc_now
 from fddflight.store.compact import compact
 from fddflight.store.errors import CorruptStore, ScenarioMismatch, StoreError
 from fddflight.store.integrity import (
+    CHECKSUM_KEY,
     BadRun,
     Verification,
     check_out_dir,
@@ -69,16 +76,6 @@ FORMAT = "fddflight-store"
 FORMAT_VERSION = 3
 #: statuses a resumed campaign runs again (a software error may be fixed by now)
 RETRY_STATUSES = frozenset({"error"})
-
-
-def _aside_name(root: Path) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%dT%H%M%S")
-    candidate = root.with_name(f"{root.name}.old-{stamp}")
-    i = 1
-    while candidate.exists():
-        candidate = root.with_name(f"{root.name}.old-{stamp}-{i}")
-        i += 1
-    return candidate
 
 
 @dataclass
@@ -174,7 +171,7 @@ class Store:
                 )
             if manifest is not None and restart:
                 assert isinstance(root, Path)
-                aside = _aside_name(root)
+                aside = aside_name(root)
                 with disk_errors(root.parent):
                     os.replace(root, aside)
             elif manifest is not None:
@@ -333,7 +330,7 @@ class Store:
     @contextlib.contextmanager
     def locked(self) -> Iterator[Store]:
         """Hold the store's lock: one writing campaign per store (:mod:`fddflight.store.lock`)."""
-        with _lock.hold(self.root):
+        with _lock.hold(self.root), watched(self.root):  # write-back errors from now on
             yield self
 
     def clean_temp(self) -> int:
@@ -354,7 +351,7 @@ class Store:
 
     # ------------------------------------------------------------------ records
     def check_record(
-        self, path: Location, scan: dict | None = None, *, trace_checked: bool = False
+        self, path: Location, scan: dict | None = None, *, trace_checked: str | None = None
     ) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
@@ -364,18 +361,20 @@ class Store:
         the size and checksum the record noted, or is in a compacted part whose bytes
         match the index (``fddflight.store.compact``); else one line saying why.
         ``scan`` (a dict shared by the checks of one scan) checks a part's footer once.
-        ``trace_checked``: the caller has just checked this record's trace (a compaction
-        under the same lock, ``CompactResult.verified``); only the record is read.
+        ``trace_checked``: a trace checksum whose part entry was just checked under the
+        lock (``CompactResult.verified``): not read again for a record naming it.
         """
         record = parse_record(path)
         if record is None:
             return None, record_problem(path)
         name = record.get("trace_file")
-        if not name or trace_checked:
+        if not name:
             return record, None
         try:
             data = (self.root / name).read_bytes()
         except FileNotFoundError:
+            if trace_checked is not None and trace_checked == record.get(CHECKSUM_KEY):
+                return record, None
             return record, compacted_problem(self.root, path.stem, record, scan)
         except OSError as exc:
             return record, f"trace unreadable ({exc.strerror or exc})"
@@ -391,7 +390,7 @@ class Store:
         run_ids: Iterable[str] | None = None,
         *,
         threads: int = 8,
-        verified: Collection[str] = (),
+        verified: Mapping[str, str] | None = None,
     ) -> Iterator[tuple[str, dict[str, Any] | None, BadRun | None]]:
         """``(run_id, record, bad)`` of every record (of ``run_ids``, default all), its
         trace's checksum checked: ``bad`` is None for an intact run, else the
@@ -400,8 +399,7 @@ class Store:
         Files are read and hashed ``threads`` at a time (reading and hashing release the
         GIL), :data:`SCAN_CHUNK` at once: a caller that keeps only counts holds a chunk
         of records, never the store's (8-10 KB a record: 10 GB at 10^6 runs).
-        ``verified``: runs whose trace the caller has just checked (``check_record``'s
-        ``trace_checked``).
+        ``verified``: run id -> a trace checksum just checked (``check_record``).
         """
         files = record_files(self.root)
         if run_ids is not None:
@@ -412,7 +410,7 @@ class Store:
         scan: dict = {}  # the parts whose footer this scan has checked, and its problem
 
         def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
-            return self.check_record(path, scan, trace_checked=path.stem in verified)
+            return self.check_record(path, scan, trace_checked=(verified or {}).get(path.stem))
 
         with ThreadPoolExecutor(max_workers=max(1, min(threads, len(files)))) as pool:
             for start in range(0, len(files), SCAN_CHUNK):
@@ -522,12 +520,13 @@ class Store:
         ]
         return int(sum(sizes) / len(sizes)) if sizes else 0
 
-    def status(self, *, max_failed: int = 50, verified: Collection[str] = ()) -> StoreStatus:
+    def status(
+        self, *, max_failed: int = 50, verified: Mapping[str, str] | None = None
+    ) -> StoreStatus:
         """Counts per status, missing and bad (unreadable or corrupt) runs, whether complete.
 
-        ``verified``: runs whose trace the caller has just checked, under this store's
-        lock (the compaction before a stage's status: ``CompactResult.verified``); their
-        traces are not read again. Every other run's trace is checked.
+        ``verified`` (run id -> trace checksum): traces just checked in their part under
+        this store's lock (``CompactResult.verified``), not read again; all others are.
         """
         expected = self.expected_run_ids()
         expected_set = set(expected) if expected is not None else None
