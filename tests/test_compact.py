@@ -409,7 +409,7 @@ def test_parts_written_by_several_threads_are_the_bytes_one_writer_writes(
 def test_regression_a_failed_part_writer_left_its_read_ahead_running(
     tmp_path, uncompacted, monkeypatch
 ):
-    """The part's read-ahead (``_prefetched``) outlived a writer that raised: its thread
+    """The part's read-ahead (``_prefetch.prefetched``) outlived a writer that raised: its thread
     and decoded runs stayed alive as long as the exception (a background compaction keeps
     it). Closed on the way out, nothing of it is left, and every per-run file is kept."""
     import threading

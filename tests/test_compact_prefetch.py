@@ -1,4 +1,4 @@
-"""The compaction's read-ahead (``store.compact._prefetched``): order, a bounded number
+"""The compaction's read-ahead (``store._prefetch.prefetched``): order, a bounded number
 of runs in memory, and errors, on both sides, that reach the caller."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from fddflight.store.compact import _prefetched
+from fddflight.store._prefetch import prefetched as _prefetched
 
 
 def test_items_come_back_in_order_each_loaded_once():

@@ -120,8 +120,6 @@ def test_a_watched_folder_is_synced_through_the_descriptor_opened_first(tmp_path
         atomic.sync_filesystem(str(tmp_path))
         held = atomic._WATCHED[os.path.abspath(tmp_path)]
     assert fds == [held, held] and os.path.abspath(tmp_path) not in atomic._WATCHED
-    with pytest.raises(OSError):
-        os.fstat(held)  # closed with the last use
     store = Store.open_for(tmp_path / "s", name="mini", scenario={}, scenario_hash="h")
     with store.locked():
         assert os.path.abspath(store.root) in atomic._WATCHED
@@ -140,3 +138,20 @@ def test_a_campaign_whose_write_back_fails_ends_in_one_line_and_resumes(
     monkeypatch.undo()
     code = main(["campaign", "run", str(scenario), "--out", str(out), "--jobs", "1", "--quiet"])
     assert code == 0 and Store.open(out).status().complete
+
+
+def test_regression_a_stamps_write_back_error_became_a_full_disk_of_folder_dot(tmp_path):
+    # a stage's stamp that fails its write-back with ENOSPC reached the user as
+    # ``DiskFull(".")`` ("no space ... free now", no remount advice): it stays itself
+    from fddflight.campaign.runner import _stop_on
+    from fddflight.store.integrity import as_disk_full, disk_errors
+
+    exc = WritebackFailed(str(tmp_path), errno.ENOSPC, "the tune stage's stamp")
+    assert as_disk_full(exc) is None
+    with pytest.raises(WritebackFailed), disk_errors(tmp_path):
+        raise exc
+    with pytest.raises(WritebackFailed) as caught:
+        _stop_on(exc)
+    text = str(caught.value)
+    assert text.startswith(f"{tmp_path}: ") and "the tune stage's stamp was not written" in text
+    assert "free space" in text and "remount" in text

@@ -43,9 +43,9 @@ _WATCHED: dict[str, int] = {}
 @contextlib.contextmanager
 def watched(path: Path | str) -> Iterator[None]:
     """Keep a descriptor of the local folder ``path`` open meanwhile, so that
-    :func:`sync_filesystem` on it reports every write-back error since: Linux tells an
-    open file the errors after its opening only (a background write-back that failed
-    before a fresh open would go unseen). Nested uses share one descriptor."""
+    :func:`sync_filesystem` on it reports every write-back error since: Linux reports
+    an error to each descriptor open when it happened, but to one opened later only if
+    no other ``syncfs`` has seen it yet. Nested uses share one descriptor."""
     key = os.path.abspath(path) if isinstance(path, (str, Path)) else None
     fd = None
     if key is not None and key not in _WATCHED:

@@ -28,9 +28,8 @@ from __future__ import annotations
 
 import os
 import threading
-from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from collections.abc import Iterable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import closing
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -54,6 +53,7 @@ from fddflight.store._atomic import (
 # the same steps of the record compaction, ``compact_records``)
 from fddflight.store._killpoint import KILL_ENV
 from fddflight.store._killpoint import kill_point as _kill_point
+from fddflight.store._prefetch import prefetched
 from fddflight.store.compact_records import (
     RECORD_PART_MAX_RUNS,
     RecordCompactResult,
@@ -100,7 +100,7 @@ PART_MAX_RUNS = 1000
 PART_MAX_BYTES = 96 * 1024 * 1024
 #: parts written at once (one per core; each holds PREFETCH + 2 runs' files at most)
 COMPACT_THREADS = max(1, min(4, os.cpu_count() or 1))
-#: runs of a part read and parsed ahead of the one being copied (``_prefetched``)
+#: runs of a part read and parsed ahead of the one being copied (``store._prefetch.prefetched``)
 PREFETCH = 2
 #: statuses whose traces are compacted (``error`` runs are redone on resume)
 FINAL_STATUSES = frozenset({"ok", "diverged"})
@@ -179,7 +179,7 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
     its row group copied into the part's temporary file as it is
     (``store.rowgroups``); a file in another layout (written before the key columns)
     is decoded and re-encoded into the part's first. A few runs are in memory at once
-    (:func:`_prefetched`); a run whose file changed since is left out. The checksums
+    (``store._prefetch.prefetched``); a run whose file changed since is left out. The checksums
     are then taken from the part as it is on disk, after its fsync and rename, and each
     run's row group there is checked against the bytes copied.
     """
@@ -208,7 +208,7 @@ def _write_part(store_dir: Path, name: str, chunk: list[Any], schema: pa.Schema)
 
     def sources() -> Iterator[RowGroupSource]:
         # closed on the way out, a writer's error too: no read-ahead outlives the part
-        with closing(_prefetched(load, chunk)) as loaded_runs:
+        with closing(prefetched(load, chunk, PREFETCH)) as loaded_runs:
             for loaded in loaded_runs:
                 if loaded is not None:
                     runs.append(loaded[:3])
@@ -247,7 +247,7 @@ def _write_encoded_part(
 
     def write(tmp: Path) -> None:
         with (
-            closing(_prefetched(load, chunk)) as loaded_runs,
+            closing(prefetched(load, chunk, PREFETCH)) as loaded_runs,
             pq.ParquetWriter(str(tmp), schema, **parquet_options(schema)) as writer,
         ):
             for loaded in loaded_runs:
@@ -280,25 +280,6 @@ def _keys_match(src: RowGroupSource, record: Mapping[str, Any]) -> bool:
         if not known or held != (None if missing else str(value).encode()):
             return False
     return True
-
-
-def _prefetched(load: Callable[[Any], Any], items: Sequence[Any], ahead: int = PREFETCH) -> Any:
-    """``load(item)`` for each item, in order, the next ``ahead`` loaded in a thread while
-    the caller works on the current one: a part's reads and footer parses overlap its
-    writing, and at most ``ahead + 2`` runs are in memory (the caller's last, the one it
-    takes, and ``ahead`` loaded or loading)."""
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending: deque[Future[Any]] = deque()
-        try:
-            for item in items:
-                pending.append(pool.submit(load, item))
-                if len(pending) > ahead:
-                    yield pending.popleft().result()
-            while pending:
-                yield pending.popleft().result()
-        finally:  # the caller stopped early (an error): drop what is not started
-            for f in pending:
-                f.cancel()
 
 
 def _entries(path: Path, runs: list[tuple[str, str, str]]) -> list[Entry]:
@@ -418,12 +399,11 @@ def _compact_traces(
     for rid, record, size in _candidates(store_dir, run_ids):
         held = [e for e in index.get(rid, []) if e.source_checksum == record[CHECKSUM_KEY]]
         good = [e for e in held if entry_problem(store_dir, e) is None]
-        if good:
+        if good and good[-1] == entry_for(store_dir, rid, record):  # what a reader takes
             redundant.append(good[-1])  # flown again with the same bytes: the part holds it
-            if good[-1] == entry_for(store_dir, rid, record):  # the one a reader takes
-                result.verified[rid] = record[CHECKSUM_KEY]
-        else:
-            todo.append((rid, record, size))  # new, or its part is damaged: a new part
+            result.verified[rid] = record[CHECKSUM_KEY]
+        else:  # new, or the entry a reader takes is damaged: into a new part
+            todo.append((rid, record, size))
     result.removed += _remove_sources(store_dir, redundant)
     if not todo:
         return result
@@ -487,7 +467,7 @@ def recover(store_dir: Path | str) -> int:
     """Finish or roll back an interrupted compaction; return the parts rolled back.
 
     Parts no index names are removed (their runs' per-run files are still there);
-    per-run files an index holds in a part that verifies are removed. The same for the
+    per-run files an index holds in the part a reader takes, intact, are removed. The same for the
     records (``compact_records.recover_records``; its parts count in the result).
     """
     store_dir = Path(store_dir)
@@ -507,8 +487,15 @@ def recover(store_dir: Path | str) -> int:
         fsync_dir(pdir)
     tdir = store_dir / TRACES_DIR
     left = {p.stem for p in tdir.glob("*.parquet")} if tdir.is_dir() else set()
-    pending = [e for rid in sorted(left & set(index)) for e in index[rid]]
-    _remove_sources(store_dir, [e for e in pending if entry_problem(store_dir, e) is None])
+    # per checksum, the entry a reader takes (``entry_for``: the newest part), if intact:
+    # an older intact copy is no copy once a newer one is damaged
+    newest: dict[tuple[str, str], Entry] = {}
+    for e in (e for rid in sorted(left & set(index)) for e in index[rid]):
+        key = (e.run_id, e.source_checksum)
+        if key not in newest or e.part > newest[key].part:
+            newest[key] = e
+    intact = [e for e in newest.values() if entry_problem(store_dir, e) is None]
+    _remove_sources(store_dir, intact)
     return rolled
 
 

@@ -243,22 +243,29 @@ class WritebackFailed(OSError):
         return (type(self), (self.folder, self.errno, self.what))
 
     def __str__(self) -> str:
+        fix = (
+            "free space (or raise the quota)"
+            if self.errno in (errno.ENOSPC, errno.EDQUOT)
+            else "fix the disk"
+        )
         return (
-            f"{self.folder}: the filesystem failed to write back the store's files before "
-            f"{self.what or 'a summary'} ({self.strerror}), so none was written and recent "
-            "runs may be lost: fix the disk, remount it (the page cache still shows the "
-            "unwritten bytes) and rerun to resume (every run is checked, a lost one flown "
-            "again)"
+            f"{self.folder}: its filesystem failed to write back files ({self.strerror}), "
+            f"so {self.what or 'no summary'} was not written and the latest runs may be lost: "
+            f"{fix}, remount it (the page cache still holds what was not written) and rerun "
+            "to resume (every run is checked, a lost one flown again)"
         )
 
 
 def as_disk_full(
     exc: BaseException, folder: Path | str | None = None, needed: int | None = None
 ) -> DiskFull | None:
-    """``exc`` as a :class:`DiskFull` when it is one (by errno), else None."""
+    """``exc`` as a :class:`DiskFull` when it is one (by errno), else None (a
+    :class:`WritebackFailed` of any errno stays what it is)."""
     if isinstance(exc, DiskFull):
         return exc if needed is None and folder is None else exc.needing(needed, folder)
-    if not isinstance(exc, OSError) or exc.errno not in DISK_ERRNOS:
+    if not isinstance(exc, OSError) or isinstance(exc, WritebackFailed):
+        return None
+    if exc.errno not in DISK_ERRNOS:
         return None
     name = getattr(exc, "filename", None)
     where = Path(folder) if folder is not None else Path(name).parent if name else Path(".")
@@ -271,7 +278,7 @@ def disk_errors(folder: Path | str, needed: int | None = None, what: str = "") -
     """Turn a full-disk ``OSError`` raised inside into :class:`DiskFull` for ``folder``."""
     try:
         yield
-    except DiskFull:
+    except (DiskFull, WritebackFailed):
         raise
     except OSError as exc:
         if exc.errno not in DISK_ERRNOS:
