@@ -110,16 +110,21 @@ def test_the_real_syncfs_gives_its_errno():
 
 
 def test_a_watched_folder_is_synced_through_the_descriptor_opened_first(tmp_path, monkeypatch):
-    # Linux reports to a descriptor only the write-back errors after its opening: the
-    # store's lock holds one from the start, and every barrier of the campaign uses it
+    # Linux reports a write-back error to a descriptor opened later only if no other
+    # syncfs has seen it: the store's lock holds one from the start, and every barrier
+    # of the campaign uses it; the last use closes it
     fds: list[int] = []
+    closed: list[int] = []
+    real_close = os.close
     monkeypatch.setattr(atomic, "_syncfs", lambda fd: fds.append(fd) or 0)
+    monkeypatch.setattr(atomic.os, "close", lambda fd: closed.append(fd) or real_close(fd))
     with atomic.watched(tmp_path):
         with atomic.watched(tmp_path):  # nested: the same descriptor
             atomic.sync_filesystem(tmp_path)
         atomic.sync_filesystem(str(tmp_path))
         held = atomic._WATCHED[os.path.abspath(tmp_path)]
     assert fds == [held, held] and os.path.abspath(tmp_path) not in atomic._WATCHED
+    assert closed.count(held) == 1  # closed once, by the outer use
     store = Store.open_for(tmp_path / "s", name="mini", scenario={}, scenario_hash="h")
     with store.locked():
         assert os.path.abspath(store.root) in atomic._WATCHED
@@ -155,3 +160,6 @@ def test_regression_a_stamps_write_back_error_became_a_full_disk_of_folder_dot(t
     text = str(caught.value)
     assert text.startswith(f"{tmp_path}: ") and "the tune stage's stamp was not written" in text
     assert "free space" in text and "remount" in text
+    eio = str(WritebackFailed(str(tmp_path), errno.EIO, "runs.parquet"))
+    assert "runs.parquet was not written" in eio and "fix the disk" in eio
+    assert "the file naming them was not written" in str(WritebackFailed(str(tmp_path)))

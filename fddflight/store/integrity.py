@@ -250,7 +250,8 @@ class WritebackFailed(OSError):
         )
         return (
             f"{self.folder}: its filesystem failed to write back files ({self.strerror}), "
-            f"so {self.what or 'no summary'} was not written and the latest runs may be lost: "
+            f"so {self.what or 'the file naming them'} was not written and the latest runs "
+            "may be lost: "
             f"{fix}, remount it (the page cache still holds what was not written) and rerun "
             "to resume (every run is checked, a lost one flown again)"
         )
