@@ -68,12 +68,12 @@ from fddflight.store.parts import (
     PARTS_DIR,
     Entry,
     compacted_problem,
-    entry_for,
     entry_problem,
     index_dir,
     index_files,
     load_index,
     parts_dir,
+    reader_entry,
 )
 from fddflight.store.records import parse_record, record_files
 from fddflight.store.rowgroups import (
@@ -397,10 +397,9 @@ def _compact_traces(
     todo = []
     redundant = []
     for rid, record, size in _candidates(store_dir, run_ids):
-        held = [e for e in index.get(rid, []) if e.source_checksum == record[CHECKSUM_KEY]]
-        good = [e for e in held if entry_problem(store_dir, e) is None]
-        if good and good[-1] == entry_for(store_dir, rid, record):  # what a reader takes
-            redundant.append(good[-1])  # flown again with the same bytes: the part holds it
+        held = reader_entry(index.get(rid, []), record[CHECKSUM_KEY])
+        if held is not None and entry_problem(store_dir, held) is None:
+            redundant.append(held)  # flown again with the same bytes: the part holds it
             result.verified[rid] = record[CHECKSUM_KEY]
         else:  # new, or the entry a reader takes is damaged: into a new part
             todo.append((rid, record, size))
@@ -487,15 +486,14 @@ def recover(store_dir: Path | str) -> int:
         fsync_dir(pdir)
     tdir = store_dir / TRACES_DIR
     left = {p.stem for p in tdir.glob("*.parquet")} if tdir.is_dir() else set()
-    # per checksum, the entry a reader takes (``entry_for``: the newest part), if intact:
-    # an older intact copy is no copy once a newer one is damaged
-    newest: dict[tuple[str, str], Entry] = {}
-    for e in (e for rid in sorted(left & set(index)) for e in index[rid]):
-        key = (e.run_id, e.source_checksum)
-        if key not in newest or e.part > newest[key].part:
-            newest[key] = e
-    intact = [e for e in newest.values() if entry_problem(store_dir, e) is None]
-    _remove_sources(store_dir, intact)
+    # per checksum, the entry a reader takes, if intact: an older intact copy is no copy
+    # once a newer one is damaged
+    taken = [
+        reader_entry(index[rid], checksum)
+        for rid in sorted(left & set(index))
+        for checksum in sorted({e.source_checksum for e in index[rid]})
+    ]
+    _remove_sources(store_dir, [e for e in taken if e and entry_problem(store_dir, e) is None])
     return rolled
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 import threading
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,10 +163,15 @@ def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | No
     want = None if not record else record.get(CHECKSUM_KEY)
     if not want:
         return entries[-1] if not record else None
-    held = [e for e in entries if e.source_checksum == want]
-    if len(held) > 1:  # compacted again after its first part was damaged: the newest
-        held.sort(key=lambda e: e.part)
-    return held[-1] if held else None
+    return reader_entry(entries, want)
+
+
+def reader_entry(entries: Iterable[Entry], checksum: str) -> Entry | None:
+    """Of a run's ``entries``, the one a reader takes for the trace of ``checksum``: the
+    newest part holding it (compacted again after an older part was damaged), or None.
+    The one rule for every reader, and for what compaction may remove."""
+    held = [e for e in entries if e.source_checksum == checksum]
+    return max(held, key=lambda e: e.part) if held else None
 
 
 def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:
@@ -340,6 +345,7 @@ __all__ = [
     "entry_metadata",
     "compacted_problem",
     "entry_for",
+    "reader_entry",
     "entry_problem",
     "index_dir",
     "index_files",

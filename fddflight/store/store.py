@@ -479,8 +479,7 @@ class Store:
         records it tabulates are durable (``_atomic.sync_filesystem``: they are written
         without fsync, ``docs/store.md``, "Durability")."""
         kwargs.setdefault("run_ids", self.expected_run_ids())
-        if isinstance(self.root, Path):
-            sync_filesystem(self.root, RUNS_PARQUET)
+        sync_filesystem(self.root, RUNS_PARQUET)  # a no-op on an object store
         return consolidate(self.root, **kwargs)
 
     def compact(self) -> Any:
