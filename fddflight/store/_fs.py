@@ -51,6 +51,7 @@ __all__ = [
     "exists",
     "filesystem",
     "folder_stamp",
+    "generation_order",
     "is_remote",
     "is_url",
     "listdir",
@@ -446,9 +447,16 @@ def listdir(directory: Location | str, *, suffix: str = "") -> list[Entry]:
     return [e for e in entries if not e.name.startswith(".") and e.name.endswith(suffix)]
 
 
+def generation_order(name: str) -> tuple[tuple[int, ...], str]:
+    """The sort key of a compaction file name (``00012.parquet``, ``part-00012-0003.parquet``):
+    its numbers as integers, then the name. Zero-padding ends at 99999 generations; as
+    text, ``100000`` would sort before ``99999`` and an older generation would win."""
+    return tuple(int(n) for n in re.findall(r"\d+", name)), name
+
+
 def folder_stamp(folder: Path, suffix: str) -> tuple[tuple[str, int, int, int], ...] | None:
-    """``(name, inode, size, mtime_ns)`` of the ``suffix`` files in a local ``folder``, by
-    name (dot-names left out), or None when there is no such folder.
+    """``(name, inode, size, mtime_ns)`` of the ``suffix`` files in a local ``folder``, in
+    :func:`generation_order` (dot-names left out), or None when there is no such folder.
 
     The key of a per-process cache of what those files hold (the compaction indexes): one
     ``scandir`` and a ``stat`` a file, no ``pathlib``, as it is checked on every lookup
@@ -467,7 +475,7 @@ def folder_stamp(folder: Path, suffix: str) -> tuple[tuple[str, int, int, int], 
                     files.append((e.name, st.st_ino, st.st_size, st.st_mtime_ns))
     except (FileNotFoundError, NotADirectoryError):
         return None
-    return tuple(sorted(files))
+    return tuple(sorted(files, key=lambda f: generation_order(f[0])))
 
 
 def aside_name(root: Path) -> Path:

@@ -19,7 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._fs import folder_stamp, location
+from fddflight.store._fs import folder_stamp, generation_order, location
 from fddflight.store.integrity import CHECKSUM_KEY, digest
 from fddflight.store.traces import KEY_COLUMNS
 
@@ -86,7 +86,8 @@ def index_files(store_dir: Path | str) -> list[Path]:
     d = index_dir(store_dir)
     if not d.is_dir():
         return []
-    return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+    files = (p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+    return sorted(files, key=lambda p: generation_order(p.name))
 
 
 #: the index columns :func:`load_index` keeps in memory: all but the metadata, which is
@@ -171,7 +172,7 @@ def reader_entry(entries: Iterable[Entry], checksum: str) -> Entry | None:
     newest part holding it (compacted again after an older part was damaged), or None.
     The one rule for every reader, and for what compaction may remove."""
     held = [e for e in entries if e.source_checksum == checksum]
-    return max(held, key=lambda e: e.part) if held else None
+    return max(held, key=lambda e: generation_order(e.part)) if held else None
 
 
 def compacted_metadata(store_dir: Path | str, run_id: str) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from fddflight.store._fs import folder_stamp, location
+from fddflight.store._fs import folder_stamp, generation_order, location
 from fddflight.store.integrity import digest
 
 RECORD_PARTS_DIR = "record_parts"
@@ -78,7 +78,8 @@ def record_index_files(store_dir: Path | str) -> list[Path]:
     d = record_index_dir(store_dir)
     if not d.is_dir():
         return []
-    return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+    files = (p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+    return sorted(files, key=lambda p: generation_order(p.name))
 
 
 _INDEX_CACHE: dict[str, tuple[tuple[Any, ...], dict[str, RecordEntry]]] = {}
