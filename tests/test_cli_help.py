@@ -92,3 +92,25 @@ def test_a_wrong_fault_id_is_caught(monkeypatch) -> None:
 
 def test_plain_removes_markup() -> None:
     assert plain("``a`` and :class:`~x.Y` and :func:`f`") == "a and x.Y and f"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["campaign", "run", str(ROOT / "scenarios" / "turn.yaml"), "--out", "{out}"],
+        ["tune", "{out}"],
+        ["worstcase", "{out}"],
+        ["montecarlo", "{out}"],
+    ],
+    ids=lambda argv: argv[0],
+)
+def test_a_malformed_fake_plant_variable_is_one_line_naming_it(argv, tmp_path, capsys, monkeypatch):
+    # every command that flies runs reads it the one way (cli.fake_plant), before any file
+    from fddflight.cli import main
+
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "{not json")
+    out = tmp_path / "results"
+    assert main([a.format(out=out) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "FDDFLIGHT_FAKE_PLANT: " in err, err
+    assert not out.exists()

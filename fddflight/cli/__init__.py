@@ -17,6 +17,7 @@ import sys
 import threading
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from fddflight import __version__
 
@@ -72,6 +73,17 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def fake_plant() -> Any:
+    """The fake plant ``$FDDFLIGHT_FAKE_PLANT`` asks for (``execution.fake.from_env``), or
+    None; a malformed value is the command's one-line error naming the variable."""
+    from fddflight.execution.fake import from_env
+
+    try:
+        return from_env()
+    except (ValueError, TypeError) as exc:
+        raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
 
 
 def compacted_after(stage: str, root: object) -> int:

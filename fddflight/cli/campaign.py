@@ -27,7 +27,7 @@ import json
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, positive_int
+from fddflight.cli import UserError, fake_plant, positive_int
 
 
 def register(subparsers: Any) -> None:
@@ -124,15 +124,11 @@ def _stage_list(text: str) -> tuple[str, ...]:
 def _run(args: argparse.Namespace) -> int:
     from fddflight.execution.executor import ExecutorError
     from fddflight.execution.expand import ExpansionError
-    from fddflight.execution.fake import from_env
     from fddflight.pipeline import run_pipeline
     from fddflight.scenario.loader import ScenarioError
     from fddflight.store import StoreError
 
-    try:
-        fake = from_env()
-    except (ValueError, TypeError) as exc:
-        raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
+    fake = fake_plant()
     try:
         summary = run_pipeline(
             args.file,

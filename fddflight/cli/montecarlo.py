@@ -19,7 +19,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, compacted_after, plain, positive_int
+from fddflight.cli import UserError, compacted_after, fake_plant, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
@@ -48,15 +48,11 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from fddflight.execution.fake import from_env
     from fddflight.montecarlo.stage import MonteCarloError, headline, run_montecarlo
     from fddflight.scenario import ScenarioError, load_scenario
     from fddflight.store import StoreError, location
 
-    try:
-        fake = from_env()
-    except (ValueError, TypeError) as exc:
-        raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
+    fake = fake_plant()
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None
         result = run_montecarlo(

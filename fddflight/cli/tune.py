@@ -26,7 +26,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, compacted_after, positive_int
+from fddflight.cli import UserError, compacted_after, fake_plant, positive_int
 
 PROBLEM_NAMES = ("min_crb", "min_cdt", "min_clf", "weighted")
 
@@ -110,11 +110,11 @@ def register(subparsers: Any) -> None:
 
 def _tune(args: argparse.Namespace) -> int:
     from fddflight.evidence.traces import EvidenceError, scenario_of_results
-    from fddflight.execution.fake import from_env
     from fddflight.store import Store, StoreError
     from fddflight.tune.batch import CampaignRunBatch
     from fddflight.tune.run import default_log, run_tuning
 
+    fake = fake_plant()
     try:
         store = Store.open(args.dir)
         scenario = scenario_of_results(args.dir)
@@ -129,10 +129,6 @@ def _tune(args: argparse.Namespace) -> int:
             check_tuning_name(args.name)
         except ValueError as exc:
             raise UserError(f"--name: {exc}") from None
-    try:
-        fake = from_env()
-    except (ValueError, TypeError) as exc:
-        raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
     run_batch = CampaignRunBatch(
         jobs=args.jobs,
         quiet=args.quiet,

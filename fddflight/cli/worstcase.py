@@ -19,7 +19,7 @@ import argparse
 import sys
 from typing import Any
 
-from fddflight.cli import UserError, compacted_after, plain, positive_int
+from fddflight.cli import UserError, compacted_after, fake_plant, plain, positive_int
 
 
 def register(subparsers: Any) -> None:
@@ -57,15 +57,11 @@ def register(subparsers: Any) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from fddflight.evidence import EvidenceError
-    from fddflight.execution.fake import from_env
     from fddflight.scenario import ScenarioError
     from fddflight.store import StoreError, location
     from fddflight.worstcase import run_worstcase, scenario_of_store
 
-    try:
-        fake = from_env()
-    except (ValueError, TypeError) as exc:
-        raise UserError(f"FDDFLIGHT_FAKE_PLANT: {exc}") from None
+    fake = fake_plant()
     try:
         scenario = scenario_of_store(location(args.dir))
         options = scenario.worstcase_options
