@@ -51,6 +51,7 @@ from fddflight.execution.worker import (
     lost_record,
 )
 from fddflight.store import RETRY_STATUSES, Store, find_record, location
+from fddflight.store.parts import Scan
 
 Record = dict[str, Any]
 
@@ -100,12 +101,13 @@ def finished_records(
     store = Store(store_dir, {})
     retry = frozenset(retry)
     out: dict[str, Record] = {}
+    scan = Scan()  # a part's footer checked once, the index listed once
     for run_id in run_ids:
         path = find_record(store_dir, run_id)  # its per-run file, else its record part
         if not path.exists():
             continue
-        record = store.valid_record(path)
-        if record is not None and record["status"] not in retry:
+        record, problem = store.check_record(path, scan)
+        if record is not None and problem is None and record["status"] not in retry:
             out[run_id] = record
     return out
 

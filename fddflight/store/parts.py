@@ -114,57 +114,92 @@ def _index_key(store_dir: Path | str) -> tuple[list[Path], tuple[Any, ...], str]
     return [d / f[0] for f in key], key, os.path.abspath(d)
 
 
+@dataclass(frozen=True)
+class IndexView:
+    """A store's compaction index as one listing of its index folder saw it
+    (:func:`index_view`): what a read of many runs looks entries up in, so that the
+    folder is listed once for the batch, not two or three times a run (a listing is
+    several system calls, each a hand-over of the GIL between the reading threads).
+
+    A view can be older than the folder: a reader that finds no entry in it, or one
+    that cannot be read, asks :func:`index_view` again (:func:`fresher`).
+    """
+
+    store_dir: str
+    key: tuple[Any, ...]
+    files: tuple[Path, ...]
+    name: str
+    entries: dict[str, list[Entry]]
+
+    def entry_for(self, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
+        """The entry holding the trace ``record`` names (its checksum), or None; without
+        a record (or a record without a checksum) the latest entry of the run."""
+        entries = self.entries.get(run_id)
+        if not entries:
+            return None
+        want = None if not record else record.get(CHECKSUM_KEY)
+        if not want:
+            return entries[-1] if not record else None
+        return reader_entry(entries, want)
+
+    def metadata(self, e: Entry) -> str:
+        """The metadata JSON of entry ``e``: read from the index files on the first trace
+        read of a process, then cached by (part, row group) while they are unchanged."""
+        if e.metadata is not None:
+            return e.metadata
+        with _CACHE_LOCK:
+            hit = _META_CACHE.get(self.name)
+        if hit is None or hit[0] != self.key:
+            found: dict[tuple[str, int], str] = {}
+            for p in self.files:
+                t = pq.read_table(p, columns=["part", "row_group", "metadata"]).to_pydict()
+                found.update(
+                    zip(zip(t["part"], t["row_group"], strict=True), t["metadata"], strict=True)
+                )
+            hit = (self.key, found)
+            with _CACHE_LOCK:
+                _META_CACHE[self.name] = hit
+        return hit[1][(e.part, e.row_group)]
+
+    def fresher(self) -> IndexView | None:
+        """The index as the folder holds it now, when that differs from this view."""
+        now = index_view(self.store_dir)
+        return None if now.key == self.key else now
+
+
+def index_view(store_dir: Path | str) -> IndexView:
+    """The store's index as its folder is now (one listing,
+    :func:`~fddflight.store._fs.folder_stamp`); its entries read once per process while
+    the folder's files are unchanged, without the runs' metadata (:meth:`IndexView.metadata`)."""
+    files, key, name = _index_key(store_dir)
+    with _CACHE_LOCK:
+        hit = _CACHE.get(name)
+    if hit is None or hit[0] != key:
+        out: dict[str, list[Entry]] = {}
+        for p in files:
+            for e in _read_index_file(p):
+                out.setdefault(e.run_id, []).append(e)
+        hit = (key, out)
+        with _CACHE_LOCK:
+            _CACHE[name] = hit
+    return IndexView(str(store_dir), key, tuple(files), name, hit[1])
+
+
 def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
     """Every index entry of a store by run id (later generations last), without the runs'
     metadata (:func:`entry_metadata`); cached per process while the index folder's
     files are unchanged (:func:`~fddflight.store._fs.folder_stamp`)."""
-    files, key, name = _index_key(store_dir)
-    with _CACHE_LOCK:
-        hit = _CACHE.get(name)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-    out: dict[str, list[Entry]] = {}
-    for p in files:
-        for e in _read_index_file(p):
-            out.setdefault(e.run_id, []).append(e)
-    with _CACHE_LOCK:
-        _CACHE[name] = (key, out)
-    return out
+    return index_view(store_dir).entries
 
 
 def entry_metadata(store_dir: Path | str, e: Entry) -> str:
-    """The metadata JSON of entry ``e``: read from the index files on the first trace read
-    of a process, then cached by (part, row group) while they are unchanged."""
-    if e.metadata is not None:
-        return e.metadata
-    files, key, name = _index_key(store_dir)
-    with _CACHE_LOCK:
-        hit = _META_CACHE.get(name)
-    if hit is None or hit[0] != key:
-        found: dict[tuple[str, int], str] = {}
-        for p in files:
-            t = pq.read_table(p, columns=["part", "row_group", "metadata"]).to_pydict()
-            found.update(
-                zip(zip(t["part"], t["row_group"], strict=True), t["metadata"], strict=True)
-            )
-        hit = (key, found)
-        with _CACHE_LOCK:
-            _META_CACHE[name] = hit
-    return hit[1][(e.part, e.row_group)]
+    """The metadata JSON of entry ``e`` (:meth:`IndexView.metadata`)."""
+    return e.metadata if e.metadata is not None else index_view(store_dir).metadata(e)
 
 
 def entry_for(store_dir: Path | str, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
-    """The index entry holding the trace ``record`` names (its checksum), or None.
-
-    Without a record (or a record without a checksum) the latest entry of the run.
-    """
-    entries = load_index(store_dir).get(run_id)
-    if not entries:
-        return None
-    want = None if not record else record.get(CHECKSUM_KEY)
-    if not want:
-        return entries[-1] if not record else None
-    return reader_entry(entries, want)
+    """The index entry holding the trace ``record`` names (:meth:`IndexView.entry_for`)."""
+    return index_view(store_dir).entry_for(run_id, record)
 
 
 def reader_entry(entries: Iterable[Entry], checksum: str) -> Entry | None:
@@ -234,7 +269,6 @@ class _Ranges:
 
 
 _FOOTERS: dict[tuple[str, str], pq.FileMetaData] = {}
-_SCAN_LOCK = threading.Lock()
 _FOOTER_DAMAGED = "part {part}: footer does not match its checksum (corrupted on disk)"
 
 
@@ -253,27 +287,45 @@ def _footer_problem(path: Path, e: Entry) -> str | None:
     return None if digest(footer) == e.footer_checksum else _FOOTER_DAMAGED.format(part=e.part)
 
 
+class Scan:
+    """What the checks of one scan of many runs share: each part's footer checked once
+    (``footers``: (part path, footer checksum) -> its problem or None; a footer, 1-3 MB
+    for 1000 runs, was read and hashed again for each of its runs) and one view of each
+    store's index (:meth:`view`; the index folder was listed again for each run)."""
+
+    def __init__(self) -> None:
+        self.footers: dict[tuple[str, str], str | None] = {}
+        self.views: dict[str, IndexView] = {}
+        self.lock = threading.Lock()
+
+    def view(self, store_dir: Path | str) -> IndexView:
+        """The index of ``store_dir`` as this scan first saw it (:func:`index_view`)."""
+        hit = self.views.get(str(store_dir))
+        return (
+            hit if hit is not None else self.views.setdefault(str(store_dir), index_view(store_dir))
+        )
+
+
 def read_entry_bytes(
-    store_dir: Path | str, e: Entry, *, cached: bool = True, scan: dict | None = None
+    store_dir: Path | str, e: Entry, *, cached: bool = True, scan: Scan | None = None
 ) -> tuple[pq.FileMetaData | None, bytes] | str:
     """(part footer, row group bytes) of an entry, checked against the index, or why not.
 
     A part's footer is read, checked and parsed once per process (then cached by its
     checksum); ``cached=False`` reads and checks it again (and does not parse it), but
-    only once per ``scan`` (a dict a scan of many runs passes to every call, part ->
-    its footer's problem or None: a part's footer, 1-3 MB for 1000 runs, was read and
-    hashed again for each of its runs).
+    only once per :class:`Scan`.
     """
     path = parts_dir(store_dir) / e.part
     key = (os.path.abspath(path), e.footer_checksum)
     meta = _FOOTERS.get(key) if cached else None
     check_footer = meta is None
     if check_footer and scan is not None:
-        with _SCAN_LOCK:  # the first check of a part in this scan, by one thread only
-            if key not in scan:
-                scan[key] = _footer_problem(path, e)
-        if scan[key] is not None:  # this scan found the part's footer damaged
-            return scan[key]
+        with scan.lock:  # the first check of a part in this scan, by one thread only
+            if key not in scan.footers:
+                scan.footers[key] = _footer_problem(path, e)
+        problem = scan.footers[key]
+        if problem is not None:  # this scan found the part's footer damaged
+            return problem
         check_footer = False
     try:
         with open(path, "rb") as f:
@@ -315,7 +367,7 @@ def parse_entry(
     return table.replace_schema_metadata(meta_kv)
 
 
-def entry_problem(store_dir: Path | str, e: Entry, scan: dict | None = None) -> str | None:
+def entry_problem(store_dir: Path | str, e: Entry, scan: Scan | None = None) -> str | None:
     """Why the run of ``e`` cannot be read from its part (None: its bytes are intact).
 
     Reads the part's footer (once per ``scan``, see :func:`read_entry_bytes`) and the
@@ -327,13 +379,19 @@ def entry_problem(store_dir: Path | str, e: Entry, scan: dict | None = None) -> 
 
 
 def compacted_problem(
-    store_dir: Path | str, run_id: str, record: Mapping[str, Any], scan: dict | None = None
+    store_dir: Path | str, run_id: str, record: Mapping[str, Any], scan: Scan | None = None
 ) -> str | None:
-    """Why the compacted trace ``record`` names is not intact (None: it is)."""
-    entry = entry_for(store_dir, run_id, record)
-    if entry is None:
-        return "is missing"
-    return entry_problem(store_dir, entry, scan)
+    """Why the compacted trace ``record`` names is not intact (None: it is); in a
+    :class:`Scan`, looked up in its view of the index, asked again where that view is
+    older than the index and finds no intact entry."""
+    view = index_view(store_dir) if scan is None else scan.view(store_dir)
+    while True:
+        entry = view.entry_for(run_id, record)
+        problem = "is missing" if entry is None else entry_problem(store_dir, entry, scan)
+        fresh = None if problem is None or scan is None else view.fresher()
+        if fresh is None:
+            return problem
+        view = fresh
 
 
 __all__ = [
@@ -342,6 +400,8 @@ __all__ = [
     "KEY_COLUMNS",
     "PARTS_DIR",
     "Entry",
+    "Scan",
+    "IndexView",
     "compacted_metadata",
     "entry_metadata",
     "compacted_problem",
@@ -350,6 +410,7 @@ __all__ = [
     "entry_problem",
     "index_dir",
     "index_files",
+    "index_view",
     "load_index",
     "parse_entry",
     "parts_dir",

@@ -52,7 +52,7 @@ from fddflight.store.integrity import (
     remove_created,
     trace_problem,
 )
-from fddflight.store.parts import compacted_problem
+from fddflight.store.parts import Scan, compacted_problem
 from fddflight.store.records import (
     RUNS_DIR,
     RUNS_PARQUET,
@@ -351,7 +351,7 @@ class Store:
 
     # ------------------------------------------------------------------ records
     def check_record(
-        self, path: Location, scan: dict | None = None, *, trace_checked: str | None = None
+        self, path: Location, scan: Scan | None = None, *, trace_checked: str | None = None
     ) -> tuple[dict[str, Any] | None, str | None]:
         """(record, problem) of the record file at ``path``.
 
@@ -360,7 +360,7 @@ class Store:
         None when the record and the trace it names are intact: the trace exists with
         the size and checksum the record noted, or is in a compacted part whose bytes
         match the index (``fddflight.store.compact``); else one line saying why.
-        ``scan`` (a dict shared by the checks of one scan) checks a part's footer once.
+        ``scan``: what the checks of one scan share (``parts.Scan``: a footer checked once).
         ``trace_checked``: a trace checksum whose part entry was just checked under the
         lock (``CompactResult.verified``): not read again for a record naming it.
         """
@@ -407,7 +407,7 @@ class Store:
             files = [p for p in files if p.stem in wanted]
         if not files:
             return
-        scan: dict = {}  # the parts whose footer this scan has checked, and its problem
+        scan = Scan()  # each part's footer checked once, the index listed once
 
         def check(path: Location) -> tuple[dict[str, Any] | None, str | None]:
             return self.check_record(path, scan, trace_checked=(verified or {}).get(path.stem))

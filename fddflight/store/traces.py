@@ -32,7 +32,7 @@ import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -41,6 +41,9 @@ import pyarrow.parquet as pq
 from fddflight.store._atomic import RUN_FILES_DURABLE
 from fddflight.store._fs import Location, location, write_bytes_atomic
 from fddflight.store.integrity import TraceCorrupt, digest, verified_bytes
+
+if TYPE_CHECKING:  # parts imports this module
+    from fddflight.store.parts import IndexView
 
 TRACES_DIR = "traces"
 META_PREFIX = "fddflight."
@@ -351,6 +354,7 @@ def read_verified(
     columns: Sequence[str] | None = None,
     *,
     record: Mapping[str, Any] | None = None,
+    index: IndexView | None = None,
 ) -> pa.Table:
     """One run's trace, verified against its record, as an Arrow table.
 
@@ -358,7 +362,7 @@ def read_verified(
     checksum compared with the record's (``record``, default ``runs/<run_id>.json``;
     a trace without a record is checked by its page checksums only), then parsed
     with page-checksum verification. ``columns`` the file lacks are left out of
-    the table.
+    the table. ``index``: a batch's view of the compaction index (``parts.index_view``).
 
     Raises
     ------
@@ -370,7 +374,7 @@ def read_verified(
         record = _record_of(store_dir, run_id)
     path = trace_path(store_dir, run_id)
     if not path.exists():
-        compacted = _read_compacted(store_dir, run_id, columns, record)
+        compacted = _read_compacted(store_dir, run_id, columns, record, index)
         if compacted is not None:
             return compacted
     data = verified_bytes(path, run_id, record)
@@ -389,20 +393,29 @@ def _read_compacted(
     run_id: str,
     columns: Sequence[str] | None,
     record: Mapping[str, Any] | None,
+    index: IndexView | None = None,
 ) -> pa.Table | None:
     """The run's trace from its compacted part (``fddflight.store.compact``), verified
-    against the index's checksums; None when no index entry holds the record's trace."""
-    from fddflight.store.parts import entry_for, entry_metadata, parse_entry, read_entry_bytes
+    against the index's checksums; None when no index entry holds the record's trace.
+    ``index``: the view of a batch read (``parts.index_view``), asked again when it is
+    older than the index and does not hold the run or names a part no longer there."""
+    from fddflight.store.parts import index_view, parse_entry, read_entry_bytes
 
-    entry = entry_for(store_dir, run_id, record)
+    view = index if index is not None else index_view(store_dir)
+    entry = view.entry_for(run_id, record)
+    got = None if entry is None else read_entry_bytes(store_dir, entry)
+    if (entry is None or isinstance(got, str)) and index is not None:
+        fresh = view.fresher()
+        if fresh is not None:
+            return _read_compacted(store_dir, run_id, columns, record, fresh)
     if entry is None:
         return None
-    got = read_entry_bytes(store_dir, entry)
     if isinstance(got, str):
         raise TraceCorrupt(run_id, record, got)
+    assert got is not None
     try:
         cols = None if columns is None else list(columns)
-        table = parse_entry(entry, *got, cols, entry_metadata(store_dir, entry))
+        table = parse_entry(entry, *got, cols, view.metadata(entry))
     except (OSError, pa.ArrowException) as exc:
         raise TraceCorrupt(run_id, record, f"does not parse ({_first_line(exc)})") from None
     return restore_columns(table, columns)
@@ -434,12 +447,17 @@ def read_columns(
     trace has them and left out of its dict where it does not. ``records`` (by run id)
     saves reading ``runs/<id>.json`` again.
     """
+    from fddflight.store.parts import index_view
+
+    if not run_ids:
+        return []
     wanted = [*columns, *(c for c in optional if c not in columns)]
+    index = index_view(store_dir)  # the index folder listed once for the batch
 
     def one(run_id: str) -> dict[str, np.ndarray] | str:
         try:
             rec = None if records is None else records.get(run_id)
-            table = read_verified(store_dir, run_id, wanted, record=rec)
+            table = read_verified(store_dir, run_id, wanted, record=rec, index=index)
             out = {c: table.column(c).to_numpy() for c in columns}
             out.update({c: table.column(c).to_numpy() for c in optional if c in table.column_names})
             return out
@@ -448,8 +466,6 @@ def read_columns(
                 return str(exc)
             return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
-    if not run_ids:
-        return []
     with ThreadPoolExecutor(max_workers=max(1, min(threads, len(run_ids)))) as pool:
         return list(pool.map(one, run_ids))
 

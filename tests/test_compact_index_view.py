@@ -1,0 +1,110 @@
+"""A batch of reads looks the compaction index up in one view (``parts.index_view``).
+
+A read of many runs (``read_columns``, a ``Store`` scan, ``finished_records``) lists
+the index folder once; a view older than the index (a compaction since) is asked again
+where it finds no intact entry, so a stale view never turns a finished run into a
+missing one.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+from _campaign_common import N_RUNS, write_scenario
+
+from fddflight.campaign.runner import run_campaign
+from fddflight.execution.batch import finished_records
+from fddflight.execution.fake import FakePlant
+from fddflight.store import Store, read_columns, read_trace
+from fddflight.store import parts as parts_module
+from fddflight.store.compact import ENABLE_ENV, compact
+from fddflight.store.parts import Scan, compacted_problem, index_view
+from fddflight.store.traces import read_verified
+
+
+@pytest.fixture(scope="module")
+def uncompacted(tmp_path_factory):
+    scenario = write_scenario(tmp_path_factory.mktemp("scenario"))
+    out = tmp_path_factory.mktemp("plain") / "store"
+    os.environ[ENABLE_ENV] = "0"
+    try:
+        assert run_campaign(scenario, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    finally:
+        os.environ.pop(ENABLE_ENV)
+    return out
+
+
+@pytest.fixture
+def store(tmp_path, uncompacted):
+    out = tmp_path / "store"
+    shutil.copytree(uncompacted, out)
+    return out
+
+
+def _ids(root):
+    return Store.open(root).expected_run_ids()
+
+
+def _count_listings(monkeypatch):
+    calls = []
+    real = parts_module.folder_stamp
+
+    def counting(folder, suffix):
+        calls.append(str(folder))
+        return real(folder, suffix)
+
+    monkeypatch.setattr(parts_module, "folder_stamp", counting)
+    return calls
+
+
+def test_regression_a_batch_read_listed_the_index_folder_per_run(store, monkeypatch):
+    # read_columns listed the index folder twice a run (the entry, then its metadata):
+    # in the reading threads each listing is several GIL hand-overs, a tenth of the
+    # worst case's and the tuning's own time
+    compact(store)
+    ids = _ids(store)
+    assert len(ids) == N_RUNS
+    want = {rid: read_trace(store, rid).column("u_deg").to_numpy() for rid in ids}
+    calls = _count_listings(monkeypatch)
+    got = read_columns(store, ids, ["u_deg"])
+    assert len(calls) == 1
+    assert all((g["u_deg"] == want[rid]).all() for rid, g in zip(ids, got, strict=True))
+    calls.clear()
+    assert sum(1 for _ in Store.open(store).checked()) == N_RUNS
+    assert len(calls) == 1  # the scan's one view
+    calls.clear()
+    assert len(finished_records(store, ids)) == N_RUNS
+    assert len(calls) == 1
+
+
+def test_a_view_taken_before_a_compaction_still_reads_every_run(store):
+    # the view sees no index; the compaction then moves every run into a part and removes
+    # the per-run files: each read asks for the index again instead of calling the run
+    # missing
+    ids = _ids(store)
+    stale = index_view(store)
+    assert not stale.entries
+    records = {rid: Store.open(store).valid_record(store / "runs" / f"{rid}.json") for rid in ids}
+    compact(store)
+    assert not list((store / "traces").glob("*.parquet"))
+    for rid in ids:
+        table = read_verified(store, rid, ["u_deg"], record=records[rid], index=stale)
+        assert table.num_rows > 0
+    scan = Scan()
+    scan.views[str(store)] = stale
+    assert all(compacted_problem(store, rid, records[rid], scan) is None for rid in ids)
+
+
+def test_a_damaged_part_is_still_named_through_a_view(store):
+    # the view is fresh: asking again gives the same view, and the damage is reported
+    compact(store)
+    ids = _ids(store)
+    (part,) = sorted((store / "trace_parts").glob("part-*.parquet"))
+    data = bytearray(part.read_bytes())
+    data[100:108] = bytes(8)  # inside the first run's row group, size kept
+    part.write_bytes(bytes(data))
+    got = read_columns(store, ids, ["u_deg"])
+    bad = [g for g in got if isinstance(g, str)]
+    assert bad and all("does not match its checksum" in g for g in bad), bad
