@@ -104,11 +104,14 @@ def test_plain_removes_markup() -> None:
     ],
     ids=lambda argv: argv[0],
 )
-def test_a_malformed_fake_plant_variable_is_one_line_naming_it(argv, tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("value", ["{not json", "[1]", "5"])
+def test_a_malformed_fake_plant_variable_is_one_line_naming_it(
+    argv, value, tmp_path, capsys, monkeypatch
+):
     # every command that flies runs reads it the one way (cli.fake_plant), before any file
     from fddflight.cli import main
 
-    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "{not json")
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", value)
     out = tmp_path / "results"
     assert main([a.format(out=out) for a in argv]) == 2
     err = capsys.readouterr().err.strip()

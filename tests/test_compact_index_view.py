@@ -108,3 +108,45 @@ def test_a_damaged_part_is_still_named_through_a_view(store):
     got = read_columns(store, ids, ["u_deg"])
     bad = [g for g in got if isinstance(g, str)]
     assert bad and all("does not match its checksum" in g for g in bad), bad
+
+
+def test_a_file_compacted_between_the_check_and_the_read_is_read_from_its_part(store, monkeypatch):
+    # read_verified saw the per-run file, then a compaction moved it into a part before
+    # the read: the run is read from the part, not reported missing
+    from fddflight.store import traces
+
+    ids = _ids(store)
+    want = read_trace(store, ids[0]).column("u_deg").to_numpy()
+    real = traces.verified_bytes
+
+    def compacted_first(path, run_id, record):
+        compact(store)
+        return real(path, run_id, record)
+
+    monkeypatch.setattr(traces, "verified_bytes", compacted_first)
+    table = read_verified(store, ids[0], ["u_deg"])
+    assert not (store / "traces" / f"{ids[0]}.parquet").exists()
+    assert (table.column("u_deg").to_numpy() == want).all()
+
+
+def test_regression_an_older_view_read_the_index_metadata_again_per_run(store, monkeypatch):
+    # the metadata cache was rebuilt whenever a view of another generation asked: threads
+    # on an older view and on a newer one evicted each other, a read of every index file
+    # per run
+    ids = _ids(store)
+    half = ids[: len(ids) // 2]
+    compact(store, run_ids=half)
+    older = index_view(store)
+    compact(store, run_ids=ids[len(half) :])
+    reads = []
+    real = parts_module.pq.read_table
+
+    def counting(path, *args, **kwargs):
+        reads.append(str(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(parts_module.pq, "read_table", counting)
+    for rid in ids * 2:
+        assert read_verified(store, rid, ["u_deg"], index=older).num_rows > 0
+    index_reads = [r for r in reads if "_index" in r]
+    assert len(index_reads) <= 2 * 2, index_reads  # at most once per index file

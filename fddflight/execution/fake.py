@@ -180,6 +180,8 @@ def from_env(environ: Any = None) -> FakePlant | None:
     if not raw:
         return None
     opts = json.loads(raw) if raw.strip() not in ("1", "true") else {}
+    if not isinstance(opts, dict):
+        raise ValueError(f"expected 1, true or a JSON object of options, got {raw.strip()!r}")
     for key, value in list(opts.items()):
         if isinstance(value, list):
             opts[key] = tuple(value)

@@ -144,19 +144,22 @@ class IndexView:
 
     def metadata(self, e: Entry) -> str:
         """The metadata JSON of entry ``e``: read from the index files on the first trace
-        read of a process, then cached by (part, row group) while they are unchanged."""
+        read of a process, then cached by (part, row group); read again, from the index
+        as it is now, only for an entry the cache does not hold (index files are only
+        added, and a part's name is its generation's: an entry's metadata never changes)."""
         if e.metadata is not None:
             return e.metadata
         with _CACHE_LOCK:
             hit = _META_CACHE.get(self.name)
-        if hit is None or hit[0] != self.key:
+        if hit is None or (e.part, e.row_group) not in hit[1]:
+            now = index_view(self.store_dir)
             found: dict[tuple[str, int], str] = {}
-            for p in self.files:
+            for p in now.files:
                 t = pq.read_table(p, columns=["part", "row_group", "metadata"]).to_pydict()
                 found.update(
                     zip(zip(t["part"], t["row_group"], strict=True), t["metadata"], strict=True)
                 )
-            hit = (self.key, found)
+            hit = (now.key, found)
             with _CACHE_LOCK:
                 _META_CACHE[self.name] = hit
         return hit[1][(e.part, e.row_group)]
@@ -300,10 +303,11 @@ class Scan:
 
     def view(self, store_dir: Path | str) -> IndexView:
         """The index of ``store_dir`` as this scan first saw it (:func:`index_view`)."""
-        hit = self.views.get(str(store_dir))
-        return (
-            hit if hit is not None else self.views.setdefault(str(store_dir), index_view(store_dir))
-        )
+        with self.lock:  # the scan's threads list the folder once between them
+            hit = self.views.get(str(store_dir))
+            if hit is None:
+                hit = self.views[str(store_dir)] = index_view(store_dir)
+            return hit
 
 
 def read_entry_bytes(

@@ -377,7 +377,14 @@ def read_verified(
         compacted = _read_compacted(store_dir, run_id, columns, record, index)
         if compacted is not None:
             return compacted
-    data = verified_bytes(path, run_id, record)
+    try:
+        data = verified_bytes(path, run_id, record)
+    except TraceCorrupt:
+        # a compaction may have moved the file into a part since the check above
+        compacted = None if path.exists() else _read_compacted(store_dir, run_id, columns, record)
+        if compacted is None:
+            raise
+        return compacted
     try:
         return _parse(data, columns)
     except (OSError, pa.ArrowException) as exc:
