@@ -95,6 +95,7 @@ def test_a_view_taken_before_a_compaction_still_reads_every_run(store):
     scan = Scan()
     scan.views[str(store)] = stale
     assert all(compacted_problem(store, rid, records[rid], scan) is None for rid in ids)
+    assert sorted(scan.views[str(store)].entries) == sorted(ids)  # the rest of the scan
 
 
 def test_a_damaged_part_is_still_named_through_a_view(store):

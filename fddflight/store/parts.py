@@ -395,7 +395,8 @@ def compacted_problem(
         fresh = None if problem is None or scan is None else view.fresher()
         if fresh is None:
             return problem
-        view = fresh
+        with scan.lock:  # the rest of the scan looks up in the newer view
+            scan.views[str(store_dir)] = view = fresh
 
 
 __all__ = [
