@@ -133,21 +133,56 @@ def test_a_file_compacted_between_the_check_and_the_read_is_read_from_its_part(s
 def test_regression_an_older_view_read_the_index_metadata_again_per_run(store, monkeypatch):
     # the metadata cache was rebuilt whenever a view of another generation asked: threads
     # on an older view and on a newer one evicted each other, a read of every index file
-    # per run
+    # per run; now each part's metadata is read once
     ids = _ids(store)
     half = ids[: len(ids) // 2]
     compact(store, run_ids=half)
     older = index_view(store)
     compact(store, run_ids=ids[len(half) :])
     reads = []
-    real = parts_module.pq.read_table
+    real = parts_module._part_metadata
 
-    def counting(path, *args, **kwargs):
-        reads.append(str(path))
-        return real(path, *args, **kwargs)
+    def counting(path, part):
+        reads.append((path.name, part))
+        return real(path, part)
 
-    monkeypatch.setattr(parts_module.pq, "read_table", counting)
+    monkeypatch.setattr(parts_module, "_part_metadata", counting)
     for rid in ids * 2:
         assert read_verified(store, rid, ["u_deg"], index=older).num_rows > 0
-    index_reads = [r for r in reads if "_index" in r]
-    assert len(index_reads) <= 2 * 2, index_reads  # at most once per index file
+    assert sorted(reads) == sorted(set(reads)) and len(reads) == 2, reads  # 2 parts, once each
+
+
+def test_a_read_keeps_the_metadata_of_its_own_part_only(store, monkeypatch):
+    # a read of one trace held the metadata of every run of the store (3-5 KB a run:
+    # 3-5 GB at 10^6); now the runs of its part, of the META_CACHE_PARTS last parts
+    import pyarrow.parquet as pq
+
+    monkeypatch.setattr(parts_module, "_META_CACHE", type(parts_module._META_CACHE)())
+    monkeypatch.setattr(parts_module, "META_CACHE_PARTS", 2)
+    compact(store, max_runs=3)
+    ids = _ids(store)
+    (index_file,) = sorted((store / "trace_parts" / "_index").glob("*.parquet"))
+    assert pq.ParquetFile(index_file).metadata.num_row_groups == 4  # one a part
+    want = {rid: read_trace(store, rid).schema.metadata for rid in ids}
+    parts_module._META_CACHE.clear()
+    assert read_trace(store, ids[0]).schema.metadata == want[ids[0]]
+    assert [len(v) for v in parts_module._META_CACHE.values()] == [3]
+    for rid in ids:
+        assert read_trace(store, rid).schema.metadata == want[rid]
+    assert len(parts_module._META_CACHE) == 2
+
+
+def test_an_index_of_one_row_group_is_still_read(store):
+    # index files written before the ninth stop hold one row group for every part
+    import pyarrow.parquet as pq
+
+    compact(store, max_runs=3)
+    ids = _ids(store)
+    want = {rid: read_trace(store, rid) for rid in ids}
+    (index_file,) = sorted((store / "trace_parts" / "_index").glob("*.parquet"))
+    table = pq.read_table(index_file)
+    pq.write_table(table, index_file)
+    assert pq.ParquetFile(index_file).metadata.num_row_groups == 1
+    parts_module._META_CACHE.clear()
+    assert all(read_trace(store, rid).equals(want[rid]) for rid in ids)
+    assert all(read_trace(store, rid).schema.metadata == want[rid].schema.metadata for rid in ids)

@@ -449,9 +449,15 @@ def _compact_traces(
 
 
 def _write_index(store_dir: Path, gen: int, entries: list[Entry]) -> None:
-    table = pa.Table.from_pylist([e.__dict__ for e in entries], schema=INDEX_SCHEMA)
+    """The generation's index, one row group a part (a reader of one run's metadata
+    reads its part's row group only: ``parts.IndexView.metadata``)."""
     sink = pa.BufferOutputStream()
-    pq.write_table(table, sink, compression=COMPRESSION)
+    by_part: dict[str, list[dict[str, Any]]] = {}
+    for e in entries:
+        by_part.setdefault(e.part, []).append(e.__dict__)
+    with pq.ParquetWriter(sink, INDEX_SCHEMA, compression=COMPRESSION) as writer:
+        for rows in by_part.values():
+            writer.write_table(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA))
     atomic_write_bytes(index_dir(store_dir) / f"{gen:05d}.parquet", sink.getvalue().to_pybytes())
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+from collections import OrderedDict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,8 +102,12 @@ def _read_index_file(path: Path) -> list[Entry]:
     return [Entry(**row, metadata=None) for row in table.to_pylist()]
 
 
-_CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]]]] = {}
-_META_CACHE: dict[str, tuple[tuple[Any, ...], dict[tuple[str, int], str]]] = {}
+_CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]], dict[str, Path]]] = {}
+#: the parts whose runs' metadata stay in memory (the last used; 3-5 KB a run): a read
+#: of one trace held the metadata of every run of the store (3-5 GB at 10^6 runs)
+META_CACHE_PARTS = 32
+#: (index file, part) -> {row group: metadata JSON} of that part's runs
+_META_CACHE: OrderedDict[tuple[str, str], dict[int, str]] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
 
 
@@ -130,6 +135,8 @@ class IndexView:
     files: tuple[Path, ...]
     name: str
     entries: dict[str, list[Entry]]
+    #: part name -> the index file that names it
+    part_files: dict[str, Path]
 
     def entry_for(self, run_id: str, record: Mapping[str, Any] | None) -> Entry | None:
         """The entry holding the trace ``record`` names (its checksum), or None; without
@@ -143,26 +150,26 @@ class IndexView:
         return reader_entry(entries, want)
 
     def metadata(self, e: Entry) -> str:
-        """The metadata JSON of entry ``e``: read from the index files on the first trace
-        read of a process, then cached by (part, row group); read again, from the index
-        as it is now, only for an entry the cache does not hold (index files are only
-        added, and a part's name is its generation's: an entry's metadata never changes)."""
+        """The metadata JSON of entry ``e``, read with those of its part's other runs
+        from the row groups of its index file that may hold that part (one a part since
+        issue 13's ninth stop); kept for the :data:`META_CACHE_PARTS` last parts used (an
+        entry's metadata never changes: index files are only added, part names are
+        their generation's)."""
         if e.metadata is not None:
             return e.metadata
+        path = self.part_files[e.part]
+        key = (str(path), e.part)
         with _CACHE_LOCK:
-            hit = _META_CACHE.get(self.name)
-        if hit is None or (e.part, e.row_group) not in hit[1]:
-            now = index_view(self.store_dir)
-            found: dict[tuple[str, int], str] = {}
-            for p in now.files:
-                t = pq.read_table(p, columns=["part", "row_group", "metadata"]).to_pydict()
-                found.update(
-                    zip(zip(t["part"], t["row_group"], strict=True), t["metadata"], strict=True)
-                )
-            hit = (now.key, found)
+            hit = _META_CACHE.get(key)
+            if hit is not None:
+                _META_CACHE.move_to_end(key)
+        if hit is None:
+            hit = _part_metadata(path, e.part)
             with _CACHE_LOCK:
-                _META_CACHE[self.name] = hit
-        return hit[1][(e.part, e.row_group)]
+                _META_CACHE[key] = hit
+                while len(_META_CACHE) > META_CACHE_PARTS:
+                    _META_CACHE.popitem(last=False)
+        return hit[e.row_group]
 
     def fresher(self) -> IndexView | None:
         """The index as the folder holds it now, when that differs from this view."""
@@ -179,13 +186,32 @@ def index_view(store_dir: Path | str) -> IndexView:
         hit = _CACHE.get(name)
     if hit is None or hit[0] != key:
         out: dict[str, list[Entry]] = {}
+        where: dict[str, Path] = {}
         for p in files:
             for e in _read_index_file(p):
                 out.setdefault(e.run_id, []).append(e)
-        hit = (key, out)
+                where.setdefault(e.part, p)
+        hit = (key, out, where)
         with _CACHE_LOCK:
             _CACHE[name] = hit
-    return IndexView(str(store_dir), key, tuple(files), name, hit[1])
+    return IndexView(str(store_dir), key, tuple(files), name, hit[1], hit[2])
+
+
+def _part_metadata(path: Path, part: str) -> dict[int, str]:
+    """{row group: metadata JSON} of the runs of ``part`` in the index file ``path``: only
+    the row groups whose ``part`` statistics may hold it are read."""
+    pf = pq.ParquetFile(path)
+    col = pf.schema_arrow.get_field_index("part")
+    out: dict[int, str] = {}
+    for i in range(pf.metadata.num_row_groups):
+        stats = pf.metadata.row_group(i).column(col).statistics
+        if stats is not None and stats.has_min_max and not stats.min <= part <= stats.max:
+            continue
+        t = pf.read_row_group(i, columns=["part", "row_group", "metadata"]).to_pydict()
+        for p, rg, meta in zip(t["part"], t["row_group"], t["metadata"], strict=True):
+            if p == part:
+                out[rg] = meta
+    return out
 
 
 def load_index(store_dir: Path | str) -> dict[str, list[Entry]]:
@@ -403,6 +429,7 @@ __all__ = [
     "INDEX_DIR",
     "INDEX_SCHEMA",
     "KEY_COLUMNS",
+    "META_CACHE_PARTS",
     "PARTS_DIR",
     "Entry",
     "Scan",
