@@ -154,11 +154,11 @@ def test_regression_an_older_view_read_the_index_metadata_again_per_run(store, m
 
 def test_a_read_keeps_the_metadata_of_its_own_part_only(store, monkeypatch):
     # a read of one trace held the metadata of every run of the store (3-5 KB a run:
-    # 3-5 GB at 10^6); now the runs of its part, of the META_CACHE_PARTS last parts
+    # 3-5 GB at 10^6); now the runs of its part, of the parts used last (META_CACHE_RUNS)
     import pyarrow.parquet as pq
 
     monkeypatch.setattr(parts_module, "_META_CACHE", type(parts_module._META_CACHE)())
-    monkeypatch.setattr(parts_module, "META_CACHE_PARTS", 2)
+    monkeypatch.setattr(parts_module, "META_CACHE_RUNS", 6)
     compact(store, max_runs=3)
     ids = _ids(store)
     (index_file,) = sorted((store / "trace_parts" / "_index").glob("*.parquet"))

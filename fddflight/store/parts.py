@@ -103,12 +103,14 @@ def _read_index_file(path: Path) -> list[Entry]:
 
 
 _CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]], dict[str, Path]]] = {}
-#: the parts whose runs' metadata stay in memory (the last used; 3-5 KB a run): a read
-#: of one trace held the metadata of every run of the store (3-5 GB at 10^6 runs)
-META_CACHE_PARTS = 32
+#: how many runs' metadata stay in memory, those of the parts used last (3-5 KB a run:
+#: about 100 MB): a read of one trace held the metadata of every run of the store (3-5 GB
+#: at 10^6 runs)
+META_CACHE_RUNS = 25_000
 #: (index file, part) -> {row group: metadata JSON} of that part's runs
 _META_CACHE: OrderedDict[tuple[str, str], dict[int, str]] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
+_META_LOAD_LOCK = threading.Lock()
 
 
 def _index_key(store_dir: Path | str) -> tuple[list[Path], tuple[Any, ...], str]:
@@ -152,8 +154,8 @@ class IndexView:
     def metadata(self, e: Entry) -> str:
         """The metadata JSON of entry ``e``, read with those of its part's other runs
         from the row groups of its index file that may hold that part (one a part since
-        issue 13's ninth stop); kept for the :data:`META_CACHE_PARTS` last parts used (an
-        entry's metadata never changes: index files are only added, part names are
+        issue 13's ninth stop); those of the parts used last stay (:data:`META_CACHE_RUNS`;
+        an entry's metadata never changes: index files are only added, part names are
         their generation's)."""
         if e.metadata is not None:
             return e.metadata
@@ -164,11 +166,20 @@ class IndexView:
             if hit is not None:
                 _META_CACHE.move_to_end(key)
         if hit is None:
-            hit = _part_metadata(path, e.part)
-            with _CACHE_LOCK:
-                _META_CACHE[key] = hit
-                while len(_META_CACHE) > META_CACHE_PARTS:
-                    _META_CACHE.popitem(last=False)
+            with _META_LOAD_LOCK:  # one reader reads; the batch's other threads wait for it
+                with _CACHE_LOCK:
+                    hit = _META_CACHE.get(key)
+                if hit is None:
+                    read = _part_metadata(path, e.part)  # each part of the row groups read
+                    hit = read.pop(e.part, {})
+                    with _CACHE_LOCK:
+                        for part, rows in read.items():  # an index written before: many
+                            _META_CACHE.setdefault((str(path), part), rows)
+                        _META_CACHE[key] = hit
+                        _META_CACHE.move_to_end(key)
+                        held = sum(len(rows) for rows in _META_CACHE.values())
+                        while held > META_CACHE_RUNS and len(_META_CACHE) > 1:
+                            held -= len(_META_CACHE.popitem(last=False)[1])
         return hit[e.row_group]
 
     def fresher(self) -> IndexView | None:
@@ -197,20 +208,19 @@ def index_view(store_dir: Path | str) -> IndexView:
     return IndexView(str(store_dir), key, tuple(files), name, hit[1], hit[2])
 
 
-def _part_metadata(path: Path, part: str) -> dict[int, str]:
-    """{row group: metadata JSON} of the runs of ``part`` in the index file ``path``: only
-    the row groups whose ``part`` statistics may hold it are read."""
+def _part_metadata(path: Path, part: str) -> dict[str, dict[int, str]]:
+    """part -> {row group: metadata JSON} of the runs in the row groups of the index file
+    ``path`` whose ``part`` statistics may hold ``part`` (only those are read)."""
     pf = pq.ParquetFile(path)
     col = pf.schema_arrow.get_field_index("part")
-    out: dict[int, str] = {}
+    out: dict[str, dict[int, str]] = {}
     for i in range(pf.metadata.num_row_groups):
         stats = pf.metadata.row_group(i).column(col).statistics
         if stats is not None and stats.has_min_max and not stats.min <= part <= stats.max:
             continue
         t = pf.read_row_group(i, columns=["part", "row_group", "metadata"]).to_pydict()
         for p, rg, meta in zip(t["part"], t["row_group"], t["metadata"], strict=True):
-            if p == part:
-                out[rg] = meta
+            out.setdefault(p, {})[rg] = meta
     return out
 
 
@@ -429,7 +439,7 @@ __all__ = [
     "INDEX_DIR",
     "INDEX_SCHEMA",
     "KEY_COLUMNS",
-    "META_CACHE_PARTS",
+    "META_CACHE_RUNS",
     "PARTS_DIR",
     "Entry",
     "Scan",
