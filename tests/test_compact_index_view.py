@@ -186,3 +186,34 @@ def test_an_index_of_one_row_group_is_still_read(store):
     parts_module._META_CACHE.clear()
     assert all(read_trace(store, rid).equals(want[rid]) for rid in ids)
     assert all(read_trace(store, rid).schema.metadata == want[rid].schema.metadata for rid in ids)
+
+
+def test_regression_a_store_restarted_at_the_same_path_read_the_old_metadata(
+    store, tmp_path, uncompacted, monkeypatch
+):
+    # the metadata cache was keyed by the index file's path and the part's name: a store
+    # moved aside and made again at the same path (or a relative path read from another
+    # folder) gave the old store's metadata
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    compact(store)
+    rid = _ids(store)[0]
+    before = read_trace(store, rid).schema.metadata
+    store.rename(tmp_path / "aside")
+    shutil.copytree(uncompacted, store)
+    compact(store)
+    (index_file,) = sorted((store / "trace_parts" / "_index").glob("*.parquet"))
+    table = pq.read_table(index_file)
+    marked = [
+        json.dumps({**json.loads(m), "fddflight.marker": '"B"'})
+        for m in table["metadata"].to_pylist()
+    ]
+    table = table.set_column(table.schema.get_field_index("metadata"), "metadata", pa.array(marked))
+    pq.write_table(table, index_file)
+    after = read_trace(store, rid).schema.metadata
+    assert b"fddflight.marker" not in before and after[b"fddflight.marker"] == b'"B"'
+    monkeypatch.chdir(store.parent)  # the same store through a relative path
+    assert read_trace("store", rid).schema.metadata == after

@@ -107,8 +107,8 @@ _CACHE: dict[str, tuple[tuple[Any, ...], dict[str, list[Entry]], dict[str, Path]
 #: about 100 MB): a read of one trace held the metadata of every run of the store (3-5 GB
 #: at 10^6 runs)
 META_CACHE_RUNS = 25_000
-#: (index file, part) -> {row group: metadata JSON} of that part's runs
-_META_CACHE: OrderedDict[tuple[str, str], dict[int, str]] = OrderedDict()
+#: (index folder, file name, inode, size, mtime, part) -> {row group: metadata JSON}
+_META_CACHE: OrderedDict[tuple[Any, ...], dict[int, str]] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
 _META_LOAD_LOCK = threading.Lock()
 
@@ -160,7 +160,10 @@ class IndexView:
         if e.metadata is not None:
             return e.metadata
         path = self.part_files[e.part]
-        key = (str(path), e.part)
+        # the index folder's absolute path and the file's name, inode, size and mtime: a
+        # relative path, or a store restarted at the same path, must not meet old entries
+        stamp = next(f for f in self.key if f[0] == path.name)
+        key = (self.name, *stamp, e.part)
         with _CACHE_LOCK:
             hit = _META_CACHE.get(key)
             if hit is not None:
@@ -171,15 +174,21 @@ class IndexView:
                     hit = _META_CACHE.get(key)
                 if hit is None:
                     read = _part_metadata(path, e.part)  # each part of the row groups read
-                    hit = read.pop(e.part, {})
+                    hit = read.pop(e.part, None)
+                    if hit is None:  # not cached: a later index may be read again
+                        raise OSError(f"index {path.name} holds no run of part {e.part}")
                     with _CACHE_LOCK:
                         for part, rows in read.items():  # an index written before: many
-                            _META_CACHE.setdefault((str(path), part), rows)
+                            _META_CACHE.setdefault((*key[:-1], part), rows)
                         _META_CACHE[key] = hit
                         _META_CACHE.move_to_end(key)
                         held = sum(len(rows) for rows in _META_CACHE.values())
                         while held > META_CACHE_RUNS and len(_META_CACHE) > 1:
                             held -= len(_META_CACHE.popitem(last=False)[1])
+        if e.row_group not in hit:
+            raise OSError(
+                f"index {path.name} holds no run of part {e.part}, row group {e.row_group}"
+            )
         return hit[e.row_group]
 
     def fresher(self) -> IndexView | None:
