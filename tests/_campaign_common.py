@@ -57,6 +57,23 @@ def write_scenario(directory: Path, name: str = "mini.yaml", **overrides: Any) -
     return path
 
 
+def uncompacted_campaign(scenario: Path, out: Path) -> Path:
+    """The fake-plant campaign of ``scenario`` flown into ``out`` with compaction off: the
+    per-run files that the compaction tests compare with."""
+    import os
+
+    from fddflight.campaign.runner import run_campaign
+    from fddflight.execution.fake import FakePlant
+    from fddflight.store.compact import ENABLE_ENV
+
+    os.environ[ENABLE_ENV] = "0"
+    try:
+        assert run_campaign(scenario, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
+    finally:
+        os.environ.pop(ENABLE_ENV)
+    return out
+
+
 def runs_frame(store_dir: Path) -> pd.DataFrame:
     """runs.parquet without the columns that differ between executions."""
     df = pd.read_parquet(Path(store_dir) / "runs.parquet")

@@ -17,7 +17,7 @@ import duckdb
 import numpy as np
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, runs_frame, write_scenario
+from _campaign_common import N_RUNS, runs_frame, uncompacted_campaign, write_scenario
 
 from fddflight.campaign.runner import run_campaign
 from fddflight.evidence.traces import load_traces
@@ -64,12 +64,7 @@ def scenario_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def uncompacted(tmp_path_factory, scenario_file):
     """The campaign with compaction off: the per-run files every test compares with."""
-    out = tmp_path_factory.mktemp("plain") / "store"
-    os.environ[ENABLE_ENV] = "0"
-    try:
-        assert run_campaign(scenario_file, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
-    finally:
-        os.environ.pop(ENABLE_ENV)
+    out = uncompacted_campaign(scenario_file, tmp_path_factory.mktemp("plain") / "store")
     assert len(_per_run_files(out)) == N_RUNS
     return out
 

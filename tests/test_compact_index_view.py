@@ -8,18 +8,15 @@ missing one.
 
 from __future__ import annotations
 
-import os
 import shutil
 
 import pytest
-from _campaign_common import N_RUNS, write_scenario
+from _campaign_common import N_RUNS, uncompacted_campaign, write_scenario
 
-from fddflight.campaign.runner import run_campaign
 from fddflight.execution.batch import finished_records
-from fddflight.execution.fake import FakePlant
 from fddflight.store import Store, read_columns, read_trace
 from fddflight.store import parts as parts_module
-from fddflight.store.compact import ENABLE_ENV, compact
+from fddflight.store.compact import compact
 from fddflight.store.parts import Scan, compacted_problem, index_view
 from fddflight.store.traces import read_verified
 
@@ -27,12 +24,7 @@ from fddflight.store.traces import read_verified
 @pytest.fixture(scope="module")
 def uncompacted(tmp_path_factory):
     scenario = write_scenario(tmp_path_factory.mktemp("scenario"))
-    out = tmp_path_factory.mktemp("plain") / "store"
-    os.environ[ENABLE_ENV] = "0"
-    try:
-        assert run_campaign(scenario, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
-    finally:
-        os.environ.pop(ENABLE_ENV)
+    out = uncompacted_campaign(scenario, tmp_path_factory.mktemp("plain") / "store")
     return out
 
 

@@ -17,7 +17,7 @@ import sys
 
 import pandas as pd
 import pytest
-from _campaign_common import N_RUNS, runs_frame, write_scenario
+from _campaign_common import N_RUNS, runs_frame, uncompacted_campaign, write_scenario
 
 import fddflight.store.compact_records as crmod
 from fddflight.campaign.runner import run_campaign
@@ -79,12 +79,7 @@ def scenario_file(tmp_path_factory):
 @pytest.fixture(scope="module")
 def uncompacted(tmp_path_factory, scenario_file):
     """The campaign with compaction off: the per-run records every test compares with."""
-    out = tmp_path_factory.mktemp("plain") / "store"
-    os.environ[ENABLE_ENV] = "0"
-    try:
-        assert run_campaign(scenario_file, out, jobs=1, quiet=True, simulate=FakePlant()).all_ok
-    finally:
-        os.environ.pop(ENABLE_ENV)
+    out = uncompacted_campaign(scenario_file, tmp_path_factory.mktemp("plain") / "store")
     assert len(_per_run_records(out)) == N_RUNS and not record_parts_dir(out).exists()
     return out
 
