@@ -78,7 +78,8 @@ def test_a_view_taken_before_a_compaction_still_reads_every_run(store):
     ids = _ids(store)
     stale = index_view(store)
     assert not stale.entries
-    records = {rid: Store.open(store).valid_record(store / "runs" / f"{rid}.json") for rid in ids}
+    opened = Store.open(store)
+    records = {rid: opened.check_record(store / "runs" / f"{rid}.json")[0] for rid in ids}
     compact(store)
     assert not list((store / "traces").glob("*.parquet"))
     for rid in ids:

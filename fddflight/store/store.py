@@ -380,11 +380,6 @@ class Store:
             return record, f"trace unreadable ({exc.strerror or exc})"
         return record, trace_problem(data, record)
 
-    def valid_record(self, path: Location) -> dict[str, Any] | None:
-        """The record at ``path`` when it and its trace are intact (:meth:`check_record`)."""
-        record, problem = self.check_record(path)
-        return record if problem is None else None
-
     def checked(
         self,
         run_ids: Iterable[str] | None = None,
