@@ -196,6 +196,9 @@ class _Stop:
     def __init__(self):
         self.next_row = 64
 
+    def watch(self, y, u):
+        self.rows = (y, u)
+
     def keep_row(self, n):
         if n >= 700:
             return 650

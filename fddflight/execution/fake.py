@@ -152,6 +152,8 @@ class FakePlant:
             monitor.reset(float(y[0]), float(u[0]))
             yl, ul = y.tolist(), u.tolist()
         flown = n
+        if stop is not None:
+            stop.watch(y, u)
         stop_at = n if stop is None else stop.next_row  # as the real plant's loop
         for i in range(n if monitor is not None or stop is not None else 0):
             if monitor is not None:

@@ -123,13 +123,13 @@ class RunStop:
     The plant calls :meth:`keep_row` at row :attr:`next_row` (after storing the row;
     :meth:`keep_row` moves it on) and once after its loop: ``-1`` while the criteria
     are incomplete, else the last row they read (the plant keeps rows ``[0, keep]``).
-    With detectors it is also the monitor the plant steps: it passes every row to the
-    online detector and keeps ``y, u`` for the crossings.
+    The crossings are found on the plant's own rows of ``y`` and ``u`` (:meth:`watch`),
+    so the online detector steps as in any other run (inline in the compiled loop).
     """
 
     reason = STOP_REASON
 
-    def __init__(self, rule: StopRule, run: Any, fdd_config: Any, inner: Any = None) -> None:
+    def __init__(self, rule: StopRule, run: Any, fdd_config: Any) -> None:
         dt = float(run.sim.dt_s)
         self.dt = dt
         self.onset = onset_row(float(run.fault.onset_s), dt)
@@ -138,29 +138,19 @@ class RunStop:
             self.first_row = NEVER_ROW
         self.next_row = self.first_row
         self.every = max(1, int(round(CHECK_EVERY_S / dt)))
-        self.inner = inner
-        self.threshold = getattr(inner, "threshold", math.inf)
-        self._y: list[float] = []
-        self._u: list[float] = []
+        self._y: np.ndarray | None = None
+        self._u: np.ndarray | None = None
         self._pending = list(rule.detectors)
         self._last = self.first_row  # the latest crossing found so far (or the window)
         self._residual: Any = None
         self._k0: float | None = None
         if self._pending:
-            if inner is None:
-                raise ValueError("a stop rule with detectors needs the online detector")
             self._residual, self._k0 = residual_for(fdd_config, dt)
 
-    # the monitor protocol (with detectors): the online detector's outputs, y and u kept
-    def reset(self, y0: float, u0: float) -> None:
-        self._y.clear()
-        self._u.clear()
-        self.inner.reset(y0, u0)
-
-    def step(self, y: float, u: float) -> tuple[float, float, bool]:
-        self._y.append(y)
-        self._u.append(u)
-        return self.inner.step(y, u)
+    def watch(self, y: np.ndarray, u: np.ndarray) -> None:
+        """The plant's rows of ``y`` and ``u`` (views it fills as it flies): the crossings
+        are found on ``[0, n]`` of them when :meth:`keep_row` is asked at row ``n``."""
+        self._y, self._u = y, u
 
     def keep_row(self, n: int) -> int:
         """The last row the criteria read when rows ``[0, n]`` are flown; -1: not yet."""
@@ -174,8 +164,10 @@ class RunStop:
         return self._last
 
     def _find_crossings(self, n: int) -> None:
-        y = np.asarray(self._y[: n + 1], dtype=float)
-        u = np.asarray(self._u[: n + 1], dtype=float)
+        if self._y is None or self._u is None:
+            raise RuntimeError("RunStop.keep_row before watch(y, u): the plant gave no rows")
+        y = np.array(self._y[: n + 1], dtype=float)
+        u = np.array(self._u[: n + 1], dtype=float)
         ts = TraceSet.from_runs(
             [y], [u], self.dt, [self.onset], k0=self._k0, residual=self._residual
         )
@@ -194,15 +186,12 @@ class RunStop:
         self._pending = still
 
 
-def stop_for(
-    rule: StopRule | None, run: Any, monitor: Any, fdd_config: Any
-) -> tuple[Any, RunStop | None]:
-    """``(monitor, stop)`` to fly ``run`` with: the rule's :class:`RunStop` for a fault
-    run (also the monitor when the rule has detectors), ``(monitor, None)`` else."""
+def stop_for(rule: StopRule | None, run: Any, fdd_config: Any) -> RunStop | None:
+    """The stop to fly ``run`` with: the rule's :class:`RunStop` for a fault run, else
+    None (no rule, or a fault-free run)."""
     if rule is None or not rule.applies(run):
-        return monitor, None
-    stop = RunStop(rule, run, fdd_config, monitor)
-    return (stop if rule.detectors else monitor), stop
+        return None
+    return RunStop(rule, run, fdd_config)
 
 
 def stopped_fields(metadata: Any) -> dict[str, Any]:

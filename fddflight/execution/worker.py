@@ -123,9 +123,9 @@ def execute_run(
     trace: tuple[str | None, int, int | None, str | None] = (None, 0, None, None)
     try:
         monitor = build_detector(fdd_config, run.sim.dt_s) if fdd_config is not None else None
-        flown, stop = stop_for(stop_rule, run, monitor, fdd_config)
+        stop = stop_for(stop_rule, run, fdd_config)
         fly = simulate or _real_simulate()
-        result = fly(run, monitor=flown) if stop is None else fly(run, monitor=flown, stop=stop)
+        result = fly(run, monitor=monitor) if stop is None else fly(run, monitor=monitor, stop=stop)
         status, reason = _status(result.status), str(result.reason or "")
         columns = result.columns or {}
         n = len(next(iter(columns.values()))) if columns else 0

@@ -71,12 +71,15 @@ class Monitor(Protocol):
 class Stop(Protocol):
     """When a search run's criteria are complete (``fddflight.execution.stop.RunStop``).
 
-    ``keep_row(n)`` is asked at row ``next_row`` (which it moves on) and once after the
-    loop: -1 while incomplete, else the last row the criteria read.
+    ``watch(y, u)`` is given the run's rows of ``y`` and ``u`` (views the loop fills)
+    before the loop; ``keep_row(n)`` is asked at row ``next_row`` (which it moves on) and
+    once after the loop: -1 while incomplete, else the last row the criteria read.
     """
 
     next_row: int
     reason: str
+
+    def watch(self, y: Any, u: Any) -> None: ...
 
     def keep_row(self, n: int) -> int: ...
 
@@ -144,6 +147,8 @@ BOOL_COLUMNS = ("pos_limited", "rate_limited", "alarm")
 #: and no conversion pass after the loop (measured: 0.55 us a row against 0.5 us for a
 #: tuple appended to a list plus 0.7 us to turn the list into an array afterwards)
 ROW = struct.Struct(f"{len(PLANT_COLUMNS) + len(MONITOR_COLUMNS)}d")
+_U_COLUMN = [name for name, _ in PLANT_COLUMNS].index("u_deg")
+_Y_COLUMN = [name for name, _ in PLANT_COLUMNS].index("y_deg")
 
 
 @dataclass(frozen=True)
@@ -439,6 +444,9 @@ def _simulate(run, monitor, gains, actuator, meta, start, stop=None) -> SimResul
         pack_row=ROW.pack_into,
         row_size=ROW.size,
     )
+    if stop is not None:  # its crossings are found on the rows as the loop fills them
+        rows = np.frombuffer(inp.buf, float).reshape(n_steps, ROW.size // 8)
+        stop.watch(rows[:, _Y_COLUMN], rows[:, _U_COLUMN])
     fly = loop_function(inp)
     loop_start = time.process_time()
     end = fly(inp)
