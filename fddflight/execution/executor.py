@@ -34,17 +34,36 @@ the parent dies, so a ``kill -9`` of the parent leaves no orphan computing.
 from __future__ import annotations
 
 import collections
-import contextlib
-import multiprocessing as mp
 import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
+
+from fddflight.execution._pool import (
+    ExecutorError,
+    WorkersCannotStart,
+    _kill_children,
+    _kill_pool,
+    _new_pool,
+    _worker_context,
+    sigint_deferred,
+)
+
+__all__ = [
+    "MAX_LISTED_FAILURES",
+    "WORKER_CRASHED",
+    "ExecSummary",
+    "ExecutorError",
+    "LocalPool",
+    "WorkersCannotStart",
+    "default_on_lost",
+    "execute",
+    "one_line",
+    "stops_execution",
+]
 
 Task = tuple[str, Any]
 Record = dict[str, Any]
@@ -53,10 +72,6 @@ Record = dict[str, Any]
 WORKER_CRASHED = "worker crashed"
 #: how many failed runs a summary lists (the records on disk hold all of them)
 MAX_LISTED_FAILURES = 200
-
-
-class ExecutorError(RuntimeError):
-    """The executor could not start (e.g. no Dask scheduler at the address); one line."""
 
 
 def one_line(exc: BaseException) -> str:
@@ -123,121 +138,6 @@ def _run_task(
     if not isinstance(record, dict) or "status" not in record:
         return run_id, None, f"worker function returned {type(record).__name__}, not a record"
     return run_id, record, ""
-
-
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, killed but not yet reaped, counts as dead)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            state = f.read().rsplit(b")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True  # no procfs: trust kill(0)
-    return state not in (b"Z", b"X")
-
-
-def _watch_parent(parent_pid: int, ppid: int) -> None:  # pragma: no cover - in workers
-    while True:
-        time.sleep(0.5)
-        if os.getppid() != ppid or not _alive(parent_pid):
-            os._exit(3)
-
-
-def _init_worker(parent_pid: int) -> None:  # pragma: no cover - runs in workers
-    """Local worker initializer: ignore Ctrl-C, die with the parent."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    t = threading.Thread(
-        target=_watch_parent, args=(parent_pid, os.getppid()), daemon=True, name="watch-parent"
-    )
-    t.start()
-
-
-def mp_context() -> mp.context.BaseContext:
-    """forkserver where available (Linux, macOS), else spawn; never plain fork."""
-    methods = mp.get_all_start_methods()
-    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-
-
-def _in_main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
-@contextlib.contextmanager
-def sigint_deferred() -> Iterator[None]:
-    """Hold a Ctrl-C that arrives inside until the block is done, then raise it.
-
-    Around the spawn of a worker: interrupted half way, the child would be left
-    rebuilding semaphores its parent is already removing (a ``SemLock._rebuild``
-    traceback). No-op outside the main thread.
-    """
-    if not _in_main_thread():
-        yield
-        return
-    caught: list[int] = []
-    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-        if caught and old is signal.default_int_handler:
-            raise KeyboardInterrupt
-        if caught and callable(old):
-            old(signal.SIGINT, None)
-
-
-def _start_forkserver(ctx: mp.context.BaseContext) -> None:
-    """Start the resource tracker, then the forkserver with SIGINT blocked.
-
-    The blocked mask is inherited across fork and exec: the forkserver's start-up and
-    preload, and every worker it forks, never see the terminal's Ctrl-C (the parent
-    decides; the forkserver then ignores SIGINT itself, the workers' initializer too).
-    In the parent a Ctrl-C meanwhile stays pending and is raised once it is unblocked:
-    nothing is lost (SIGINT is never set to SIG_IGN here). The resource tracker is
-    started first because starting it unblocks SIGINT (CPython blocks it around that
-    spawn itself).
-    """
-    if ctx.get_start_method() != "forkserver" or not _in_main_thread():
-        return
-    from multiprocessing import forkserver, resource_tracker
-
-    resource_tracker.ensure_running()
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        forkserver.ensure_running()
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-
-
-def _worker_context(preload: Iterable[str] = ()) -> mp.context.BaseContext:
-    """:func:`mp_context` with ``preload`` imported once in the forkserver."""
-    ctx = mp_context()
-    preload = list(preload)
-    if preload and ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(preload)  # type: ignore[attr-defined]
-    _start_forkserver(ctx)
-    return ctx
-
-
-def _kill_children() -> None:
-    """Kill this process's own multiprocessing children still alive (after Ctrl-C)."""
-    for p in mp.active_children():
-        try:
-            p.kill()
-            p.join(timeout=5)
-        except Exception:  # noqa: BLE001 - already gone
-            pass
-
-
-def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
-    """A local pool whose workers ignore Ctrl-C and exit with this process."""
-    return ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
-    )
 
 
 # --------------------------------------------------------------------------- progress
@@ -575,26 +475,3 @@ class LocalPool:
             summary.interrupted = again.interrupted
         summary.wall_time_s = time.perf_counter() - t0
         return summary
-
-
-def _kill_pool(pool: ProcessPoolExecutor) -> None:
-    """Stop a pool now: cancel what is queued, kill its workers (their writes are atomic).
-
-    Also the way to retire a broken pool: CPython's own clean-up after a worker death
-    can wait forever on a worker it spawned while it was terminating the others.
-    """
-    procs = getattr(pool, "_processes", None) or {}
-    processes = list(procs.values())
-    # before shutdown(), which drops it: a manager thread alive at exit races the atexit
-    # wake-up of concurrent.futures ("Exception ignored ... Bad file descriptor")
-    manager = getattr(pool, "_executor_manager_thread", None)
-    for p in processes:
-        try:
-            p.kill()
-        except Exception:  # noqa: BLE001 - already gone
-            pass
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in processes:
-        p.join(timeout=5)
-    if manager is not None:
-        manager.join(timeout=10)
