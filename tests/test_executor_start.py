@@ -8,12 +8,18 @@ went on for ten minutes printing a traceback per worker.
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
-from fddflight.execution.executor import LocalPool
+from fddflight import cli
+from fddflight.execution import executor
+from fddflight.execution.executor import LocalPool, WorkersCannotStart
+
+CI_SCENARIO = Path(__file__).resolve().parents[1] / "campaigns" / "ci.yaml"
 
 
 def _echo(payload):  # a task body: a record from its payload
@@ -59,3 +65,30 @@ def test_regression_a_script_without_main_guard_stops_at_once_with_one_line(tmp_
     # one pool probed, not 40 runs retried alone twice each (that took minutes)
     assert proc.stderr.count("Traceback") <= 4, proc.stderr[-3000:]
     assert elapsed < 120
+
+
+def _cannot_start(jobs, ctx):
+    raise WorkersCannotStart("local worker processes (forkserver) exit as they start")
+
+
+def test_campaign_run_gives_one_line_and_exit_2_when_workers_cannot_start(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setattr(executor, "_new_pool", _cannot_start)
+    monkeypatch.setenv("FDDFLIGHT_FAKE_PLANT", "1")
+    out = tmp_path / "out"
+    code = cli.main(["campaign", "run", str(CI_SCENARIO), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert err == "fddflight: error: local worker processes (forkserver) exit as they start"
+    assert not list((out / "runs").glob("*.json"))  # nothing half-written
+
+
+def test_any_command_whose_workers_cannot_start_ends_in_one_line(monkeypatch, capsys):
+    """tune, worstcase, montecarlo: their stages raise it from run_batch."""
+    parser = argparse.ArgumentParser()
+    parser.set_defaults(handler=lambda args: _cannot_start(2, None))
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    assert cli.main([]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "fddflight: error: local worker processes (forkserver) exit as they start"

@@ -239,8 +239,15 @@ def _main(argv: list[str] | None, interrupted: bool = False) -> int:
     except Exception as exc:
         # an object store lost mid-command (fddflight.store.errors.ObjectStoreError, whose
         # module is loaded once one is raised; not imported here: it would slow start-up)
-        errors = sys.modules.get("fddflight.store.errors")
-        if errors is None or not isinstance(exc, errors.ObjectStoreError):
+        # or local workers that cannot start (fddflight.execution._pool.ExecutorError)
+        lost = [
+            getattr(sys.modules.get(module), name, None)
+            for module, name in (
+                ("fddflight.store.errors", "ObjectStoreError"),
+                ("fddflight.execution._pool", "ExecutorError"),
+            )
+        ]
+        if not isinstance(exc, tuple(t for t in lost if t is not None)):
             raise
         print(f"fddflight: error: {exc}", file=sys.stderr)
         return 2
