@@ -116,7 +116,8 @@ def test_the_inline_detector_ends_in_the_state_its_own_steps_reach(monkeypatch):
 
 
 class _Called:
-    """A monitor without ``folded`` (as a search run's RunStop): stepped row by row."""
+    """A monitor without ``folded`` (any but the first-order detector): stepped row by
+    row."""
 
     def __init__(self, detector):
         self.detector = detector
@@ -208,9 +209,22 @@ class _Stop:
 
 def test_a_stopped_run_keeps_the_same_rows(monkeypatch):
     run = _run(Turn(id="turn", bank_deg=30, direction="left", start_s=1.0))
-    compiled, python = _both(monkeypatch, lambda: simulate(run, stop=_Stop()))
+    stops = [_Stop(), _Stop()]
+    compiled, python = _both(monkeypatch, lambda: simulate(run, stop=stops.pop()))
     _assert_same(compiled, python)
     assert python.n_rows == 651 and python.metadata["stopped_at_s"] == 650 / 120
+
+
+def test_a_stop_watches_the_very_rows_of_y_and_u_the_trace_holds(monkeypatch):
+    run = _run(Turn(id="turn", bank_deg=30, direction="left", start_s=1.0))
+    stops = [_Stop(), _Stop()]
+    flown = list(stops)
+    compiled, python = _both(monkeypatch, lambda: simulate(run, stop=stops.pop()))
+    for stop, result in zip(flown[::-1], (compiled, python), strict=True):
+        y, u = stop.rows
+        n = result.n_rows
+        assert y[:n].tobytes() == result.columns["y_deg"].tobytes()
+        assert u[:n].tobytes() == result.columns["u_deg"].tobytes()
 
 
 def test_an_exception_inside_the_loop_ends_the_run_with_the_same_error(monkeypatch):

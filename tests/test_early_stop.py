@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -25,7 +26,7 @@ import pytest
 from fddflight.evidence import load_traces, run_metrics
 from fddflight.execution.batch import run_batch
 from fddflight.execution.fake import FakePlant
-from fddflight.execution.stop import STOP_REASON, StopRule
+from fddflight.execution.stop import STOP_REASON, RunStop, StopRule
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.scenario import parse_scenario
 from fddflight.scenario.timing import onset_row
@@ -319,3 +320,12 @@ def test_jsbsim_stopped_runs_equal_full_runs(tmp_path, onset):
             a = read_trace(root, r.run_id).to_pandas()
             b = read_trace(tmp_path / "full", r.run_id).to_pandas().iloc[: len(a)]
             pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_a_stop_with_detectors_needs_the_fdd_config():
+    run = SimpleNamespace(sim=SimpleNamespace(dt_s=0.01), fault=SimpleNamespace(onset_s=1.0))
+    rule = StopRule.of(0.5, [((1.0, 0.5, 0.1), 0.3)])
+    with pytest.raises(ValueError, match="needs the run's FDD config"):
+        RunStop(rule, run, None)
+    stop = RunStop(StopRule.of(0.5), run, None)  # the window only: no detector to build
+    assert stop.keep_row(stop.first_row) == stop.first_row

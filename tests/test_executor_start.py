@@ -1,9 +1,10 @@
 """Local workers that cannot start: one line at once, not every run a crash.
 
 Regression: a script that called ``run_pipeline`` at its top level (no ``if __name__ ==
-"__main__":``) had every worker re-import it and die while starting; each run was
-retried alone in a fresh pool, recorded ``worker crashed``, and the worst-case stage
-went on for ten minutes printing a traceback per worker.
+"__main__":``) had every worker re-import it and die while starting; every run became
+an ``error`` record after pools were rebuilt for it, a traceback printed per worker,
+and the script went on (the turn's worst-case stage for ten minutes, 3 244 runs, before
+it was stopped; the 40 runs below in a few seconds, exit 0).
 """
 
 from __future__ import annotations

@@ -250,7 +250,8 @@ def compact_stage_store(root: object, stage: str) -> str | None:
 
 
 def _stop_on(exc: Exception) -> None:
-    """Raise what stops the campaign: a full disk (one line), a lost store."""
+    """Raise what stops the campaign: a full disk (one line), a lost store, workers
+    that cannot start (any error with ``stop_execution``)."""
     full = as_disk_full(exc)
     if full is not None:
         raise full from None  # a full disk stops the campaign, one line

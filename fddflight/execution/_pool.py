@@ -157,17 +157,18 @@ def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
         with sigint_deferred():  # submit spawns the workers
             probe = pool.submit(_started)
         probe.result(timeout=START_TIMEOUT_S)
-    except (BrokenProcessPool, TimeoutError) as exc:
+    except BrokenProcessPool:
         _kill_pool(pool)
-        how = (
-            "exit as they start"
-            if isinstance(exc, BrokenProcessPool)
-            else (f"did not start in {START_TIMEOUT_S:g} s")
-        )
         raise WorkersCannotStart(
-            f"local worker processes ({ctx.get_start_method()}) {how}: no run can be "
-            "flown (their error is on stderr). A script that starts fddflight must do so "
-            'under `if __name__ == "__main__":`, which multiprocessing needs'
+            f"local worker processes ({ctx.get_start_method()}) exit as they start: no run "
+            "can be flown (their error is on stderr). A script that starts fddflight must "
+            'do so under `if __name__ == "__main__":`, which multiprocessing needs'
+        ) from None
+    except TimeoutError:
+        _kill_pool(pool)
+        raise WorkersCannotStart(
+            f"local worker processes ({ctx.get_start_method()}) did not start in "
+            f"{START_TIMEOUT_S:g} s: is the machine out of memory or processes?"
         ) from None
     except BaseException:
         _kill_pool(pool)

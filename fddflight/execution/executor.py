@@ -349,6 +349,7 @@ def _execute_local(
                 in_flight.clear()
             summary.crashes += 1 if broken else 0
             _kill_pool(pool)
+            pool = None  # not killed twice if the new one cannot start
             pool = new_pool()
             for task in sorted(broken, key=lambda t: t[0]):
                 crashes[task[0]] = crashes.get(task[0], 0) + 1

@@ -145,6 +145,8 @@ class RunStop:
         self._residual: Any = None
         self._k0: float | None = None
         if self._pending:
+            if fdd_config is None:
+                raise ValueError("a stop rule with detectors needs the run's FDD config")
             self._residual, self._k0 = residual_for(fdd_config, dt)
 
     def watch(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -166,6 +168,8 @@ class RunStop:
     def _find_crossings(self, n: int) -> None:
         if self._y is None or self._u is None:
             raise RuntimeError("RunStop.keep_row before watch(y, u): the plant gave no rows")
+        if n >= len(self._y):  # row n is stored before it is asked about
+            raise RuntimeError(f"RunStop.keep_row({n}) past the plant's {len(self._y)} rows")
         y = np.array(self._y[: n + 1], dtype=float)
         u = np.array(self._u[: n + 1], dtype=float)
         ts = TraceSet.from_runs(
