@@ -16,6 +16,8 @@ import textwrap
 import time
 from pathlib import Path
 
+import pytest
+
 from fddflight import cli
 from fddflight.execution import executor
 from fddflight.execution.executor import LocalPool, WorkersCannotStart
@@ -93,3 +95,24 @@ def test_any_command_whose_workers_cannot_start_ends_in_one_line(monkeypatch, ca
     assert cli.main([]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "fddflight: error: local worker processes (forkserver) exit as they start"
+
+
+def test_a_pool_whose_worker_dies_in_its_initializer_is_workers_cannot_start():
+    """The probe every local pool runs (the executor's, the tuning's EvalPool)."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from fddflight.execution.executor import prove_started
+
+    pool = ProcessPoolExecutor(
+        1, mp_context=mp.get_context("forkserver"), initializer=os._exit, initargs=(1,)
+    )
+    with pytest.raises(WorkersCannotStart, match="exit as they start"):
+        prove_started(pool, "forkserver")
+    healthy = ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver"))
+    try:
+        prove_started(healthy, "forkserver")  # returns: its worker ran the empty task
+        assert healthy.submit(abs, -3).result(timeout=60) == 3
+    finally:
+        healthy.shutdown()

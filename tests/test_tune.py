@@ -414,3 +414,11 @@ def test_tuning_the_residual_pole(ts):
     g10 = GridEvaluator(ts, T_D, EPS, gamma_range=(0.01, 1.0), a=20.0)
     eta = Eta(0.5, 1.0, 0.1, 20.0)
     assert g10.evaluate(eta).J_f == evaluate(ts, eta, T_D, EPS).J_f
+
+
+def test_an_eval_pool_of_processes_gives_the_threads_numbers(grid):
+    """workers > 1: a process pool, proved to start (execution.prove_started), same bits."""
+    etas = [Eta(1.0, 0.0, 0.1), Eta(0.3, 0.2, 0.5), Eta(0.01, 1.5, 0.01)]
+    with EvalPool(grid, 1) as threads, EvalPool(grid, 2) as procs:
+        assert procs.metrics(etas) == threads.metrics(etas)
+        assert procs._pool is not None  # the process path ran

@@ -2,7 +2,7 @@
 
 Workers are started by ``forkserver`` where available (``spawn`` otherwise), ignore
 Ctrl-C and exit when the parent dies (:func:`_init_worker`). A new pool proves that
-its workers start (:func:`_new_pool` runs one empty task): a worker that dies while it
+its workers start (:func:`prove_started` runs one empty task): a worker that dies while it
 starts -- a script that starts a campaign at import time without ``if __name__ ==
 "__main__":``, which multiprocessing re-imports in every worker, or a broken
 environment -- is :class:`WorkersCannotStart` at once, one line, instead of every run
@@ -153,6 +153,13 @@ def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
     pool = ProcessPoolExecutor(
         max_workers=jobs, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
     )
+    prove_started(pool, ctx.get_start_method())
+    return pool
+
+
+def prove_started(pool: ProcessPoolExecutor, start_method: str = "forkserver") -> None:
+    """Run an empty task on a new ``pool``; kill it and raise :class:`WorkersCannotStart`
+    when its worker dies while starting (or does not start in :data:`START_TIMEOUT_S`)."""
     try:
         with sigint_deferred():  # submit spawns the workers
             probe = pool.submit(_started)
@@ -160,20 +167,19 @@ def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
     except BrokenProcessPool:
         _kill_pool(pool)
         raise WorkersCannotStart(
-            f"local worker processes ({ctx.get_start_method()}) exit as they start: no run "
+            f"local worker processes ({start_method}) exit as they start: no run "
             "can be flown (their error is on stderr). A script that starts fddflight must "
             'do so under `if __name__ == "__main__":`, which multiprocessing needs'
         ) from None
     except TimeoutError:
         _kill_pool(pool)
         raise WorkersCannotStart(
-            f"local worker processes ({ctx.get_start_method()}) did not start in "
+            f"local worker processes ({start_method}) did not start in "
             f"{START_TIMEOUT_S:g} s: is the machine out of memory or processes?"
         ) from None
     except BaseException:
         _kill_pool(pool)
         raise
-    return pool
 
 
 def _kill_pool(pool: ProcessPoolExecutor) -> None:

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from fddflight.evidence.threads import thread_map
+from fddflight.execution.executor import prove_started
 from fddflight.fdd.criteria import Eta
 from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
@@ -109,12 +110,14 @@ class EvalPool:
         if self._pool is None:
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-            self._pool = ProcessPoolExecutor(
+            pool = ProcessPoolExecutor(
                 max_workers=int(self.workers),
                 mp_context=ctx,
                 initializer=_worker_init,
                 initargs=(self.grid,),
             )
+            prove_started(pool, ctx.get_start_method())  # one line if workers cannot start
+            self._pool = pool
         return self._pool
 
     def metrics(self, etas: Sequence[Eta], need_cdt: bool = True) -> list[GridMetrics]:
