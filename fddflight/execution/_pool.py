@@ -157,7 +157,7 @@ def _new_pool(jobs: int, ctx: mp.context.BaseContext) -> ProcessPoolExecutor:
     return pool
 
 
-def prove_started(pool: ProcessPoolExecutor, start_method: str = "forkserver") -> None:
+def prove_started(pool: ProcessPoolExecutor, start_method: str) -> None:
     """Run an empty task on a new ``pool``; kill it and raise :class:`WorkersCannotStart`
     when its worker dies while starting (or does not start in :data:`START_TIMEOUT_S`)."""
     try:

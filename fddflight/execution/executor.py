@@ -49,6 +49,7 @@ from fddflight.execution._pool import (
     _kill_pool,
     _new_pool,
     _worker_context,
+    mp_context,
     prove_started,
     sigint_deferred,
 )
@@ -62,6 +63,7 @@ __all__ = [
     "WorkersCannotStart",
     "default_on_lost",
     "execute",
+    "mp_context",
     "one_line",
     "prove_started",
     "stops_execution",

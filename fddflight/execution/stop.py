@@ -170,8 +170,7 @@ class RunStop:
             raise RuntimeError("RunStop.keep_row before watch(y, u): the plant gave no rows")
         if n >= len(self._y):  # row n is stored before it is asked about
             raise RuntimeError(f"RunStop.keep_row({n}) past the plant's {len(self._y)} rows")
-        y = np.array(self._y[: n + 1], dtype=float)
-        u = np.array(self._u[: n + 1], dtype=float)
+        y, u = self._y[: n + 1], self._u[: n + 1]  # views: from_runs copies them
         ts = TraceSet.from_runs(
             [y], [u], self.dt, [self.onset], k0=self._k0, residual=self._residual
         )

@@ -24,7 +24,6 @@
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -36,7 +35,7 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from fddflight.evidence.threads import thread_map
-from fddflight.execution.executor import prove_started
+from fddflight.execution.executor import mp_context, prove_started
 from fddflight.fdd.criteria import Eta
 from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
@@ -108,8 +107,7 @@ class EvalPool:
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            methods = mp.get_all_start_methods()
-            ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+            ctx = mp_context()  # the executor's start method: forkserver, else spawn
             pool = ProcessPoolExecutor(
                 max_workers=int(self.workers),
                 mp_context=ctx,
