@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,8 +70,13 @@ class BatchStats:
     wall_time_s: float = 0.0  # spent executing new runs
     counts: dict[str, int] = field(default_factory=dict)  # statuses of the runs simulated
     crashes: int = 0
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(self, summary: ExecSummary, requested: int, reused: int) -> None:
+        with self._lock:  # batches of two threads may end at once
+            self._add(summary, requested, reused)
+
+    def _add(self, summary: ExecSummary, requested: int, reused: int) -> None:
         self.calls += 1
         self.requested += requested
         self.reused += reused

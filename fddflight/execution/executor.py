@@ -35,9 +35,16 @@ from __future__ import annotations
 
 import collections
 import os
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    CancelledError,
+    Future,
+    ProcessPoolExecutor,
+    wait,
+)
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
@@ -385,6 +392,12 @@ class LocalPool:
     :meth:`close`). Workers are started as :func:`execute` starts them (forkserver with
     ``preload``, Ctrl-C ignored, exit with the parent). ``jobs`` defaults to
     ``os.cpu_count()``.
+
+    Several threads may call :meth:`run` at once (the worst case's two searches): their
+    tasks share the workers, each call waits for its own. :meth:`abort` (from any
+    thread: the main one on Ctrl-C, or one whose batch met a full disk) kills the
+    workers and ends every call in flight, and every later one, as interrupted; a
+    worker crash in one call is isolated by that call alone, as before.
     """
 
     def __init__(
@@ -394,6 +407,8 @@ class LocalPool:
         self.fn = fn
         self.preload = tuple(preload)
         self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()  # the pool's identity, among the calling threads
+        self.aborted = False
         self.started = 0  # pools started (1 unless a worker crashed)
 
     def __enter__(self) -> LocalPool:
@@ -402,16 +417,33 @@ class LocalPool:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def _ensure(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = _new_pool(self.jobs, _worker_context(self.preload))
-            self.started += 1
-        return self._pool
+    def _ensure(self) -> ProcessPoolExecutor | None:
+        with self._lock:
+            if self._pool is None and not self.aborted:
+                self._pool = _new_pool(self.jobs, _worker_context(self.preload))
+                self.started += 1
+            return self._pool
+
+    def _retire(self, pool: ProcessPoolExecutor) -> None:
+        """Kill ``pool`` and forget it, unless another call has already replaced it."""
+        _kill_pool(pool)
+        with self._lock:
+            if self._pool is pool:
+                self._pool = None
+
+    def abort(self) -> None:
+        """Kill the workers now; every call in flight and every later one is interrupted."""
+        with self._lock:
+            self.aborted = True
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            _kill_pool(pool)
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def run(
         self,
@@ -429,41 +461,50 @@ class LocalPool:
 
         futures: dict[Future, tuple[str, Any]] = {}
         broken: list[tuple[str, Any]] = []
+        pool = None
         try:
             pool = self._ensure()
+            if pool is None:  # aborted before this call
+                summary.interrupted = True
+                return summary
             for rid, p in tasks:
                 with sigint_deferred():  # submit may spawn a worker
                     futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
             summary.submitted = len(futures)
-            for fut in as_completed(futures):
-                rid, payload = futures[fut]
-                try:
-                    _, record, reason = fut.result()
-                except BrokenProcessPool:
-                    broken.append((rid, payload))
-                    continue
-                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
-                    if stops_execution(exc):
-                        raise
-                    record, reason = None, one_line(exc)
-                deliver(record if record is not None else on_lost(rid, payload, reason))
+            pending = set(futures)
+            while pending:
+                # a timeout, to see an abort() by another thread: the futures of a pool
+                # killed from outside may never complete
+                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    rid, payload = futures[fut]
+                    try:
+                        _, record, reason = fut.result()
+                    except (BrokenProcessPool, CancelledError):
+                        broken.append((rid, payload))
+                        continue
+                    except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable payload
+                        if stops_execution(exc):
+                            raise
+                        record, reason = None, one_line(exc)
+                    deliver(record if record is not None else on_lost(rid, payload, reason))
+                if self.aborted:
+                    broken += [futures[f] for f in pending]
+                    break
         except KeyboardInterrupt:
             summary.interrupted = True
-            if self._pool is not None:
-                _kill_pool(self._pool)
-            self._pool = None
+            self.abort()
             _kill_children()
             summary.wall_time_s = time.perf_counter() - t0
             return summary
         except BaseException:  # a full disk (stops_execution): no further run starts
-            if self._pool is not None:
-                _kill_pool(self._pool)
-            self._pool = None
+            self.abort()
             raise
-        if broken:  # a worker died: let the executor isolate the culprit, then rebuild
+        if broken and self.aborted:  # killed by abort(), not by one of these runs
+            summary.interrupted = True
+        elif broken:  # a worker died: let the executor isolate the culprit, then rebuild
             summary.crashes += 1
-            _kill_pool(pool)
-            self._pool = None
+            self._retire(pool)
             again = execute(
                 sorted(broken),
                 self.fn,

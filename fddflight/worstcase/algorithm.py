@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -32,6 +33,8 @@ REFINE_STEP0 = 0.1
 DE_TOL = 0.01
 DE_MUTATION = (0.5, 1.0)
 DE_RECOMBINATION = 0.7
+
+T = TypeVar("T")
 
 
 # --------------------------------------------------------------------------- DE search
@@ -80,8 +83,8 @@ def _search(
     label = spec.label
     out = SearchLog(label, criterion)
     t0 = time.perf_counter()
-    known_before = len(archive.points)
-    asked_before = archive.requested
+    known_before = archive.count(space.kind)
+    asked_before = archive.requested_of(space.kind)
     D = space.n_vars
     if D == 0:
         out.skipped = "no variable: the grid is the whole domain"
@@ -119,7 +122,7 @@ def _search(
 
     def callback(intermediate_result: Any) -> bool:
         state["gen"] += 1
-        bar.update(1, postfix=f"{len(archive.points)} points")
+        bar.update(1, postfix=f"{archive.count(space.kind)} points")
         return bool(state["stop"])
 
     res = differential_evolution(
@@ -149,8 +152,8 @@ def _search(
         best, n = _refine(space, best, e, archive, f"{tag}:refine")
         out.refine_evaluations = n
         out.refine_best = _sense_value(e(best), criterion, miss_value)
-    out.new_points = len(archive.points) - known_before
-    out.evaluations = archive.requested - asked_before
+    out.new_points = archive.count(space.kind) - known_before
+    out.evaluations = archive.requested_of(space.kind) - asked_before
     out.seconds = round(time.perf_counter() - t0, 3)
     log(
         f"  {label} {criterion}: {out.generations} generations x {npop}, "
@@ -202,6 +205,56 @@ def _refine(
 # --------------------------------------------------------------------------- orchestration
 
 
+def in_parallel(fns: Sequence[Callable[[], T]], abort: Callable[[], None]) -> list[T]:
+    """``[fn() for fn in fns]``, each in its own thread; the results in order.
+
+    When one raises (or Ctrl-C reaches the waiting thread), ``abort()`` is called so the
+    others end soon, every thread is waited for, and the first error is raised: the
+    failure itself rather than the interruption it caused in the others.
+
+    Examples
+    --------
+    >>> in_parallel([lambda: 1, lambda: 2], abort=lambda: None)
+    [1, 2]
+    """
+    results: list[Any] = [None] * len(fns)
+    errors: list[tuple[int, BaseException]] = []
+    finished = [threading.Event() for _ in fns]
+    lock = threading.Lock()
+
+    def work(i: int) -> None:
+        try:
+            results[i] = fns[i]()
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
+            with lock:
+                errors.append((0 if isinstance(exc, KeyboardInterrupt) else 1, exc))
+            abort()
+        finally:
+            finished[i].set()
+
+    threads = [
+        threading.Thread(target=work, args=(i,), name=f"fddflight-lane-{i}", daemon=True)
+        for i in range(len(fns))
+    ]
+    try:
+        for t in threads:
+            t.start()
+        # Events with a timeout, not join(): they let Ctrl-C through, and Python 3.11's
+        # join() marks a thread as stopped when Ctrl-C interrupts it, though it runs on
+        for done in finished:
+            while not done.wait(0.25):
+                pass
+    except KeyboardInterrupt:
+        abort()
+        for t, done in zip(threads, finished, strict=True):
+            if t.ident is not None:  # started
+                done.wait()
+        raise
+    if errors:
+        raise max(errors, key=lambda e: e[0])[1]
+    return results
+
+
 @dataclass
 class WorstCaseResult:
     """Per eta: grid and continuous values, worst points, searches; plus bookkeeping."""
@@ -246,6 +299,7 @@ def worst_case(
     grid_runs: Sequence[RunSpec] | None = None,
     extra_points: Callable[[Archive], None] | None = None,
     log: Callable[[str], None] = lambda s: None,
+    abort: Callable[[], None] = lambda: None,
 ) -> WorstCaseResult:
     """Run the searches; the core of :func:`run_worstcase`, with any backend.
 
@@ -268,6 +322,9 @@ def worst_case(
         earlier calls (:class:`StoreBackend` stores), before the final values.
     log : callable
         Progress lines.
+    abort : callable
+        Stops the backend's simulations in flight (:meth:`StoreBackend.abort`): called
+        when one sequence of searches fails or on Ctrl-C, so the other ends at once.
     """
     t0 = time.perf_counter()
     options = options or scenario.worstcase_options
@@ -296,12 +353,14 @@ def worst_case(
             grid_vals[spec.label][crit] = v
             grid_vals[spec.label][f"{crit}_point"] = p
 
-    # the searches
-    logs: list[SearchLog] = []
-    for kind in ("free", "fault"):
+    # the searches: the fault-free and the fault run sets read none of each other's
+    # points (J_th is the grid's), so their two sequences of searches run at once and
+    # share the workers; each sequence is the one a single thread would run, in order
+    def searches_of(kind: str) -> list[SearchLog]:
         space = spaces[kind]
+        out: list[SearchLog] = []
         if space.empty:
-            continue
+            return out
         seed = _space_seed(scenario.seed, kind)
         for spec in etas:
             if spec.label not in search:
@@ -312,12 +371,16 @@ def worst_case(
                 if crit == "C_DT" and grid_vals[spec.label]["C_DT"] == math.inf:
                     sl = SearchLog(spec.label, crit, skipped="C_DT already infinite on the grid")
                     log(f"  {spec.label} {crit}: skipped ({sl.skipped})")
-                    logs.append(sl)
+                    out.append(sl)
                     continue
                 if crit == "C_DT" and not math.isfinite(archive.jth.get(spec.label, math.nan)):
-                    logs.append(SearchLog(spec.label, crit, skipped="no J_th"))
+                    out.append(SearchLog(spec.label, crit, skipped="no J_th"))
                     continue
-                logs.append(_search(space, crit, spec, archive, options, seed, miss_value, log))
+                out.append(_search(space, crit, spec, archive, options, seed, miss_value, log))
+        return out
+
+    lanes = in_parallel([lambda: searches_of("free"), lambda: searches_of("fault")], abort)
+    logs: list[SearchLog] = [sl for lane in lanes for sl in lane]
 
     if extra_points is not None:
         extra_points(archive)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -48,7 +49,12 @@ def energy(point: Point, label: str, criterion: str, miss_value: float) -> float
 
 
 class Archive:
-    """Every point known, by run id, and the order they were asked for (per run set)."""
+    """Every point known, by run id, and the order they were asked for (per run set).
+
+    The searches of the two run sets (fault-free and fault) may evaluate at once, each
+    in its own thread: a run set's points, history and counts are its own, and only the
+    shared maps are written under a lock.
+    """
 
     def __init__(self, backend: Backend, etas: Sequence[LabelledEta], grid_ids: set[str]) -> None:
         self.backend = backend
@@ -58,7 +64,9 @@ class Archive:
         self.history: dict[str, list[str]] = {"free": [], "fault": []}
         self._seen: dict[str, set[str]] = {"free": set(), "fault": set()}
         self.jth: dict[str, float] = {}
-        self.requested = 0
+        self._kinds: dict[str, dict[str, Point]] = {"free": {}, "fault": {}}
+        self._requested: dict[str, int] = {"free": 0, "fault": 0}
+        self._lock = threading.Lock()
         #: grid runs by their rounded variables: a DE point equal to a grid point (up to
         #: the scaling round-off) is that grid run, even when the grid is not round
         self._grid_x: dict[tuple[str, tuple[float, ...]], list[tuple[np.ndarray, RunSpec]]] = {}
@@ -75,8 +83,20 @@ class Archive:
         runs = [self._lookup(space, x) or space.run_for(x) for x in xs]
         return self.evaluate_runs(space, runs, tag)
 
+    @property
+    def requested(self) -> int:
+        """Points asked for (with repeats), both run sets."""
+        return sum(self._requested.values())
+
+    def requested_of(self, kind: str) -> int:
+        return self._requested[kind]
+
+    def count(self, kind: str) -> int:
+        """Points known of one run set."""
+        return len(self._kinds[kind])
+
     def evaluate_runs(self, space: Space, runs: Sequence[RunSpec], tag: str | None) -> list[Point]:
-        self.requested += len(runs)
+        self._requested[space.kind] += len(runs)
         new: dict[str, RunSpec] = {}
         for r in runs:
             if r.run_id not in self.points and r.run_id not in new:
@@ -87,11 +107,7 @@ class Archive:
             for run, m in zip(todo, measured, strict=True):
                 labels = _run_labels(run)
                 source = "grid" if run.run_id in self.grid_ids else "search"
-                if source == "grid":
-                    xg = space.encode(labels)
-                    key = (space.kind, tuple(space.round(xg).tolist()))
-                    self._grid_x.setdefault(key, []).append((xg, run))
-                self.points[run.run_id] = Point(
+                point = Point(
                     run.run_id,
                     space.kind,
                     space.encode(labels),
@@ -103,6 +119,12 @@ class Archive:
                     m.mach,
                     m.metrics,
                 )
+                with self._lock:
+                    if source == "grid":
+                        key = (space.kind, tuple(space.round(point.x).tolist()))
+                        self._grid_x.setdefault(key, []).append((point.x, run))
+                    self.points[run.run_id] = point
+                    self._kinds[space.kind][run.run_id] = point
         hist, seen = self.history[space.kind], self._seen[space.kind]
         for r in runs:
             if r.run_id not in seen:
@@ -112,5 +134,6 @@ class Archive:
 
     def of_kind(self, kind: str, ids: Iterable[str] | None = None) -> list[Point]:
         if ids is None:
-            return [p for p in self.points.values() if p.kind == kind]
-        return [self.points[i] for i in ids]
+            with self._lock:
+                return list(self._kinds[kind].values())
+        return [self._kinds[kind][i] for i in ids]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -99,6 +100,9 @@ class StoreBackend:
     criteria read for every eta with its ``J_th`` (:mod:`fddflight.execution.stop`):
     ``window_max``, ``max_theta_pre`` and ``t_det`` are those of the full run, and
     ``max_theta`` of a fault run is the max over the rows flown.
+
+    :meth:`measure` may be called from two threads at once (the fault-free and the fault
+    searches): their batches share the pool's workers. :meth:`abort` ends both.
     """
 
     def __init__(
@@ -127,10 +131,21 @@ class StoreBackend:
         self.stats = stats if stats is not None else BatchStats()
         self.read_main = 0  # grid traces read from the main store
         self.read_wc = 0
+        self.aborted = False
+        self._lock = threading.Lock()  # the counters, under two searching threads
+
+    def abort(self) -> None:
+        """Stop: the simulations in flight are killed (local pool) or finish (Dask), and
+        every call of :meth:`measure` from now on raises KeyboardInterrupt."""
+        self.aborted = True
+        if self.pool is not None:
+            self.pool.abort()
 
     def measure(
         self, runs: Sequence[RunSpec], etas: Sequence[LabelledEta], jth: Mapping[str, float]
     ) -> list[Measured]:
+        if self.aborted:
+            raise KeyboardInterrupt
         ids = [r.run_id for r in runs]
         main = finished_records(self.main_root, ids)
         rest = [r for r in runs if r.run_id not in main]
@@ -157,6 +172,8 @@ class StoreBackend:
                 stop=rule,
             )
             records.update({r.run_id: rec for r, rec in zip(rest, recs, strict=True)})
+            if self.aborted:
+                raise KeyboardInterrupt
         return self._from_records(runs, records, main, etas, jth)
 
     def _from_records(self, runs, records, main, etas, jth) -> list[Measured]:
@@ -184,10 +201,11 @@ class StoreBackend:
                 raise WorstCaseError(f"{root}: trace of {bad[0].run_id}: {bad[0].reason}")
             for rid, mach in zip(loaded.info["run_id"], loaded.info["mach"], strict=True):
                 out[rid].mach = float(mach) if math.isfinite(mach) else None
-            if in_main:
-                self.read_main += len(loaded.run_ids)
-            else:
-                self.read_wc += len(loaded.run_ids)
+            with self._lock:
+                if in_main:
+                    self.read_main += len(loaded.run_ids)
+                else:
+                    self.read_wc += len(loaded.run_ids)
             metrics.update(point_metrics(loaded, etas, jth, t_d))
         for run in runs:
             got = metrics.get(run.run_id)

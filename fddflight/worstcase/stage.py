@@ -252,6 +252,7 @@ def run_worstcase(
             grid_runs=grid,
             extra_points=_stored_points(scenario, backend),
             log=log,
+            abort=backend.abort,
         )
         result.stats = stats
         result.seconds = time.perf_counter() - t0
