@@ -10,9 +10,9 @@ store's.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -20,13 +20,14 @@ import pytest
 from _campaign_common import SCENARIO, write_scenario
 
 import fddflight.campaign.runner as runner
-import fddflight.store.compact as compact_mod
 from fddflight.campaign.runner import SEARCH_STORES, STAGE_STORES, run_campaign
 from fddflight.execution.batch import finished_records, run_batch
 from fddflight.execution.expand import iter_runs
 from fddflight.execution.fake import FakePlant
+from fddflight.scenario import load_scenario
 from fddflight.store import DiskFull
-from fddflight.store.compact import ENABLE_ENV, KILL_ENV, BackgroundCompaction
+from fddflight.store.background import BackgroundCompaction, CompactionLost
+from fddflight.store.compact import ENABLE_ENV, KILL_ENV
 from fddflight.store.parts import parts_dir
 from fddflight.store.records import parse_record, record_files
 from fddflight.store.traces import read_columns
@@ -60,9 +61,13 @@ def _fly(ctx: Any, folder: str) -> list[str]:
     return [r.run_id for r in runs]
 
 
-def _probes(seen: dict[str, Any]) -> dict[str, Any]:
+def _probes(seen: dict[str, Any], parts_at: Path | None = None) -> dict[str, Any]:
+    """``parts_at``: where the clf store's parts go (a symlink to it as its parts folder)."""
+
     def tune(ctx: Any) -> str:
         seen["clf_ids"] = _fly(ctx, "clf")
+        if parts_at is not None:
+            parts_dir(ctx.store.root / "clf").symlink_to(parts_at, target_is_directory=True)
         (ctx.store.root / "tuning").mkdir(exist_ok=True)
         (ctx.store.root / "tuning" / "table1.csv").write_text("tuned\n")
         return "tuned"
@@ -122,54 +127,95 @@ def test_the_clf_store_is_compacted_beside_the_worst_case_and_every_store_in_the
 
 
 def test_a_failed_background_compaction_is_reported_and_the_stages_after_it_still_run(
-    tmp_path, monkeypatch
+    tmp_path,
 ):
-    def broken(root: Any, folders: Any) -> Any:
-        raise OSError(5, "Input/output error", str(Path(root) / "clf" / "trace_parts"))
-
-    monkeypatch.setattr(compact_mod, "compact_stores", broken)
+    # the clf store's parts folder is a file: its compaction fails for real (in its process)
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
     path = write_scenario(tmp_path, stages=STAGES, tuning=TUNING)
     seen: dict[str, Any] = {}
     summary = run_campaign(
-        path, tmp_path / "s", jobs=1, quiet=True, simulate=FakePlant(), stages=_probes(seen)
+        path,
+        tmp_path / "s",
+        jobs=1,
+        quiet=True,
+        simulate=FakePlant(),
+        stages=_probes(seen, parts_at=blocker),
     )
     assert summary.stages["worstcase"].startswith("done (searched")
     assert summary.stages["report"].startswith("done (reported")
     assert summary.stages["compaction"].startswith("failed (")
-    assert "Input/output error" in summary.stages["compaction"]
+    assert (
+        "not_a_folder" in summary.stages["compaction"]
+        or "trace_parts" in (summary.stages["compaction"])
+    ), summary.stages["compaction"]
     assert summary.exit_code() == 1
     # nothing was lost: the per-run files are still the runs' traces
     store = tmp_path / "s" / "clf"
     assert set(finished_records(store, seen["clf_ids"])) == set(seen["clf_ids"])
+    assert _per_run(store)
 
 
-def test_a_full_disk_in_a_background_compaction_stops_the_campaign(tmp_path, monkeypatch):
-    def full(root: Any, folders: Any) -> Any:
-        raise OSError(28, "No space left on device", str(Path(root) / "clf" / "trace_parts"))
-
-    monkeypatch.setattr(compact_mod, "compact_stores", full)
+def test_a_full_disk_in_a_background_compaction_stops_the_campaign(tmp_path, tmpfs):
+    full = tmpfs("parts_disk", "8k")  # the clf store's parts land on a disk with no room
     path = write_scenario(tmp_path, stages=STAGES, tuning=TUNING)
+    seen: dict[str, Any] = {}
     with pytest.raises(DiskFull):
         run_campaign(
-            path, tmp_path / "s", jobs=1, quiet=True, simulate=FakePlant(), stages=_probes({})
+            path,
+            tmp_path / "s",
+            jobs=1,
+            quiet=True,
+            simulate=FakePlant(),
+            stages=_probes(seen, parts_at=full),
         )
+    store = tmp_path / "s" / "clf"
+    assert set(finished_records(store, seen["clf_ids"])) == set(seen["clf_ids"])
 
 
-def test_wait_joins_the_thread_and_raises_what_it_raised(tmp_path, monkeypatch):
-    started, release = threading.Event(), threading.Event()
+def test_wait_returns_the_result_of_the_compaction_process(tmp_path):
+    store = tmp_path / "clf"
+    runs = list(iter_runs(load_scenario(write_scenario(tmp_path))))
+    run_batch(runs, None, store, jobs=1, simulate=FakePlant())
+    job = BackgroundCompaction(tmp_path, ["clf", "worstcase"])
+    assert job._proc.pid != os.getpid()
+    result = job.wait()
+    assert not job._proc.is_alive() and job._proc.exitcode == 0
+    assert result.runs == len(runs) and result.parts == 1 and result.skipped == []
+    assert _per_run(store) == [] and set(finished_records(store, [r.run_id for r in runs]))
 
-    def slow(root: Any, folders: Any) -> Any:
-        started.set()
-        release.wait(10)
-        raise ValueError(f"bad part in {tuple(folders)}")
 
-    monkeypatch.setattr(compact_mod, "compact_stores", slow)
+def test_a_compaction_process_that_dies_is_a_lost_compaction_and_loses_nothing(tmp_path):
+    store = tmp_path / "clf"
+    runs = list(iter_runs(load_scenario(write_scenario(tmp_path))))
+    run_batch(runs, None, store, jobs=1, simulate=FakePlant())
     job = BackgroundCompaction(tmp_path, ["clf"])
-    assert started.wait(10) and job._thread.is_alive()
-    release.set()
-    with pytest.raises(ValueError, match=r"bad part in \('clf',\)"):
+    os.kill(job._proc.pid, signal.SIGKILL)  # at once: before or during its work
+    with pytest.raises(CompactionLost, match="ended without a result"):
         job.wait()
-    assert not job._thread.is_alive()
+    out: dict[str, str] = {}
+    runner._settled(BackgroundCompaction(tmp_path, ["clf"]), out)  # a later one finishes it
+    assert "compaction" not in out, out
+    assert _per_run(store) == [] and len(finished_records(store, [r.run_id for r in runs])) == len(
+        runs
+    )
+
+
+def test_the_compaction_process_ends_when_its_campaign_dies():
+    """Its watch: once the campaign's pid is gone it exits (kill -9 of a campaign leaves
+    no compaction going on beside a rerun's)."""
+    campaign = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    code = f"from fddflight.store.background import _watch_parent; _watch_parent({campaign.pid})"
+    child = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            child.wait(timeout=1.0)  # watching while the campaign lives
+        campaign.kill()
+        campaign.wait()
+        assert child.wait(timeout=10) == 1
+    finally:
+        campaign.kill()
+        child.kill()
 
 
 def _search_scenario(directory: Path) -> Path:

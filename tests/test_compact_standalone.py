@@ -131,7 +131,7 @@ def test_standalone_worstcase_compacts_its_store(tmp_path):
 
 def test_the_campaign_notes_a_search_store_it_left_alone(tmp_path, monkeypatch):
     from fddflight.campaign import runner
-    from fddflight.store.compact import BackgroundCompaction
+    from fddflight.store.background import BackgroundCompaction
 
     root = tmp_path / "syn"
     synthetic_store(root)

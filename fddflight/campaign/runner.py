@@ -43,7 +43,8 @@ from fddflight.store import (
     as_disk_full,
     location,
 )
-from fddflight.store.compact import BackgroundCompaction, compact_stores, compaction_enabled
+from fddflight.store.background import BackgroundCompaction
+from fddflight.store.compact import compact_stores, compaction_enabled
 
 Simulate = Callable[..., Any]
 

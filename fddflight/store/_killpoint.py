@@ -13,6 +13,25 @@ import signal
 KILL_ENV = "FDDFLIGHT_COMPACT_KILL_AT"
 
 _KILL_COUNTS: dict[str, int] = {}
+#: a process killed with this one (a background compaction's campaign)
+_ALSO: list[int] = []
+
+
+def also_kill(pid: int) -> None:
+    """Make a kill point SIGKILL ``pid`` first: a compaction running in a process of its
+    own for a campaign dies as the campaign would, with it."""
+    _ALSO[:] = [pid]
+
+
+def counts() -> dict[str, int]:
+    """The steps reached so far, by step: handed to a compaction's process and back, so
+    that ``<step>:<n>`` counts over the whole campaign, whichever process reaches it."""
+    return dict(_KILL_COUNTS)
+
+
+def set_counts(reached: dict[str, int]) -> None:
+    _KILL_COUNTS.clear()
+    _KILL_COUNTS.update(reached)
 
 
 def kill_point(step: str) -> None:
@@ -26,4 +45,6 @@ def kill_point(step: str) -> None:
     count = _KILL_COUNTS.get(step, 0) + 1
     _KILL_COUNTS[step] = count
     if count >= int(n or 1):
+        for pid in _ALSO:
+            os.kill(pid, signal.SIGKILL)
         os.kill(os.getpid(), signal.SIGKILL)

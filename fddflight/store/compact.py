@@ -27,7 +27,6 @@ exists (a run flown again after compaction), else the index entry whose
 from __future__ import annotations
 
 import os
-import threading
 from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import closing
@@ -534,48 +533,12 @@ def compact_stores(root: Path | str, folders: Iterable[str]) -> CompactResult:
     return total
 
 
-class BackgroundCompaction:
-    """:func:`compact_stores` in a thread of its own, while the caller goes on.
-
-    The campaign compacts a stage's search store during the next stage, which reads and
-    writes only its own store (``campaign.runner.STAGE_STORES``): the workers are idle
-    between a search's generations and during the report, and a part's file reads and
-    writes release the GIL. A kill at any moment is one during a compaction (the
-    module docstring): the next compaction or :meth:`Store.open_for` finishes or rolls it
-    back. :meth:`wait` joins the thread and raises what the compaction raised.
-    """
-
-    def __init__(self, root: Path | str, folders: Iterable[str]) -> None:
-        self.folders = tuple(folders)
-        self._result: CompactResult | None = None
-        self._error: BaseException | None = None
-        # a daemon: an interrupted campaign exits at once, as it does mid-compaction
-        self._thread = threading.Thread(
-            target=self._run, args=(Path(root),), name="fddflight-compaction", daemon=True
-        )
-        self._thread.start()
-
-    def _run(self, root: Path) -> None:
-        try:
-            self._result = compact_stores(root, self.folders)
-        except BaseException as exc:  # noqa: BLE001 - raised again by wait()
-            self._error = exc
-
-    def wait(self) -> CompactResult:
-        """Join the compaction; its result, or what it raised."""
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._result or CompactResult()
-
-
 __all__ = [
     "ENABLE_ENV",
     "INDEX_DIR",
     "KILL_ENV",
     "KEY_COLUMNS",
     "PARTS_DIR",
-    "BackgroundCompaction",
     "CompactResult",
     "Entry",
     "compact",
