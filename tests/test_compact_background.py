@@ -90,8 +90,8 @@ def _probes(seen: dict[str, Any], parts_at: Path | None = None) -> dict[str, Any
 class _Recording(BackgroundCompaction):
     started: list[tuple[str, ...]] = []
 
-    def __init__(self, root: Any, folders: Any) -> None:
-        super().__init__(root, folders)
+    def __init__(self, root: Any, folders: Any, **kw: Any) -> None:
+        super().__init__(root, folders, **kw)
         type(self).started.append(self.folders)
 
 

@@ -117,11 +117,46 @@ class _FailingBackend(PlantedBackend):
 
 
 def test_a_failing_lane_stops_the_other_and_its_error_is_raised(turn):
+    whole = PlantedBackend(turn)
+    worst_case(turn, _etas(turn), whole)
     backend = _FailingBackend(turn)
     with pytest.raises(RuntimeError, match="the store is gone"):
         worst_case(turn, _etas(turn), backend, abort=backend.abort)
     assert backend.aborted.is_set()
-    assert backend.free_calls_after_abort <= 1  # the free lane ended at its next batch
+    # the fault-free lane stopped at its next batch instead of searching on to its end
+    assert backend.calls < whole.calls / 2, (backend.calls, whole.calls)
+
+
+class _CountingBackend(PlantedBackend):
+    """Records how many measure() calls overlap."""
+
+    def __init__(self, scenario, concurrent):
+        super().__init__(scenario)
+        self.concurrent = concurrent
+        self.inside = 0
+        self.most = 0
+        self.lock = threading.Lock()
+
+    def measure(self, runs, etas, jth):
+        with self.lock:
+            self.inside += 1
+            self.most = max(self.most, self.inside)
+        try:
+            time.sleep(0.002)
+            return super().measure(runs, etas, jth)
+        finally:
+            with self.lock:
+                self.inside -= 1
+
+
+def test_a_backend_that_cannot_overlap_batches_gets_them_one_at_a_time(turn):
+    serial = _CountingBackend(turn, concurrent=False)
+    one = worst_case(turn, _etas(turn), serial)
+    assert serial.most == 1
+    both = _CountingBackend(turn, concurrent=True)
+    two = worst_case(turn, _etas(turn), both)
+    assert both.most == 2
+    assert _answers(one) == _answers(two)
 
 
 def test_ctrl_c_while_the_lanes_run_aborts_them_and_is_raised():
@@ -174,6 +209,38 @@ def _echo(payload):  # a task body: a record from its payload
 def _sleepy(payload):
     time.sleep(0.5)
     return {"run_id": payload, "status": "ok"}
+
+
+def _crashes_on_x(payload):
+    if payload == "x":
+        os._exit(7)  # a worker death (a segfault, an OOM kill)
+    time.sleep(0.05)
+    return {"run_id": payload, "status": "ok"}
+
+
+def _lost(run_id, payload, reason):
+    return {"run_id": run_id, "status": "error", "reason": reason}
+
+
+def test_a_worker_death_under_two_callers_costs_only_the_culprit():
+    with LocalPool(2, _crashes_on_x) as pool:
+        got: dict[str, list] = {"a": [], "b": []}
+        tasks = {
+            "a": [("x", "x")] + [(f"a{i}", f"a{i}") for i in range(15)],
+            "b": [(f"b{i}", f"b{i}") for i in range(16)],
+        }
+
+        def batch(name):
+            return pool.run(tasks[name], got[name].append, _lost)
+
+        in_parallel([lambda: batch("a"), lambda: batch("b")], pool.abort)
+        after = []
+        pool.run([("c", "c")], after.append, _lost)  # a new pool for the next call
+    status = {r["run_id"]: r["status"] for name in "ab" for r in got[name]}
+    assert status.pop("x") == "error"
+    assert set(status) == {f"a{i}" for i in range(15)} | {f"b{i}" for i in range(16)}
+    assert set(status.values()) == {"ok"}
+    assert [r["status"] for r in after] == ["ok"] and not pool.aborted
 
 
 def test_two_threads_share_one_pool_and_get_their_own_records():

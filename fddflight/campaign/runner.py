@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from fddflight.evidence.summary import METRIC_TYPES
+from fddflight.execution.batch import worker_context
 from fddflight.execution.executor import ExecSummary, execute, one_line
 from fddflight.execution.expand import (
     EXPAND_VERSION,
@@ -191,7 +192,9 @@ def run_stages(
                 _settled(compaction, out)
                 later = [s for s in requested[requested.index(name) + 1 :] if s != "simulate"]
                 busy = set(STAGE_STORES.get(later[0], ())) if later else set()
-                compaction = BackgroundCompaction(root, [s for s in SEARCH_STORES if s not in busy])
+                compaction = _start_compaction(
+                    root, [s for s in SEARCH_STORES if s not in busy], out
+                )
             write_stamp(root, name, inputs)
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
             _stop_on(exc)
@@ -201,6 +204,19 @@ def run_stages(
         out[name] = f"done ({why})" if result is None else f"done ({result}; {why})"
     _settled(compaction, out)
     return out
+
+
+def _start_compaction(
+    root: Path, folders: list[str], out: dict[str, str]
+) -> BackgroundCompaction | None:
+    """A background compaction of ``folders``; one that cannot start (no process: too many
+    open files, no memory) is the campaign's ``compaction: failed`` line, not the stage's."""
+    try:
+        return BackgroundCompaction(root, folders, context=worker_context())
+    except Exception as exc:  # noqa: BLE001 - reported; the per-run files stay
+        _stop_on(exc)
+        _note_compaction(out, f"failed ({one_line(exc)})")
+        return None
 
 
 def _settled(compaction: BackgroundCompaction | None, out: dict[str, str]) -> None:

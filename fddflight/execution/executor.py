@@ -396,8 +396,11 @@ class LocalPool:
     Several threads may call :meth:`run` at once (the worst case's two searches): their
     tasks share the workers, each call waits for its own. :meth:`abort` (from any
     thread: the main one on Ctrl-C, or one whose batch met a full disk) kills the
-    workers and ends every call in flight, and every later one, as interrupted; a
-    worker crash in one call is isolated by that call alone, as before.
+    workers and ends every call in flight, and every later one, as interrupted. A
+    worker's death breaks the pool under every call in flight: each isolates the
+    culprit among its own tasks as before, one call at a time, and the next call starts
+    a new pool. Call :meth:`prepare` in the main thread when the calls come from others
+    (the forkserver is started with Ctrl-C blocked only from there).
     """
 
     def __init__(
@@ -408,6 +411,7 @@ class LocalPool:
         self.preload = tuple(preload)
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()  # the pool's identity, among the calling threads
+        self._recovering = threading.Lock()  # one crash isolation at a time
         self.aborted = False
         self.started = 0  # pools started (1 unless a worker crashed)
 
@@ -424,12 +428,17 @@ class LocalPool:
                 self.started += 1
             return self._pool
 
+    def prepare(self) -> None:
+        """Start the forkserver (with its preload) now, from the calling thread."""
+        _worker_context(self.preload)
+
     def _retire(self, pool: ProcessPoolExecutor) -> None:
-        """Kill ``pool`` and forget it, unless another call has already replaced it."""
-        _kill_pool(pool)
+        """Forget ``pool`` (unless another call has replaced it already), then kill it:
+        no call is handed a pool being killed."""
         with self._lock:
             if self._pool is pool:
                 self._pool = None
+        _kill_pool(pool)
 
     def abort(self) -> None:
         """Kill the workers now; every call in flight and every later one is interrupted."""
@@ -467,9 +476,13 @@ class LocalPool:
             if pool is None:  # aborted before this call
                 summary.interrupted = True
                 return summary
-            for rid, p in tasks:
-                with sigint_deferred():  # submit may spawn a worker
-                    futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
+            for i, (rid, p) in enumerate(tasks):
+                try:
+                    with sigint_deferred():  # submit may spawn a worker
+                        futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
+                except (BrokenProcessPool, RuntimeError):  # broken, or shut down by abort()
+                    broken += list(tasks[i:])
+                    break
             summary.submitted = len(futures)
             pending = set(futures)
             while pending:
@@ -500,24 +513,28 @@ class LocalPool:
         except BaseException:  # a full disk (stops_execution): no further run starts
             self.abort()
             raise
-        if broken and self.aborted:  # killed by abort(), not by one of these runs
-            summary.interrupted = True
-        elif broken:  # a worker died: let the executor isolate the culprit, then rebuild
-            summary.crashes += 1
+        if broken and pool is not None:
             self._retire(pool)
-            again = execute(
-                sorted(broken),
-                self.fn,
-                jobs=self.jobs,
-                quiet=True,
-                on_record=on_record,
-                on_lost=on_lost,
-                preload=self.preload,
-            )
-            for record_status, n in again.counts.items():
-                summary.counts[record_status] = summary.counts.get(record_status, 0) + n
-            summary.failures += again.failures
-            summary.crashes += again.crashes
-            summary.interrupted = again.interrupted
+        if broken:  # a worker died: let the executor isolate the culprit, then rebuild
+            with self._recovering:
+                if self.aborted:  # killed by abort(), not by one of these runs
+                    summary.interrupted = True
+                    summary.wall_time_s = time.perf_counter() - t0
+                    return summary
+                summary.crashes += 1
+                again = execute(
+                    sorted(broken),
+                    self.fn,
+                    jobs=self.jobs,
+                    quiet=True,
+                    on_record=on_record,
+                    on_lost=on_lost,
+                    preload=self.preload,
+                )
+                for record_status, n in again.counts.items():
+                    summary.counts[record_status] = summary.counts.get(record_status, 0) + n
+                summary.failures += again.failures
+                summary.crashes += again.crashes
+                summary.interrupted = again.interrupted
         summary.wall_time_s = time.perf_counter() - t0
         return summary

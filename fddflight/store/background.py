@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import threading
 import time
@@ -39,14 +40,15 @@ class CompactionLost(RuntimeError):
 
 
 def _context() -> mp.context.BaseContext:
-    # the executor's forkserver when it runs (its preloaded modules make the start quick);
     # never a plain fork of a process with threads (pyarrow's, the stage's)
     methods = mp.get_all_start_methods()
     return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def _watch_parent(pid: int) -> None:
-    while _pid_alive(pid):
+def _watch_parent(pid: int, ppid: int | None = None) -> None:
+    """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
+    this process's parent (the forkserver, which ends with the campaign) changed."""
+    while _pid_alive(pid) and (ppid is None or os.getppid() == ppid):
         time.sleep(PARENT_POLL_S)
     os._exit(1)
 
@@ -62,20 +64,24 @@ def _child(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the campaign decides
     os.environ.clear()
     os.environ.update(env)
-    threading.Thread(target=_watch_parent, args=(pid,), daemon=True).start()
+    threading.Thread(target=_watch_parent, args=(pid, os.getppid()), daemon=True).start()
     # a kill test's SIGKILL is one of the whole campaign, counted over the whole campaign
     _killpoint.also_kill(pid)
     _killpoint.set_counts(reached)
+    from fddflight.store._collector import collector_paused
     from fddflight.store.compact import compact_stores
 
     try:
-        message: tuple[str, Any, dict] = ("ok", compact_stores(Path(root), folders), {})
+        # the process is the compaction's alone: no collection walks its parsed footers
+        # (thousands of small objects a run, none in a cycle; a third of its time)
+        with collector_paused():
+            message: tuple[str, Any, dict] = ("ok", compact_stores(Path(root), folders), {})
     except BaseException as exc:  # noqa: BLE001 - raised again by wait() in the parent
         message = ("error", exc, {})
     message[2].update(_killpoint.counts())
     try:
         conn.send(message)
-    except Exception as exc:  # noqa: BLE001 - an exception that does not pickle
+    except (pickle.PicklingError, TypeError, AttributeError) as exc:  # does not pickle
         text = str(message[1]).strip().splitlines()
         lost = RuntimeError(f"{type(message[1]).__name__}: {text[0] if text else exc}")
         conn.send(("error", lost, message[2]))
@@ -92,9 +98,18 @@ class BackgroundCompaction:
     :class:`CompactionLost` when its process died without a result.
     """
 
-    def __init__(self, root: Path | str, folders: Iterable[str]) -> None:
+    def __init__(
+        self,
+        root: Path | str,
+        folders: Iterable[str],
+        *,
+        context: mp.context.BaseContext | None = None,
+    ) -> None:
         self.folders = tuple(folders)
-        ctx = _context()
+        self._outcome: tuple[str, Any] | None = None
+        # the campaign passes the executor's (forkserver with the workers' preload): were
+        # the compaction the first to start the forkserver, a later preload would be lost
+        ctx = context or _context()
         self._conn, child_conn = ctx.Pipe(duplex=False)
         # a daemon: an interrupted campaign ends it on its way out, as it does mid-compaction
         self._proc = ctx.Process(
@@ -114,19 +129,27 @@ class BackgroundCompaction:
         child_conn.close()
 
     def wait(self) -> Any:
-        """Wait for the compaction; its result (a ``CompactResult``), or what it raised."""
-        try:
-            kind, value, reached = self._conn.recv()
-        except EOFError:
-            self._proc.join()
-            raise CompactionLost(
-                f"the compaction of {', '.join(self.folders)} ended without a result "
-                f"(exit code {self._proc.exitcode}); its per-run files are kept"
-            ) from None
-        finally:
-            self._conn.close()
-        self._proc.join()
-        _killpoint.set_counts(reached)
+        """Wait for the compaction; its result (a ``CompactResult``), or what it raised
+        (the same again on a later call)."""
+        if self._outcome is None:
+            try:
+                kind, value, reached = self._conn.recv()
+                _killpoint.set_counts(reached)
+                self._outcome = (kind, value)
+            except EOFError:
+                self._outcome = ("error", None)
+            finally:
+                self._conn.close()
+                self._proc.join()
+            if self._outcome == ("error", None):
+                self._outcome = (
+                    "error",
+                    CompactionLost(
+                        f"the compaction of {', '.join(self.folders)} ended without a result "
+                        f"(exit code {self._proc.exitcode}); its per-run files are kept"
+                    ),
+                )
+        kind, value = self._outcome
         if kind == "error":
             raise value
         return value

@@ -483,10 +483,10 @@ class Store:
         not leave parts in a store an older fddflight would read without them."""
         if self.manifest.get("format_version", 1) < FORMAT_VERSION:
             self.update_manifest(format_version=FORMAT_VERSION)
-        # in the foreground, nothing else running: the parsed footers are thousands of
-        # small objects a run, none in a cycle, and the collections they set off walked
-        # the whole process (a third of a compaction's time). Not in a background
-        # compaction: the pause is the process's, and the next stage runs meanwhile
+        # the parsed footers are thousands of small objects a run, none in a cycle, and
+        # the collections they set off walked the whole process (a third of a
+        # compaction's time); a background compaction pauses its own process's
+        # (store.background)
         with disk_errors(self.root), collector_paused():
             return compact(self.root, run_ids=self.expected_run_ids())
 

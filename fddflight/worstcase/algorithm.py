@@ -222,13 +222,20 @@ def in_parallel(fns: Sequence[Callable[[], T]], abort: Callable[[], None]) -> li
     finished = [threading.Event() for _ in fns]
     lock = threading.Lock()
 
+    def stop_others() -> None:
+        try:
+            abort()
+        except BaseException as exc:  # noqa: BLE001 - an abort that fails is an error too
+            with lock:
+                errors.append((1, exc))
+
     def work(i: int) -> None:
         try:
             results[i] = fns[i]()
         except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
             with lock:
                 errors.append((0 if isinstance(exc, KeyboardInterrupt) else 1, exc))
-            abort()
+            stop_others()
         finally:
             finished[i].set()
 
@@ -245,10 +252,13 @@ def in_parallel(fns: Sequence[Callable[[], T]], abort: Callable[[], None]) -> li
             while not done.wait(0.25):
                 pass
     except KeyboardInterrupt:
-        abort()
+        stop_others()
         for t, done in zip(threads, finished, strict=True):
             if t.ident is not None:  # started
                 done.wait()
+        failures = [e for e in errors if e[0]]  # a lane's own failure stays the news
+        if failures:
+            raise failures[0][1] from None
         raise
     if errors:
         raise max(errors, key=lambda e: e[0])[1]
@@ -379,7 +389,11 @@ def worst_case(
                 out.append(_search(space, crit, spec, archive, options, seed, miss_value, log))
         return out
 
-    lanes = in_parallel([lambda: searches_of("free"), lambda: searches_of("fault")], abort)
+    lanes_of = [lambda: searches_of("free"), lambda: searches_of("fault")]
+    if getattr(backend, "concurrent", True):
+        lanes = in_parallel(lanes_of, abort)
+    else:  # a backend whose batches must not overlap: the same sequences, one after the other
+        lanes = [lane() for lane in lanes_of]
     logs: list[SearchLog] = [sl for lane in lanes for sl in lane]
 
     if extra_points is not None:

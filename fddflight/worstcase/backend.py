@@ -102,7 +102,10 @@ class StoreBackend:
     ``max_theta`` of a fault run is the max over the rows flown.
 
     :meth:`measure` may be called from two threads at once (the fault-free and the fault
-    searches): their batches share the pool's workers. :meth:`abort` ends both.
+    searches) when :attr:`concurrent`: their batches share the local pool's workers, and
+    :meth:`abort` ends both. On Dask (``scheduler``) the batches go one at a time: a batch
+    there is a client of its own, and two in one process share Dask's default client
+    state (``distributed.as_completed`` takes the newest client's loop).
     """
 
     def __init__(
@@ -133,6 +136,8 @@ class StoreBackend:
         self.read_wc = 0
         self.aborted = False
         self._lock = threading.Lock()  # the counters, under two searching threads
+        #: whether two threads may measure at once (see the class docstring)
+        self.concurrent = scheduler is None
 
     def abort(self) -> None:
         """Stop: the simulations in flight are killed (local pool) or finish (Dask), and

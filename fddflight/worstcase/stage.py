@@ -225,6 +225,8 @@ def run_worstcase(
         stack.enter_context(wc_store.locked())
         wc_store.clean_temp()
         pool = stack.enter_context(campaign_pool(jobs)) if scheduler is None else None
+        if pool is not None:
+            pool.prepare()  # the searches' threads use it: its forkserver starts from here
         address = _dask_address(stack, scheduler, jobs)
         backend = StoreBackend(
             scenario,
