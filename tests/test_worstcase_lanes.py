@@ -96,16 +96,16 @@ class _FailingBackend(PlantedBackend):
     def __init__(self, scenario):
         super().__init__(scenario)
         self.fault_calls = 0
+        self.free_calls = 0
         self.aborted = threading.Event()
-        self.free_calls_after_abort = 0
 
     def abort(self):
         self.aborted.set()
 
     def measure(self, runs, etas, jth):
         fault = any(r.fault is not None for r in runs)
+        self.free_calls += not fault
         if self.aborted.is_set():
-            self.free_calls_after_abort += not fault
             raise KeyboardInterrupt
         if fault:
             self.fault_calls += 1
@@ -117,14 +117,15 @@ class _FailingBackend(PlantedBackend):
 
 
 def test_a_failing_lane_stops_the_other_and_its_error_is_raised(turn):
-    whole = PlantedBackend(turn)
+    whole = _FailingBackend(turn)
+    whole.fault_calls = -(10**9)  # never fails
     worst_case(turn, _etas(turn), whole)
     backend = _FailingBackend(turn)
     with pytest.raises(RuntimeError, match="the store is gone"):
         worst_case(turn, _etas(turn), backend, abort=backend.abort)
     assert backend.aborted.is_set()
     # the fault-free lane stopped at its next batch instead of searching on to its end
-    assert backend.calls < whole.calls / 2, (backend.calls, whole.calls)
+    assert backend.free_calls < whole.free_calls / 2, (backend.free_calls, whole.free_calls)
 
 
 class _CountingBackend(PlantedBackend):

@@ -384,6 +384,11 @@ def _execute_local(
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+#: how long the tasks of a pool another caller retired may take to end before they are
+#: run again (a crash breaks them at once; this is for the one CPython can lose)
+RETIRED_GRACE_S = 30.0
+
+
 class LocalPool:
     """Local worker processes kept alive across many :meth:`run` calls of ``fn``.
 
@@ -411,7 +416,8 @@ class LocalPool:
         self.preload = tuple(preload)
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()  # the pool's identity, among the calling threads
-        self._recovering = threading.Lock()  # one crash isolation at a time
+        # one crash isolation at a time: each starts its own pool of ``jobs`` workers
+        self._recovering = threading.Lock()
         self.aborted = False
         self.started = 0  # pools started (1 unless a worker crashed)
 
@@ -480,14 +486,19 @@ class LocalPool:
                 try:
                     with sigint_deferred():  # submit may spawn a worker
                         futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
-                except (BrokenProcessPool, RuntimeError):  # broken, or shut down by abort()
+                except RuntimeError as exc:  # BrokenProcessPool is one too
+                    gone = self.aborted or self._pool is not pool  # abort(), the other's _retire
+                    if not (isinstance(exc, BrokenProcessPool) or gone):
+                        raise  # e.g. no thread for the pool's manager: not a crash
                     broken += list(tasks[i:])
                     break
             summary.submitted = len(futures)
             pending = set(futures)
+            retired_at = None
             while pending:
                 # a timeout, to see an abort() by another thread: the futures of a pool
-                # killed from outside may never complete
+                # killed from outside may never complete (CPython 3.11 can drop a work
+                # item submitted while the other caller's crash breaks the pool)
                 done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
                 for fut in done:
                     rid, payload = futures[fut]
@@ -503,6 +514,11 @@ class LocalPool:
                     deliver(record if record is not None else on_lost(rid, payload, reason))
                 if self.aborted:
                     broken += [futures[f] for f in pending]
+                    break
+                if self._pool is not pool and retired_at is None:
+                    retired_at = time.perf_counter()
+                if retired_at is not None and time.perf_counter() - retired_at > RETIRED_GRACE_S:
+                    broken += [futures[f] for f in pending]  # run again, as a crash's are
                     break
         except KeyboardInterrupt:
             summary.interrupted = True

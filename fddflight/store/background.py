@@ -47,7 +47,8 @@ def _context() -> mp.context.BaseContext:
 
 def _watch_parent(pid: int, ppid: int | None = None) -> None:
     """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
-    this process's parent (the forkserver, which ends with the campaign) changed."""
+    this process's parent changed (with spawn the parent is the campaign; a forkserver
+    lives on while a child it forked does, so there the pid test is the one that acts)."""
     while _pid_alive(pid) and (ppid is None or os.getppid() == ppid):
         time.sleep(PARENT_POLL_S)
     os._exit(1)
@@ -125,23 +126,25 @@ class BackgroundCompaction:
             name="fddflight-compaction",
             daemon=True,
         )
-        self._proc.start()
+        try:
+            self._proc.start()
+        except BaseException:  # no process (too many open files, no memory): no pipe left
+            self._conn.close()
+            child_conn.close()
+            raise
         child_conn.close()
 
     def wait(self) -> Any:
         """Wait for the compaction; its result (a ``CompactResult``), or what it raised
-        (the same again on a later call)."""
+        (the same again on a later call). Ctrl-C while waiting kills the compaction (it
+        is kill-safe) and is raised at once."""
         if self._outcome is None:
             try:
                 kind, value, reached = self._conn.recv()
                 _killpoint.set_counts(reached)
                 self._outcome = (kind, value)
             except EOFError:
-                self._outcome = ("error", None)
-            finally:
-                self._conn.close()
                 self._proc.join()
-            if self._outcome == ("error", None):
                 self._outcome = (
                     "error",
                     CompactionLost(
@@ -149,6 +152,15 @@ class BackgroundCompaction:
                         f"(exit code {self._proc.exitcode}); its per-run files are kept"
                     ),
                 )
+            except Exception as exc:  # noqa: BLE001 - e.g. a result that does not unpickle
+                self._outcome = ("error", exc)
+            except BaseException:  # Ctrl-C: the child ignores it, so it is ended here
+                self._proc.kill()
+                self._proc.join()
+                raise
+            finally:
+                self._conn.close()
+            self._proc.join()
         kind, value = self._outcome
         if kind == "error":
             raise value

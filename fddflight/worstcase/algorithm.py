@@ -225,7 +225,7 @@ def in_parallel(fns: Sequence[Callable[[], T]], abort: Callable[[], None]) -> li
     def stop_others() -> None:
         try:
             abort()
-        except BaseException as exc:  # noqa: BLE001 - an abort that fails is an error too
+        except Exception as exc:  # noqa: BLE001 - an abort that fails is an error too
             with lock:
                 errors.append((1, exc))
 
