@@ -126,6 +126,17 @@ def test_the_clf_store_is_compacted_beside_the_worst_case_and_every_store_in_the
         assert all(isinstance(c, dict) and len(c["x_deg"]) == 40 for c in cols), folder
 
 
+def _campaign_with_parts_at(path: Path, out: Path, seen: dict[str, Any], parts_at: Path) -> Any:
+    return run_campaign(
+        path,
+        out,
+        jobs=1,
+        quiet=True,
+        simulate=FakePlant(),
+        stages=_probes(seen, parts_at=parts_at),
+    )
+
+
 def test_a_failed_background_compaction_is_reported_and_the_stages_after_it_still_run(
     tmp_path,
 ):
@@ -134,14 +145,7 @@ def test_a_failed_background_compaction_is_reported_and_the_stages_after_it_stil
     blocker.write_text("")
     path = write_scenario(tmp_path, stages=STAGES, tuning=TUNING)
     seen: dict[str, Any] = {}
-    summary = run_campaign(
-        path,
-        tmp_path / "s",
-        jobs=1,
-        quiet=True,
-        simulate=FakePlant(),
-        stages=_probes(seen, parts_at=blocker),
-    )
+    summary = _campaign_with_parts_at(path, tmp_path / "s", seen, blocker)
     assert summary.stages["worstcase"].startswith("done (searched")
     assert summary.stages["report"].startswith("done (reported")
     assert summary.stages["compaction"].startswith("failed (")
@@ -161,14 +165,7 @@ def test_a_full_disk_in_a_background_compaction_stops_the_campaign(tmp_path, tmp
     path = write_scenario(tmp_path, stages=STAGES, tuning=TUNING)
     seen: dict[str, Any] = {}
     with pytest.raises(DiskFull):
-        run_campaign(
-            path,
-            tmp_path / "s",
-            jobs=1,
-            quiet=True,
-            simulate=FakePlant(),
-            stages=_probes(seen, parts_at=full),
-        )
+        _campaign_with_parts_at(path, tmp_path / "s", seen, full)
     store = tmp_path / "s" / "clf"
     assert set(finished_records(store, seen["clf_ids"])) == set(seen["clf_ids"])
 

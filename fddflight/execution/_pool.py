@@ -21,6 +21,8 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+from fddflight.store import pid_alive
+
 #: how long a new pool's first worker may take to start and answer [s]
 START_TIMEOUT_S = 300.0
 
@@ -39,20 +41,9 @@ def _started() -> int:  # pragma: no cover - runs in workers
     return os.getpid()
 
 
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, killed but not yet reaped, counts as dead)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            state = f.read().rsplit(b")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True  # no procfs: trust kill(0)
-    return state not in (b"Z", b"X")
+#: whether ``pid`` runs (a zombie, killed but not yet reaped, counts as dead): the
+#: store's rule, shared with its background compaction's watch
+_alive = pid_alive
 
 
 def _watch_parent(parent_pid: int, ppid: int) -> None:  # pragma: no cover - in workers

@@ -6,6 +6,7 @@ use the module-level writers (:func:`write_trace`, :func:`write_record`) with no
 but the store's path; the campaign's parent uses :class:`Store`.
 """
 
+from fddflight.store._atomic import _pid_alive as pid_alive
 from fddflight.store._atomic import clean_temp_files, sync_filesystem
 from fddflight.store._fs import Location, ObjectPath, is_remote, location, mirror_dir
 from fddflight.store._fs import write_bytes_atomic as atomic_write_bytes
@@ -57,6 +58,7 @@ from fddflight.store.traces import (
 )
 
 __all__ = [
+    "pid_alive",
     "CHECKSUM_KEY",
     "KEY_COLUMNS",
     "NONDETERMINISTIC_COLUMNS",
