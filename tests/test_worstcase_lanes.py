@@ -261,6 +261,7 @@ def test_two_threads_share_one_pool_and_get_their_own_records():
 
 def test_abort_from_another_thread_interrupts_a_batch_in_flight_and_every_later_one():
     with LocalPool(2, _sleepy) as pool:
+        pool.run([("warm", "warm")], lambda r: None, None)  # started: its start is not timed
         timer = threading.Timer(1.0, pool.abort)
         timer.start()
         t0 = time.perf_counter()
