@@ -41,15 +41,10 @@ def _started() -> int:  # pragma: no cover - runs in workers
     return os.getpid()
 
 
-#: whether ``pid`` runs (a zombie, killed but not yet reaped, counts as dead): the
-#: store's rule, shared with its background compaction's watch
-_alive = pid_alive
-
-
 def _watch_parent(parent_pid: int, ppid: int) -> None:  # pragma: no cover - in workers
     while True:
         time.sleep(0.5)
-        if os.getppid() != ppid or not _alive(parent_pid):
+        if os.getppid() != ppid or not pid_alive(parent_pid):
             os._exit(3)
 
 

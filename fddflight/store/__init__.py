@@ -58,7 +58,6 @@ from fddflight.store.traces import (
 )
 
 __all__ = [
-    "pid_alive",
     "CHECKSUM_KEY",
     "KEY_COLUMNS",
     "NONDETERMINISTIC_COLUMNS",
@@ -94,6 +93,7 @@ __all__ = [
     "is_remote",
     "location",
     "mirror_dir",
+    "pid_alive",
     "iter_records",
     "parse_record",
     "read_columns",

@@ -39,12 +39,6 @@ class CompactionLost(RuntimeError):
     """The compaction's process ended without a result (killed, crashed)."""
 
 
-def _context() -> mp.context.BaseContext:
-    # never a plain fork of a process with threads (pyarrow's, the stage's)
-    methods = mp.get_all_start_methods()
-    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-
-
 def _watch_parent(pid: int, ppid: int | None = None) -> None:
     """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
     this process's parent changed (with spawn the parent is the campaign; a forkserver
@@ -91,7 +85,7 @@ def _child(
 
 class BackgroundCompaction:
     """:func:`~fddflight.store.compact.compact_stores` of ``root``'s ``folders`` in a
-    process of its own, while the caller goes on; :meth:`wait` for its result.
+    process of ``context``'s own, while the caller goes on; :meth:`wait` for its result.
 
     A kill at any moment is one during a compaction: the next compaction or
     :meth:`Store.open_for` finishes or rolls it back. :meth:`wait` raises what the
@@ -104,13 +98,14 @@ class BackgroundCompaction:
         root: Path | str,
         folders: Iterable[str],
         *,
-        context: mp.context.BaseContext | None = None,
+        context: mp.context.BaseContext,
     ) -> None:
         self.folders = tuple(folders)
         self._outcome: tuple[str, Any] | None = None
-        # the campaign passes the executor's (forkserver with the workers' preload): were
-        # the compaction the first to start the forkserver, a later preload would be lost
-        ctx = context or _context()
+        # the executor's (``execution.batch.worker_context``: forkserver with the workers'
+        # preload, never a plain fork of a process with threads): were the compaction the
+        # first to start the forkserver with another, a later preload would be lost
+        ctx = context
         self._conn, child_conn = ctx.Pipe(duplex=False)
         # a daemon: an interrupted campaign ends it on its way out, as it does mid-compaction
         self._proc = ctx.Process(
