@@ -11,7 +11,9 @@ the fault runs. Two figures, medians over ``--repeat`` calls, in samples per sec
 - new pole a: the residual of every trace is recomputed first (cache miss; one
   first-order pass on the cached inverse-model signal).
 
-``--workers N`` (default 2) also times ``evaluate(..., workers=N)`` (threads).
+``--workers N`` (default 2) also times ``evaluate(..., workers=N)`` (threads), and two
+rows time the Narendra filter alone over the whole ``|r|``: ``scipy.signal.lfilter``
+against :func:`fddflight.fdd.iir.lfilter` (the same bits, compiled), with their ratio.
 
     python benchmarks/bench_fdd_criteria.py [--runs 500] [--samples 7200] [--repeat 15]
                                             [--workers 2]
@@ -24,8 +26,11 @@ import statistics
 import time
 
 import numpy as np
+from scipy import signal
 
 from fddflight.fdd.criteria import TraceSet, evaluate
+from fddflight.fdd.evaluation import Narendra
+from fddflight.fdd.iir import compiled_filter, lfilter
 
 K0 = 15.7
 
@@ -108,6 +113,15 @@ def main(argv: list[str] | None = None) -> None:
     def generic_filter() -> None:
         ts.resolve_residual(a).filter(ts.y, ts.u)
 
+    abs_r = ts.abs_residual(a)
+    b_nar, a_nar = Narendra(0.3, 0.8, 0.2, args.dt).theta_coefficients()
+
+    def scipy_filter() -> None:
+        signal.lfilter(b_nar, a_nar, abs_r, axis=-1)
+
+    def compiled_narendra() -> None:
+        lfilter(b_nar, a_nar, abs_r, axis=-1)
+
     new_eta()  # warm the cached masks and the inverse-model signal
     new_pole()
     rows = [
@@ -122,6 +136,11 @@ def main(argv: list[str] | None = None) -> None:
             (f"evaluate, new eta, workers={w}", *rates(lambda: new_eta(w), args.repeat, total)),
             (f"evaluate, new pole, workers={w}", *rates(lambda: new_pole(w), args.repeat, total)),
         ]
+    kernel = "compiled" if compiled_filter() is not None else "NOT BUILT: scipy"
+    rows += [
+        ("Narendra filter, scipy.signal.lfilter", *rates(scipy_filter, args.repeat, total)),
+        (f"Narendra filter, fdd.iir ({kernel})", *rates(compiled_narendra, args.repeat, total)),
+    ]
     c = evaluate(ts, (0.05, 0.8, 0.2, a), t_d=args.t_d, eps=args.eps)
     print(
         f"example criteria: J_f={c.J_f:.4g} J_d={c.J_d:.4g} C_RB={c.C_RB:.3g} "
@@ -131,6 +150,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'case':40s} {'M samples/s':>12s} {'(best)':>8s} {'ms/call':>9s}")
     for name, rate, best, med in rows:
         print(f"{name:40s} {rate / 1e6:12.1f} {best / 1e6:8.1f} {med * 1e3:9.2f}")
+    print(f"compiled filter / scipy lfilter: {rows[-1][1] / rows[-2][1]:.1f} x the samples/s")
 
 
 if __name__ == "__main__":

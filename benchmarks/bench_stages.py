@@ -23,7 +23,9 @@ rounds' ratios, each round's ratio taken against the floor measured in that roun
 - ``criteria``: the tuning's criteria (J_f, J_d, C_RB, C_DT: ``evaluate_eta``) for one
   new eta on the campaign's stored traces (``load_traces``; ``|r|`` cached, as in the
   optimiser's loop), against one pass of ``scipy.signal.lfilter`` (the Narendra
-  recursion's first-order filter) over the same samples: ``t_lfilter / t_criteria``.
+  recursion's first-order filter) over the same samples: ``t_lfilter / t_criteria``
+  (above 1 since the criteria filter with the compiled :func:`fddflight.fdd.iir.lfilter`);
+  ``criteria_compiled``: the same against one pass of that compiled filter.
 
     python benchmarks/bench_stages.py [--points 2] [--jobs 2] [--repeat 3]
         [--json FILE] [--min-ratio simulate=0.3 --min-ratio criteria=0.05 ...]
@@ -59,6 +61,7 @@ from fddflight.execution.batch import campaign_pool, finished_records, run_batch
 from fddflight.execution.executor import default_on_lost  # noqa: E402
 from fddflight.execution.expand import expand, make_run  # noqa: E402
 from fddflight.execution.worker import execute_task  # noqa: E402
+from fddflight.fdd.iir import lfilter as compiled_lfilter  # noqa: E402
 from fddflight.fdd.traceset import Eta  # noqa: E402
 from fddflight.scenario import EnvelopePoint, load_scenario  # noqa: E402
 from fddflight.tune.batch import CampaignRunBatch  # noqa: E402
@@ -137,7 +140,7 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     req = scenario.requirements
     evaluate_eta(ts, (0.5, 0.5, 0.1), req.t_d_s, req.eps)  # fills the |r| cache
     rng = np.random.default_rng(k)
-    t_eval, t_lf = [], []
+    t_eval, t_lf, t_iir = [], [], []
     for _ in range(args.etas):
         eta = Eta.coerce((rng.uniform(0.01, 1), rng.uniform(0, 2), rng.uniform(0.001, 1)))
         nar = eta.narendra(ts.dt)
@@ -145,12 +148,17 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
         lfilter([nar.gain], [1.0, -nar.decay], ts.y, axis=-1)
         t_lf.append(time.process_time() - t0)
         t0 = time.process_time()
+        compiled_lfilter([nar.gain], [1.0, -nar.decay], ts.y, axis=-1)
+        t_iir.append(time.process_time() - t0)
+        t0 = time.process_time()
         evaluate_eta(ts, eta, req.t_d_s, req.eps)
         t_eval.append(time.process_time() - t0)
     out["criteria_s_per_eta"] = statistics.median(t_eval)
     out["lfilter_s"] = statistics.median(t_lf)
     out["criteria_samples"] = float(ts.y.size)
     out["criteria"] = out["lfilter_s"] / out["criteria_s_per_eta"]
+    out["compiled_lfilter_s"] = statistics.median(t_iir)
+    out["criteria_compiled"] = out["compiled_lfilter_s"] / out["criteria_s_per_eta"]
     shutil.rmtree(store)
     # worst case: new search runs on a warm pool
     before = floor(scenario, args.jobs, pool)
@@ -246,6 +254,10 @@ def main() -> None:
         f"{'criteria':10s} {med['criteria_s_per_eta'] * 1e3:13.1f} ms per eta "
         f"{med['lfilter_s'] * 1e3:10.1f} ms lfilter {med['criteria']:6.3f}"
         f"   ({med['criteria_samples']:.3g} samples)"
+    )
+    print(
+        f"{'':10s} {'':26s} {med['compiled_lfilter_s'] * 1e3:10.1f} ms compiled "
+        f"{med['criteria_compiled']:6.3f}   (fdd.iir.lfilter, the same bits)"
     )
     if args.json:
         args.json.write_text(json.dumps({"median": med, "rounds": rounds}, indent=1) + "\n")

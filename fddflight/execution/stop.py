@@ -43,11 +43,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import signal
 
 from fddflight.evidence.detector import residual_for
 from fddflight.fdd.criteria import Eta, TraceSet, window_samples
 from fddflight.fdd.decision import first_crossing, window_mask
+from fddflight.fdd.iir import lfilter
 from fddflight.scenario.timing import NEVER_ROW, onset_row
 
 __all__ = [
@@ -180,7 +180,7 @@ class RunStop:
             alpha, beta, gamma, a, thr = det
             eta = Eta(alpha, beta, gamma, a)
             b, den = eta.narendra(self.dt).theta_coefficients()
-            theta = signal.lfilter(b, den, ts.abs_residual(eta.a), axis=-1)
+            theta = lfilter(b, den, ts.abs_residual(eta.a), axis=-1)
             idx = int(first_crossing(theta, thr, valid)[0])
             if idx >= 0:
                 self._last = max(self._last, idx)

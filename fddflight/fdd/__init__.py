@@ -1,7 +1,8 @@
 """Fault detection: residual generation, Narendra evaluation, decision and criteria.
 
-Pure numpy/scipy (paper eq. 8-16 and 26); never imports jsbsim or another
-fddflight subpackage. All signals follow the sampling convention of
+numpy/scipy (paper eq. 8-16 and 26), with numba for the one recursion every filter
+here is (:mod:`~fddflight.fdd.iir`); never imports jsbsim or another fddflight
+subpackage. All signals follow the sampling convention of
 ``docs/architecture.md``: row ``n`` is ``t_n = n dt``, the residual at row ``n`` may
 use ``y_n, y_{n-1}, ...`` and ``u_{n-1}, u_{n-2}, ...``.
 
@@ -12,6 +13,9 @@ residual
     transfer functions).
 evaluation
     :class:`Narendra` evaluation filter (eq. 8).
+iir
+    :func:`~fddflight.fdd.iir.lfilter`: scipy's ``lfilter`` to the bit, first-order
+    filters compiled.
 decision
     Threshold test (eq. 9) and detection times.
 detector

@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
 from fddflight.fdd.clf import LeastDetectableFault, least_detectable_fault
 from fddflight.fdd.decision import _as_rows, detection_times, first_crossing, window_mask
+from fddflight.fdd.iir import lfilter
 from fddflight.fdd.residual import LinearResidual
 from fddflight.fdd.traceset import Eta, TraceSet, _readonly
 
@@ -433,7 +433,7 @@ def run_metrics(
 
     def free_block(rows: tuple[int, int]) -> None:
         lo, hi = rows
-        theta = signal.lfilter(b, a, abs_r[lo:hi], axis=-1)
+        theta = lfilter(b, a, abs_r[lo:hi], axis=-1)
         theta[col >= lengths[lo:hi, None]] = -np.inf
         max_theta[lo:hi] = theta.max(axis=1)
 
@@ -446,7 +446,7 @@ def run_metrics(
 
     def fault_block(rows: tuple[int, int]) -> None:
         lo, hi = rows
-        theta = signal.lfilter(b, a, abs_r[lo:hi], axis=-1)
+        theta = lfilter(b, a, abs_r[lo:hi], axis=-1)
         on, ln = onset[lo:hi], lengths[lo:hi]
         wmax[lo:hi] = window_max_of_rows(theta, on, ln, nw)
         if math.isfinite(threshold):

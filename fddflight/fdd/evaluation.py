@@ -26,7 +26,8 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
+
+from fddflight.fdd.iir import lfilter
 
 __all__ = ["Narendra", "NarendraStepper"]
 
@@ -183,7 +184,7 @@ class Narendra:
         abs_r = np.asarray(abs_r, dtype=float)
         if abs_r.ndim == 0:
             raise ValueError("abs_r must have at least one axis (time along the last)")
-        return signal.lfilter([0.0, self._g], [1.0, -self._e], abs_r, axis=-1)
+        return lfilter([0.0, self._g], [1.0, -self._e], abs_r, axis=-1)
 
     def evaluate(self, abs_r: npt.ArrayLike) -> np.ndarray:
         """Evaluation signal ``theta`` of whole traces (offline).

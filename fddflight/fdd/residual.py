@@ -22,6 +22,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
+from fddflight.fdd.iir import lfilter
+
 __all__ = ["LinearResidual", "ResidualStepper"]
 
 #: relative size under which a discretised u-path feed-through counts as zero
@@ -447,7 +449,7 @@ class LinearResidual:
         # direct form II transposed state of 1/a(z) at rest with output r_ss
         tail = -np.cumsum(a[:0:-1])[::-1]  # z_i = -sum_{j>i} a_j r_ss
         zi = r_ss * tail
-        r, _ = signal.lfilter([1.0], a, w, axis=-1, zi=zi)
+        r, _ = lfilter([1.0], a, w, axis=-1, zi=zi)
         return r
 
     def stepper(self) -> ResidualStepper:

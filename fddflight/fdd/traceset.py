@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
 from fddflight.fdd.evaluation import Narendra
+from fddflight.fdd.iir import lfilter
 from fddflight.fdd.residual import LinearResidual
 
 __all__ = ["Eta", "TraceSet"]
@@ -448,7 +448,7 @@ class TraceSet:
             one_q = -math.expm1(-pole * self._dt)
             v = self.inverse_model(k0)
             zi = (1.0 - one_q) * v[:, :1]  # at rest: r_{-1} = v_0 (= y_0 - u_0)
-            r, _ = signal.lfilter([one_q], [1.0, one_q - 1.0], v, axis=-1, zi=zi)
+            r, _ = lfilter([one_q], [1.0, one_q - 1.0], v, axis=-1, zi=zi)
         np.abs(r, out=r)
         self._cache[res] = _readonly(r)
         while len(self._cache) > self._cache_size:

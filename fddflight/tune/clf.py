@@ -52,12 +52,12 @@ from typing import Any
 
 import numpy as np
 import xxhash
-from scipy import signal
 
 from fddflight.evidence.threads import thread_map
 from fddflight.evidence.traces import ExcludedRun, load_traces
 from fddflight.fdd.criteria import Eta, window_samples
 from fddflight.fdd.evaluation import Narendra
+from fddflight.fdd.iir import lfilter
 from fddflight.fdd.residual import LinearResidual
 from fddflight.progress import Progress
 from fddflight.scenario import RunSpec
@@ -426,11 +426,11 @@ class ClfSearch:
             order = max(len(a), len(b)) - 1
             zf = np.zeros((abs_r.shape[0], order))
             if k > 0:
-                _, zf = signal.lfilter(b, a, abs_r[:, :k], axis=-1, zi=zf)
+                _, zf = lfilter(b, a, abs_r[:, :k], axis=-1, zi=zf)
             for key, z in zip(tr.prefix_keys, zf, strict=True):
                 states.setdefault(key, z)
         zi = np.stack([states[key] for key in tr.prefix_keys])
-        theta, _ = signal.lfilter(b, a, abs_r[:, k:], axis=-1, zi=zi)
+        theta, _ = lfilter(b, a, abs_r[:, k:], axis=-1, zi=zi)
         return float(theta.ravel()[tr.window_tail_flat].max(axis=1).min())
 
     def search(

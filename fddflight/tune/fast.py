@@ -39,11 +39,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from fddflight.evidence.threads import thread_map
 from fddflight.fdd.criteria import Eta, TraceSet, evaluate, robustness, window_samples
 from fddflight.fdd.evaluation import Narendra
+from fddflight.fdd.iir import lfilter
 
 __all__ = ["GridEvaluator", "GridMetrics", "gamma_grid"]
 
@@ -207,7 +207,7 @@ class GridEvaluator:
 
         def bound(gamma: float) -> tuple[np.ndarray, np.ndarray]:
             b, a = Narendra(0.0, 1.0, float(gamma), self.dt).theta_coefficients()
-            integ = signal.lfilter(b, a, self._free, axis=-1)
+            integ = lfilter(b, a, self._free, axis=-1)
             mx, idx = _masked_rows_max(integ, self._free_len)
             return mx, self._free[rows, idx]
 
@@ -235,7 +235,7 @@ class GridEvaluator:
         return ub * (1.0 + SLACK), lb * (1.0 - SLACK)
 
     def _free_max_rows(self, b: np.ndarray, a: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        theta = signal.lfilter(b, a, self._free[rows], axis=-1)
+        theta = lfilter(b, a, self._free[rows], axis=-1)
         lens = None if self._free_len is None else self._free_len[rows]
         return _masked_rows_max(theta, lens)[0]
 
@@ -288,7 +288,7 @@ class GridEvaluator:
             raise ValueError(f"this evaluator is built for a = {self._a!r}, got {eta.a!r}")
         j_f, worst_free, _ = self.false_alarm_bound(eta.alpha, eta.beta, eta.gamma)
         b, a = Narendra(eta.alpha, eta.beta, eta.gamma, self.dt).theta_coefficients()
-        theta, zf = signal.lfilter(b, a, self._prefix, axis=-1, zi=np.zeros((self.n_fault, 1)))
+        theta, zf = lfilter(b, a, self._prefix, axis=-1, zi=np.zeros((self.n_fault, 1)))
         wmax = theta.ravel()[self._window_flat].max(axis=1)
         worst = int(np.argmin(wmax))
         j_d = float(wmax[worst])
@@ -305,7 +305,7 @@ class GridEvaluator:
         idx = np.where(found, idx, -1)
         rest = np.flatnonzero(~found & self._needs_tail)
         if rest.size:
-            tail, _ = signal.lfilter(b, a, self._tail[rest], axis=-1, zi=zf[rest])
+            tail, _ = lfilter(b, a, self._tail[rest], axis=-1, zi=zf[rest])
             cols = self.n_cut + np.arange(tail.shape[1])[None, :]
             hit_t = (tail >= j_th) & (cols < self._flen[rest][:, None])
             it = hit_t.argmax(axis=1)

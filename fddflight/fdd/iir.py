@@ -1,0 +1,104 @@
+"""``lfilter``: :func:`scipy.signal.lfilter` to the bit, with a compiled first-order path.
+
+Every filter the FDD system runs is first order: the Narendra evaluation
+(``b = [alpha, beta g - alpha e], a = [1, -e]``) and the residual's pole. The tuning
+and the searches run it over millions of samples per ``eta``, where scipy's general
+loop costs about 6 ns a sample. :mod:`fddflight.fdd._iir` runs the same recursion in
+C, four rows at once so that their independent chains overlap: about 0.6 ns a
+sample (``benchmarks/bench_fdd_criteria.py``).
+
+It is scipy's arithmetic, not an approximation: its direct form II transposed, in its
+order, with its normalisation by ``a[0]``, compiled without fused multiply-adds.
+Anything else (higher orders, other dtypes or axes, a build without a C compiler, a
+stale build) goes to scipy itself. ``tests/test_fdd_iir.py`` compares the bits.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import signal
+
+__all__ = ["compiled_filter", "lfilter"]
+
+
+@cache
+def compiled_filter() -> Any:
+    """``_iir.first_order_rows``, or None where it is not built or was built from another
+    ``_iir.pyx`` than the one beside it (a stale build: warned once; rebuild with
+    ``pip install -e .``)."""
+    try:
+        from fddflight.fdd import _iir
+    except ModuleNotFoundError:  # a build without a C compiler: scipy runs
+        return None
+    source = Path(__file__).with_name("_iir.pyx")
+    if source.exists() and hashlib.sha256(source.read_bytes()).hexdigest() != _iir.SOURCE_SHA256:
+        warnings.warn(
+            f"{_iir.__file__}: built from another {source.name}: scipy's lfilter runs "
+            "instead (rebuild: pip install -e .)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+    return _iir.first_order_rows
+
+
+def _first_order(b: np.ndarray, a: np.ndarray) -> tuple[float, float, float] | None:
+    """``(b0, b1, a1)`` normalised as scipy normalises them, or None if not first order."""
+    if a.ndim != 1 or b.ndim != 1 or a.size > 2 or b.size > 2 or max(a.size, b.size) != 2:
+        return None
+    if a[0] == 0.0:
+        return None  # scipy's own error
+    bb, aa = np.zeros(2), np.zeros(2)
+    bb[: b.size], aa[: a.size] = b, a
+    if aa[0] != 1.0:
+        bb, aa = bb / aa[0], aa / aa[0]
+    return float(bb[0]), float(bb[1]), float(aa[1])
+
+
+def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
+    """:func:`scipy.signal.lfilter`, the same bits; first-order filters of float64 rows
+    along the last axis run compiled.
+
+    Parameters and returns as scipy's: ``y``, or ``(y, zf)`` when ``zi`` is given.
+
+    Examples
+    --------
+    The Narendra filter of a constant ``|r| = 2`` (``theta = b(z)/a(z) |r|``):
+
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> b, a, x = [0.0, 0.5], [1.0, -0.5], np.full(4, 2.0)
+    >>> lfilter(b, a, x).tolist()
+    [0.0, 1.0, 1.5, 1.75]
+    >>> bool(np.array_equal(lfilter(b, a, x), signal.lfilter(b, a, x)))
+    True
+    """
+    kernel = compiled_filter()
+    b_arr, a_arr, x_arr = np.asarray(b), np.asarray(a), np.asarray(x)
+    coef = None
+    if (
+        kernel is not None
+        and x_arr.dtype == np.float64
+        and b_arr.dtype.kind in "fiu"
+        and a_arr.dtype.kind in "fiu"
+        and x_arr.ndim in (1, 2)
+        and axis in (-1, x_arr.ndim - 1)
+    ):
+        coef = _first_order(b_arr.astype(float), a_arr.astype(float))
+    n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
+    if zi is not None and np.size(zi) != n_rows:
+        coef = None  # scipy's shape error
+    if coef is None:
+        return signal.lfilter(b, a, x, axis=axis, zi=zi)
+    rows = np.ascontiguousarray(x_arr.reshape(n_rows, x_arr.shape[-1]))
+    z0 = np.zeros(n_rows) if zi is None else np.array(zi, dtype=float).reshape(n_rows)
+    y, zf = np.empty_like(rows), np.empty(n_rows)
+    kernel(rows, *coef, z0, y, zf)
+    y = y.reshape(x_arr.shape)
+    return y if zi is None else (y, zf.reshape(np.shape(zi)))

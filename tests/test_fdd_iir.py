@@ -1,0 +1,120 @@
+"""fddflight.fdd.iir.lfilter: scipy's bits for first-order filters, scipy's own path else."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+from scipy import signal
+
+import fddflight.fdd
+from fddflight.fdd import iir
+from fddflight.fdd.evaluation import Narendra
+from fddflight.fdd.iir import lfilter
+
+
+def _cases(n: int, seed: int = 7):
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        rows, cols = int(rng.integers(0, 11)), int(rng.integers(0, 400))
+        x = rng.standard_normal((rows, cols)) * 10 ** rng.uniform(-6, 6)
+        if k % 3 == 0:
+            x = np.abs(x)  # |r|, as the Narendra filter sees it
+        if k % 7 == 0:
+            x = x[:, ::2]  # a strided view
+        b = rng.standard_normal(int(rng.integers(1, 3)))
+        if k % 5 == 0:
+            b[0] = 0.0
+        a = np.array([rng.uniform(0.2, 3.0) if k % 2 else 1.0, rng.uniform(-0.999, 0.999)])
+        yield k, x, b, a, rng
+
+
+def test_first_order_bits_equal_scipy():
+    for k, x, b, a, _rng in _cases(400):
+        expect = signal.lfilter(b, a, x, axis=-1)
+        got = lfilter(b, a, x, axis=-1)
+        assert got.shape == expect.shape
+        assert np.array_equal(got, expect, equal_nan=True), (k, b, a, x.shape)
+
+
+def test_first_order_with_state_bits_equal_scipy():
+    for k, x, b, a, rng in _cases(200, seed=8):
+        zi = rng.standard_normal((x.shape[0], 1))
+        y0, z0 = signal.lfilter(b, a, x, axis=-1, zi=zi)
+        y1, z1 = lfilter(b, a, x, axis=-1, zi=zi)
+        assert z1.shape == z0.shape
+        assert np.array_equal(y1, y0) and np.array_equal(z1, z0), (k, b, a)
+
+
+def test_one_dimensional_and_continued_pass_equal_one_pass():
+    # a pass continued from its own final state is the one pass, bit for bit (the
+    # tuning's prefix/tail split relies on it)
+    x = np.abs(np.random.default_rng(3).standard_normal(1000))
+    b, a = Narendra(0.7, 1.3, 0.2, 1 / 120).theta_coefficients()
+    whole = lfilter(b, a, x)
+    assert np.array_equal(whole, signal.lfilter(b, a, x))
+    head, zf = lfilter(b, a, x[:371], zi=np.zeros(1))
+    tail, _ = lfilter(b, a, x[371:], zi=zf)
+    assert np.array_equal(np.r_[head, tail], whole)
+
+
+def test_narendra_integral_of_a_constant():
+    # theta = beta * g * sum_{k<n} e^(n-1-k) c = beta c (1 - e^n) / gamma-ish: the
+    # discrete closed form, to 1e-12 relative
+    nar = Narendra(0.0, 1.0, 0.5, 0.01)
+    b, a = nar.theta_coefficients()
+    c, n = 2.0, np.arange(2000)
+    g, e = float(b[1]), -float(a[1])
+    expect = c * g * (1.0 - e**n) / (1.0 - e)
+    np.testing.assert_allclose(lfilter(b, a, np.full(n.size, c)), expect, rtol=1e-12, atol=0)
+
+
+def test_nan_and_inf_propagate_as_in_scipy():
+    x = np.array([[1.0, np.nan, 2.0, 3.0], [np.inf, 1.0, 0.0, -1.0]])
+    for b in ([0.0, 0.5], [0.3, 0.5]):
+        assert np.array_equal(lfilter(b, [1.0, -0.5], x), signal.lfilter(b, [1.0, -0.5], x), True)
+
+
+@pytest.mark.parametrize(
+    "b, a, x, kw",
+    [
+        ([0.1, 0.2, 0.3], [1.0, -0.5, 0.1], np.ones((2, 9)), {}),  # second order
+        ([0.5], [1.0], np.ones((2, 9)), {}),  # FIR of one tap
+        ([0.0, 0.5], [1.0, -0.5], np.ones((9, 2)), {"axis": 0}),  # another axis
+        ([0.0, 0.5], [1.0, -0.5], np.ones((2, 3, 9)), {}),  # three dimensions
+        ([0.0, 0.5], [1.0, -0.5], np.ones((2, 9), dtype=np.float32), {}),  # float32
+    ],
+)
+def test_other_filters_go_to_scipy(b, a, x, kw):
+    assert np.array_equal(lfilter(b, a, x, **kw), signal.lfilter(b, a, x, **kw))
+
+
+def test_bad_state_shape_is_scipys_error():
+    with pytest.raises(ValueError):
+        lfilter([0.0, 0.5], [1.0, -0.5], np.ones((3, 9)), zi=np.zeros((2, 1)))
+
+
+def test_the_compiled_filter_is_built_from_the_source_beside_it():
+    # else every test above compares scipy with itself
+    assert iir.compiled_filter() is not None, "fddflight.fdd._iir is not built"
+
+
+def test_a_stale_build_is_refused_with_a_warning(monkeypatch):
+    stale = types.ModuleType("fddflight.fdd._iir")
+    stale.SOURCE_SHA256 = "0" * 64
+    stale.first_order_rows = lambda *a: pytest.fail("a stale build filtered")
+    stale.__file__ = "/somewhere/_iir.so"
+    monkeypatch.setitem(sys.modules, "fddflight.fdd._iir", stale)
+    monkeypatch.setattr(fddflight.fdd, "_iir", stale, raising=False)
+    with pytest.warns(RuntimeWarning, match="built from another _iir.pyx"):
+        assert iir.compiled_filter.__wrapped__() is None
+
+
+def test_without_the_build_scipy_filters(monkeypatch):
+    monkeypatch.setattr(iir, "compiled_filter", lambda: None)
+    x = np.abs(np.random.default_rng(5).standard_normal((6, 50)))
+    y, zf = lfilter([0.0, 0.5], [1.0, -0.5], x, zi=np.ones((6, 1)))
+    y0, z0 = signal.lfilter([0.0, 0.5], [1.0, -0.5], x, zi=np.ones((6, 1)))
+    assert np.array_equal(y, y0) and np.array_equal(zf, z0)
