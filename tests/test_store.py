@@ -348,3 +348,21 @@ def test_finished_ignores_broken_leftovers_and_retries_errors(tmp_path):
     assert st.expected == 7 and st.invalid == 3
     assert st.counts == {"ok": 1, "diverged": 1, "trim_failed": 0, "error": 1}
     assert st.missing == 4 and not st.complete
+
+
+def test_local_traces_are_read_one_at_a_time_and_remote_ones_at_once(tmp_path, monkeypatch):
+    # a local read is CPU under the GIL (threads only add contention); an object
+    # store's waits on the network
+    from fddflight.store import traces
+
+    assert traces.read_threads(tmp_path) == 1
+    assert traces.read_threads("s3://bucket/prefix") == traces.REMOTE_READ_THREADS > 1
+    pools = []
+    real = traces.ThreadPoolExecutor
+    monkeypatch.setattr(traces, "ThreadPoolExecutor", lambda **kw: pools.append(kw) or real(**kw))
+    for rid in ("a", "b"):
+        traces.write_trace(tmp_path, rid, {"t_s": np.arange(3.0), "y_deg": np.ones(3)})
+    got = traces.read_columns(tmp_path, ["a", "b"], ["y_deg"])
+    assert [g["y_deg"].tolist() for g in got] == [[1.0] * 3] * 2 and pools == []
+    traces.read_columns(tmp_path, ["a", "b"], ["y_deg"], threads=2)
+    assert pools == [{"max_workers": 2}]

@@ -189,7 +189,7 @@ def load_traces(
     run_ids: Iterable[str] | None = None,
     records: Mapping[str, Mapping[str, Any]] | None = None,
     columns: Sequence[str] = (),
-    threads: int = 8,
+    threads: int | None = None,
 ) -> Traces:
     """Load a folder's usable runs under the rules of the module docstring.
 
@@ -208,8 +208,9 @@ def load_traces(
     columns : sequence of str
         Extra trace columns whose first value goes into :attr:`Traces.info`
         (e.g. ``("mach",)``); a run without one gets NaN.
-    threads : int
-        Trace files read at once.
+    threads : int, optional
+        Trace files read at once (default :func:`fddflight.store.traces.read_threads`:
+        1 from a local folder, more from an object store).
 
     Returns
     -------
