@@ -1,11 +1,12 @@
 """Criteria of many etas at once on the parent's cores, in threads.
 
-The tuning's criteria are ``scipy.signal.lfilter`` passes and numpy reductions over
-arrays of thousands of samples, which run without the GIL: threads of this process
-share the traces (no copy to a worker process) and give the same bits as one thread,
-each eta's numbers being computed alone (``tests/test_tune_threads.py``). They run
-while the simulation workers wait for the parent (between a search's levels and
-generations), so they take cores that would otherwise be idle.
+The tuning's criteria are first-order filter passes (:func:`fddflight.fdd.iir.lfilter`)
+and numpy reductions over arrays of thousands of samples, which run without the GIL:
+threads of this process share the traces (no copy to a worker process) and give the
+same bits as one thread, each eta's numbers being computed alone
+(``tests/test_tune_threads.py``). They run while the simulation workers wait for the
+parent (between a search's levels and generations), so they take cores that would
+otherwise be idle.
 
 Examples
 --------

@@ -23,7 +23,7 @@ SOURCE_SHA256 = IIR_SOURCE_SHA256.decode()
 
 
 def first_order_rows(
-    const double[:, ::1] x,
+    const double[:, :] x,
     double b0,
     double b1,
     double a1,
@@ -31,7 +31,8 @@ def first_order_rows(
     double[:, ::1] y,
     double[::1] zf,
 ):
-    """Filter each row of ``x`` into ``y`` from the states ``zi``; final states to ``zf``."""
+    """Filter each row of ``x`` (any strides) into ``y`` from the states ``zi``; final
+    states to ``zf``."""
     cdef Py_ssize_t rows = x.shape[0], n = x.shape[1], r = 0, k
     cdef double z0, z1, z2, z3, x0, x1, x2, x3, y0, y1, y2, y3
     with nogil:

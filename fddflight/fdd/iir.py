@@ -80,25 +80,25 @@ def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
     True
     """
     kernel = compiled_filter()
-    b_arr, a_arr, x_arr = np.asarray(b), np.asarray(a), np.asarray(x)
+    x_arr = x if isinstance(x, np.ndarray) else np.asarray(x)
     coef = None
     if (
         kernel is not None
         and x_arr.dtype == np.float64
-        and b_arr.dtype.kind in "fiu"
-        and a_arr.dtype.kind in "fiu"
         and x_arr.ndim in (1, 2)
         and axis in (-1, x_arr.ndim - 1)
     ):
-        coef = _first_order(b_arr.astype(float), a_arr.astype(float))
+        b_arr, a_arr = np.asarray(b), np.asarray(a)
+        if b_arr.dtype.kind in "fiu" and a_arr.dtype.kind in "fiu":
+            coef = _first_order(b_arr.astype(float), a_arr.astype(float))
     n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
     if zi is not None and np.size(zi) != n_rows:
         coef = None  # scipy's shape error
     if coef is None:
         return signal.lfilter(b, a, x, axis=axis, zi=zi)
-    rows = np.ascontiguousarray(x_arr.reshape(n_rows, x_arr.shape[-1]))
+    rows = x_arr.reshape(n_rows, x_arr.shape[-1])  # a view, any strides
     z0 = np.zeros(n_rows) if zi is None else np.array(zi, dtype=float).reshape(n_rows)
-    y, zf = np.empty_like(rows), np.empty(n_rows)
+    y, zf = np.empty(rows.shape), np.empty(n_rows)
     kernel(rows, *coef, z0, y, zf)
     y = y.reshape(x_arr.shape)
     return y if zi is None else (y, zf.reshape(np.shape(zi)))
