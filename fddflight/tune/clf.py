@@ -223,6 +223,9 @@ class _NodeTraces:
     #: ``window_flat`` for theta from row ``prefix`` on
     window_tail_flat: np.ndarray | None = None
     abs_r: dict[Any, np.ndarray] = field(default_factory=dict)
+    #: ``(lo, hi)`` when every run's window is columns ``lo:hi`` of that theta (one
+    #: onset, no run shorter than its window: the paper's case): a slice, not a gather
+    window_cols: tuple[int, int] | None = None
 
 
 class ClfSearch:
@@ -386,7 +389,12 @@ class ClfSearch:
             xxhash.xxh3_128_digest(y[i, :k].tobytes() + u[i, :k].tobytes()) for i in range(len(ids))
         )
         tail = (col - k) + (np.arange(len(ids)) * (n_cut - k))[:, None]
-        self._nodes[node] = _NodeTraces(amp, ids, y, u, onset_a, len_a, flat, k, keys, tail)
+        cols = None
+        if np.all(col == col[:1]) and np.array_equal(col[0], np.arange(col[0, 0], col[0, -1] + 1)):
+            cols = (int(col[0, 0]) - k, int(col[0, -1]) + 1 - k)
+        self._nodes[node] = _NodeTraces(
+            amp, ids, y, u, onset_a, len_a, flat, k, keys, tail, window_cols=cols
+        )
 
     # ------------------------------------------------------------------ criteria
 
@@ -421,16 +429,23 @@ class ClfSearch:
             while len(self._theta_states) > THETA_STATES:
                 self._theta_states.pop(next(iter(self._theta_states)))
         # a state is a pure function of its key: two threads may both compute it (the
-        # same bits), and setdefault keeps one
-        if not all(key in states for key in tr.prefix_keys):
-            order = max(len(a), len(b)) - 1
-            zf = np.zeros((abs_r.shape[0], order))
-            if k > 0:
-                _, zf = lfilter(b, a, abs_r[:, :k], axis=-1, zi=zf)
-            for key, z in zip(tr.prefix_keys, zf, strict=True):
-                states.setdefault(key, z)
-        zi = np.stack([states[key] for key in tr.prefix_keys])
+        # same bits), and setdefault keeps one. The node's stacked states are kept under
+        # the tuple of its runs' keys (the nodes of one search share it).
+        zi = states.get(tr.prefix_keys)
+        if zi is None:
+            if not all(key in states for key in tr.prefix_keys):
+                order = max(len(a), len(b)) - 1
+                zf = np.zeros((abs_r.shape[0], order))
+                if k > 0:
+                    _, zf = lfilter(b, a, abs_r[:, :k], axis=-1, zi=zf)
+                for key, z in zip(tr.prefix_keys, zf, strict=True):
+                    states.setdefault(key, z)
+            stacked = np.stack([states[key] for key in tr.prefix_keys])
+            zi = states.setdefault(tr.prefix_keys, stacked)
         theta, _ = lfilter(b, a, abs_r[:, k:], axis=-1, zi=zi)
+        if tr.window_cols is not None:
+            lo, hi = tr.window_cols
+            return float(theta[:, lo:hi].max(axis=1).min())
         return float(theta.ravel()[tr.window_tail_flat].max(axis=1).min())
 
     def search(
