@@ -8,6 +8,7 @@ theta for ``A = 1``; eq. 15 gives ``C_LF = (1 + eps) J_f / Theta1``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -189,7 +190,17 @@ def test_theta_state_shared_across_amplitudes_gives_the_bits_of_one_pass(setup):
             want = float(one_pass.ravel()[tr.window_flat].max(axis=1).min())
             assert search.detectability(eta, node) == want, (eta, node)
     runs = len(search._nodes[nodes[0]].run_ids)
-    # one state per eta and run content, not per node: the prefix really is shared
+    # one state per eta and run content, not per node: the prefix really is shared (and
+    # so is their stack, under the tuple of the runs' keys: fewer stacks than nodes)
     assert len(search._theta_states) == len(etas)
-    assert all(0 < len(states) <= runs for states in search._theta_states.values())
+    for states in search._theta_states.values():
+        assert 0 < sum(isinstance(key, bytes) for key in states) <= runs
+        assert 1 <= sum(isinstance(key, tuple) for key in states) < len(nodes)
+    # every run's window is the same columns here: read as a slice, and the gather
+    # (runs of other onsets or lengths) gives the same numbers
+    assert all(search._nodes[n].window_cols is not None for n in nodes)
+    for node in nodes[:3]:
+        sliced = [search.detectability(eta, node) for eta in etas]
+        search._nodes[node] = dataclasses.replace(search._nodes[node], window_cols=None)
+        assert [search.detectability(eta, node) for eta in etas] == sliced
     assert all(search._nodes[n].prefix == search._nodes[nodes[0]].prefix > 0 for n in nodes)
