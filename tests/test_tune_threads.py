@@ -51,13 +51,13 @@ def test_thread_map_keeps_the_order_and_raises_the_first_error(monkeypatch):
 
 
 def test_eval_threads_reads_the_environment(monkeypatch):
-    monkeypatch.setenv(THREADS_ENV, "1")
-    assert eval_threads() == 1
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert eval_threads() == 3
     monkeypatch.setenv(THREADS_ENV, "three")
     with pytest.raises(ValueError, match=r"FDDFLIGHT_EVAL_THREADS='three': expected"):
         eval_threads()
     monkeypatch.delenv(THREADS_ENV)
-    assert eval_threads() >= 1
+    assert eval_threads() == 1  # the default: the compiled criteria are GIL-bound
 
 
 def test_the_evaluators_bounds_built_in_threads_are_the_bits_of_one_thread(monkeypatch):

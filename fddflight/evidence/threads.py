@@ -1,12 +1,16 @@
-"""Criteria of many etas at once on the parent's cores, in threads.
+"""Criteria of many etas at once, in threads, where asked for.
 
 The tuning's criteria are first-order filter passes (:func:`fddflight.fdd.iir.lfilter`)
-and numpy reductions over arrays of thousands of samples, which run without the GIL:
-threads of this process share the traces (no copy to a worker process) and give the
-same bits as one thread, each eta's numbers being computed alone
-(``tests/test_tune_threads.py``). They run while the simulation workers wait for the
-parent (between a search's levels and generations), so they take cores that would
-otherwise be idle.
+and numpy reductions, which run without the GIL: threads of this process share the
+traces (no copy to a worker process) and give the same bits as one thread, each eta's
+numbers being computed alone (``tests/test_tune_threads.py``).
+
+One thread is the default. Since the filter is compiled (about 8x scipy's), what is
+left of an eta's criteria is mostly Python and small arrays under the GIL: two threads
+on the 2 cores took more CPU and were not faster (the tuning stage on a full cache,
+alternated: parent CPU 14.9-22.8 s with one thread against 20.1-28.7 s with two; the
+whole campaign's tuning 108 s against 117 s, in a slower hour for the one thread).
+:data:`THREADS_ENV` sets another count.
 
 Examples
 --------
@@ -24,7 +28,7 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-#: ``1`` (or ``0``) evaluates in the calling thread only (an ablation, a debugger)
+#: threads for the criteria; ``1`` (the default) or ``0`` evaluates in the calling thread
 THREADS_ENV = "FDDFLIGHT_EVAL_THREADS"
 
 _lock = threading.Lock()
@@ -32,14 +36,14 @@ _pool: ThreadPoolExecutor | None = None
 
 
 def eval_threads() -> int:
-    """Threads for the criteria: :data:`THREADS_ENV`, else one per core."""
+    """Threads for the criteria: :data:`THREADS_ENV`, else 1 (module docstring)."""
     raw = os.environ.get(THREADS_ENV, "").strip()
     if raw:
         try:
             return max(1, int(raw))
         except ValueError:
             raise ValueError(f"{THREADS_ENV}={raw!r}: expected a whole number") from None
-    return max(1, os.cpu_count() or 1)
+    return 1
 
 
 def _executor(n: int) -> ThreadPoolExecutor:
