@@ -10,6 +10,7 @@ import pytest
 MODULES = [
     "residual",
     "evaluation",
+    "iir",
     "decision",
     "detector",
     "traceset",

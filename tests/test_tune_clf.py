@@ -204,3 +204,17 @@ def test_theta_state_shared_across_amplitudes_gives_the_bits_of_one_pass(setup):
         search._nodes[node] = dataclasses.replace(search._nodes[node], window_cols=None)
         assert [search.detectability(eta, node) for eta in etas] == sliced
     assert all(search._nodes[n].prefix == search._nodes[nodes[0]].prefix > 0 for n in nodes)
+
+
+def test_window_slice_only_where_every_window_is_the_same_columns():
+    from fddflight.tune.clf import window_slice
+
+    same = np.array([[1200, 1201, 1202]] * 4)
+    assert window_slice(same, 1200) == (0, 3)
+    assert window_slice(same, 1000) == (200, 203)
+    other_onset = np.array([[1200, 1201, 1202], [1201, 1202, 1203]])
+    assert window_slice(other_onset, 1200) is None
+    clipped = np.array([[1200, 1201, 1201], [1200, 1201, 1201]])  # runs ended in the window
+    assert window_slice(clipped, 1200) is None
+    one_column = np.array([[7], [7]])
+    assert window_slice(one_column, 7) == (0, 1)

@@ -35,6 +35,11 @@ def first_order_rows(
     states to ``zf``."""
     cdef Py_ssize_t rows = x.shape[0], n = x.shape[1], r = 0, k
     cdef double z0, z1, z2, z3, x0, x1, x2, x3, y0, y1, y2, y3
+    if y.shape[0] != rows or y.shape[1] != n or zi.shape[0] != rows or zf.shape[0] != rows:
+        raise ValueError(
+            f"first_order_rows: x {x.shape[0]}x{x.shape[1]} needs y of that shape and "
+            f"{rows} states, got y {y.shape[0]}x{y.shape[1]}, zi {zi.shape[0]}, zf {zf.shape[0]}"
+        )
     with nogil:
         while r + 4 <= rows:
             z0 = zi[r]

@@ -5,7 +5,7 @@ Every filter the FDD system runs is first order: the Narendra evaluation
 and the searches run it over millions of samples per ``eta``, where scipy's general
 loop costs about 6 ns a sample. :mod:`fddflight.fdd._iir` runs the same recursion in
 C, four rows at once so that their independent chains overlap: about 0.6 ns a
-sample (``benchmarks/bench_fdd_criteria.py``).
+sample, 7 to 10 times faster (``benchmarks/bench_fdd_criteria.py``).
 
 It is scipy's arithmetic, not an approximation: its direct form II transposed, in its
 order, with its normalisation by ``a[0]``, compiled without fused multiply-adds.
@@ -49,8 +49,9 @@ def compiled_filter() -> Any:
 
 
 def _first_order(b: np.ndarray, a: np.ndarray) -> tuple[float, float, float] | None:
-    """``(b0, b1, a1)`` normalised as scipy normalises them, or None if not first order."""
-    if a.ndim != 1 or b.ndim != 1 or a.size > 2 or b.size > 2 or max(a.size, b.size) != 2:
+    """``(b0, b1, a1)`` normalised as scipy normalises them, or None if not first order
+    (a one-coefficient ``a`` is scipy's FIR path, whose arithmetic differs)."""
+    if a.ndim != 1 or b.ndim != 1 or a.size != 2 or b.size not in (1, 2):
         return None
     if a[0] == 0.0:
         return None  # scipy's own error
@@ -59,6 +60,17 @@ def _first_order(b: np.ndarray, a: np.ndarray) -> tuple[float, float, float] | N
     if aa[0] != 1.0:
         bb, aa = bb / aa[0], aa / aa[0]
     return float(bb[0]), float(bb[1]), float(aa[1])
+
+
+def _real_double(v: np.ndarray) -> bool:
+    """Integers or floats no wider than float64 (scipy keeps a longdouble, a complex)."""
+    return v.dtype.kind in "iu" or (v.dtype.kind == "f" and v.dtype.itemsize <= 8)
+
+
+def _is_state_of(zi: Any, x_shape: tuple[int, ...]) -> bool:
+    """``zi`` is one real delay per row, shaped as scipy wants it: ``x.shape[:-1] + (1,)``
+    (other shapes go to scipy, which broadcasts or refuses them)."""
+    return np.shape(zi) == (*x_shape[:-1], 1) and _real_double(np.asarray(zi))
 
 
 def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
@@ -87,13 +99,12 @@ def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
         and x_arr.dtype == np.float64
         and x_arr.ndim in (1, 2)
         and axis in (-1, x_arr.ndim - 1)
+        and (zi is None or _is_state_of(zi, x_arr.shape))
     ):
         b_arr, a_arr = np.asarray(b), np.asarray(a)
-        if b_arr.dtype.kind in "fiu" and a_arr.dtype.kind in "fiu":
+        if _real_double(b_arr) and _real_double(a_arr):
             coef = _first_order(b_arr.astype(float), a_arr.astype(float))
     n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
-    if zi is not None and np.size(zi) != n_rows:
-        coef = None  # scipy's shape error
     if coef is None:
         return signal.lfilter(b, a, x, axis=axis, zi=zi)
     rows = x_arr.reshape(n_rows, x_arr.shape[-1])  # a view, any strides

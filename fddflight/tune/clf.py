@@ -71,12 +71,14 @@ __all__ = [
     "Node",
     "RunBatch",
     "clf_runs",
+    "window_slice",
 ]
 
 #: sub-folder of the store holding the amplitude cache
 CLF_DIR = "clf"
-#: theta filter states kept (one per eta and residual; each a float or two per run):
-#: more than a generation of etas times the residuals it tries
+#: theta filter states kept (one per eta and residual; each a float or two per run,
+#: and a stack of them per set of runs): more than a generation of etas times the
+#: residuals it tries
 THETA_STATES = 1024
 
 #: ``run_batch(runs, store_dir) -> records``: run RunSpecs into a store directory
@@ -228,6 +230,22 @@ class _NodeTraces:
     window_cols: tuple[int, int] | None = None
 
 
+def window_slice(col: np.ndarray, start: int) -> tuple[int, int] | None:
+    """``(lo, hi)`` when every row of ``col`` (each run's window columns, clipped to its
+    last row) is the same run of consecutive columns, counted from ``start``; else None
+    (runs of other onsets, or a run shorter than its window: a gather is needed).
+
+    >>> window_slice(np.array([[5, 6, 7], [5, 6, 7]]), 5)
+    (0, 3)
+    >>> window_slice(np.array([[5, 6, 7], [5, 6, 6]]), 5) is None
+    True
+    """
+    first = col[0]
+    if not np.all(col == first) or not np.array_equal(first, np.arange(first[0], first[-1] + 1)):
+        return None
+    return int(first[0]) - start, int(first[-1]) + 1 - start
+
+
 class ClfSearch:
     """Least detectable amplitude of one fault class for many ``eta``, cached per amplitude.
 
@@ -305,7 +323,8 @@ class ClfSearch:
         self._nodes: dict[Node, _NodeTraces] = {}
         #: theta's filter state at the onset, per (residual, eta's theta filter, prefix):
         #: run content key -> state (see detectability); the newest THETA_STATES kept
-        self._theta_states: dict[tuple, dict[bytes, np.ndarray]] = {}
+        # per run content key (bytes) its state; per node's tuple of keys their stack
+        self._theta_states: dict[tuple, dict[bytes | tuple, np.ndarray]] = {}
         self._cache_lock = threading.Lock()  # the two caches, under thread_map
         #: runs handed to ``run_batch`` (finished ones on disk are skipped by it)
         self.runs_requested = 0
@@ -389,11 +408,8 @@ class ClfSearch:
             xxhash.xxh3_128_digest(y[i, :k].tobytes() + u[i, :k].tobytes()) for i in range(len(ids))
         )
         tail = (col - k) + (np.arange(len(ids)) * (n_cut - k))[:, None]
-        cols = None
-        if np.all(col == col[:1]) and np.array_equal(col[0], np.arange(col[0, 0], col[0, -1] + 1)):
-            cols = (int(col[0, 0]) - k, int(col[0, -1]) + 1 - k)
         self._nodes[node] = _NodeTraces(
-            amp, ids, y, u, onset_a, len_a, flat, k, keys, tail, window_cols=cols
+            amp, ids, y, u, onset_a, len_a, flat, k, keys, tail, window_cols=window_slice(col, k)
         )
 
     # ------------------------------------------------------------------ criteria
