@@ -178,11 +178,20 @@ def test_ctrl_c_while_the_lanes_run_aborts_them_and_is_raised():
 
         return run
 
-    t0 = time.perf_counter()
-    with pytest.raises(KeyboardInterrupt):
-        in_parallel([lane("free", True), lane("fault", False)], stopped.set)
-    assert stopped.is_set() and sorted(ended) == ["fault", "free"]
-    assert time.perf_counter() - t0 < WAIT_S / 2
+    # Ctrl-C as a terminal gives it, whatever an earlier test of this process left: the
+    # default handler, SIGINT not blocked in the main thread (seen once in a full run:
+    # the SIGINT raised nothing and both lanes waited their 20 s out)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            in_parallel([lane("free", True), lane("fault", False)], stopped.set)
+        assert stopped.is_set() and sorted(ended) == ["fault", "free"]
+        assert time.perf_counter() - t0 < WAIT_S / 2
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.signal(signal.SIGINT, old)
 
 
 def test_in_parallel_raises_the_failure_not_the_interruption_it_caused():
