@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import os
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import fddflight.plant
 from fddflight.evidence.detector import build_detector
 from fddflight.plant import _loop
 from fddflight.plant import sim as sim_module
@@ -246,17 +244,6 @@ def test_an_exception_inside_the_loop_ends_the_run_with_the_same_error(monkeypat
     compiled, python = _both(monkeypatch, lambda: simulate(run))
     assert compiled.status is python.status is RunStatus.ERROR
     assert compiled.reason == python.reason == "RuntimeError: fault model failed at t = 3.000 s"
-
-
-def test_a_stale_build_is_refused_with_a_warning(monkeypatch):
-    stale = types.ModuleType("fddflight.plant._cloop")
-    stale.SOURCE_SHA256 = "0" * 64
-    stale.fly = lambda inp: pytest.fail("a stale build flew")
-    stale.__file__ = "/somewhere/_cloop.so"
-    monkeypatch.setitem(sys.modules, "fddflight.plant._cloop", stale)
-    monkeypatch.setattr(fddflight.plant, "_cloop", stale, raising=False)
-    with pytest.warns(RuntimeWarning, match="built from another _cloop.pyx"):
-        assert _loop.compiled_loop.__wrapped__() is None
 
 
 def test_the_a320_flies_the_same_bits_under_both_loops(monkeypatch):

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-import types
-
 import numpy as np
 import pytest
 from scipy import signal
 
-import fddflight.fdd
 from fddflight.fdd import iir
 from fddflight.fdd.evaluation import Narendra
 from fddflight.fdd.iir import lfilter
@@ -147,17 +143,6 @@ def test_bad_state_shape_is_scipys_error():
 def test_the_compiled_filter_is_built_from_the_source_beside_it():
     # else every test above compares scipy with itself
     assert iir.compiled_filter() is not None, "fddflight.fdd._iir is not built"
-
-
-def test_a_stale_build_is_refused_with_a_warning(monkeypatch):
-    stale = types.ModuleType("fddflight.fdd._iir")
-    stale.SOURCE_SHA256 = "0" * 64
-    stale.first_order_rows = lambda *a: pytest.fail("a stale build filtered")
-    stale.__file__ = "/somewhere/_iir.so"
-    monkeypatch.setitem(sys.modules, "fddflight.fdd._iir", stale)
-    monkeypatch.setattr(fddflight.fdd, "_iir", stale, raising=False)
-    with pytest.warns(RuntimeWarning, match="built from another _iir.pyx"):
-        assert iir.compiled_filter.__wrapped__() is None
 
 
 def test_without_the_build_scipy_filters(monkeypatch):

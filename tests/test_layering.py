@@ -9,7 +9,8 @@ lower layer, never one of its own layer or a higher one):
     3  execution                          runs flown in parallel into a store
     2  evidence                           stored traces -> criteria, etas, tables
     1  plant, fdd, store, stats, progress independent peers
-    0  scenario                           the validated configuration
+    0  scenario, compiled                 the validated configuration; the compiled
+                                          parts' stale-build rule
 
 ``fdd`` is pure numpy/scipy and never imports jsbsim; only ``plant`` does. No module
 imports another package's private module (``fddflight.store._atomic``). A package not
@@ -42,6 +43,7 @@ LAYERS: dict[str, int] = {
     "stats": 1,
     "progress": 1,
     "scenario": 0,
+    "compiled": 0,
 }
 
 

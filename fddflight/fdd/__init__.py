@@ -2,9 +2,10 @@
 
 numpy/scipy (paper eq. 8-16 and 26), with the one recursion every filter here is
 compiled (Cython, scipy's bits: :mod:`~fddflight.fdd.iir`); never imports jsbsim or
-another fddflight subpackage. All signals follow the sampling convention of
-``docs/architecture.md``: row ``n`` is ``t_n = n dt``, the residual at row ``n`` may
-use ``y_n, y_{n-1}, ...`` and ``u_{n-1}, u_{n-2}, ...``.
+another fddflight subpackage (but :mod:`fddflight.compiled`, the stale-build rule).
+All signals follow the sampling convention of ``docs/architecture.md``: row ``n`` is
+``t_n = n dt``, the residual at row ``n`` may use ``y_n, y_{n-1}, ...`` and
+``u_{n-1}, u_{n-2}, ...``.
 
 Modules
 -------

@@ -15,14 +15,14 @@ stale build) goes to scipy itself. ``tests/test_fdd_iir.py`` compares the bits.
 
 from __future__ import annotations
 
-import hashlib
-import warnings
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import signal
+
+from fddflight.compiled import built_from_source
 
 __all__ = ["compiled_filter", "lfilter"]
 
@@ -36,14 +36,7 @@ def compiled_filter() -> Any:
         from fddflight.fdd import _iir
     except ModuleNotFoundError:  # a build without a C compiler: scipy runs
         return None
-    source = Path(__file__).with_name("_iir.pyx")
-    if source.exists() and hashlib.sha256(source.read_bytes()).hexdigest() != _iir.SOURCE_SHA256:
-        warnings.warn(
-            f"{_iir.__file__}: built from another {source.name}: scipy's lfilter runs "
-            "instead (rebuild: pip install -e .)",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+    if not built_from_source(_iir, Path(__file__).with_name("_iir.pyx"), "scipy's lfilter"):
         return None
     return _iir.first_order_rows
 

@@ -16,10 +16,8 @@ in ``inp.buf``.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -28,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from fddflight.compiled import built_from_source
 from fddflight.plant.actuator import HydraulicActuator, LinearActuator
 from fddflight.plant.control import ControlLaw
 
@@ -109,14 +108,7 @@ def compiled_loop() -> Callable[[LoopInputs], LoopEnd] | None:
         from fddflight.plant import _cloop
     except ModuleNotFoundError:  # a build without a C compiler: the reference runs
         return None
-    source = Path(__file__).with_name("_cloop.pyx")
-    if source.exists() and hashlib.sha256(source.read_bytes()).hexdigest() != _cloop.SOURCE_SHA256:
-        warnings.warn(
-            f"{_cloop.__file__}: built from another {source.name}: the Python loop runs "
-            "instead (rebuild: pip install -e .)",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+    if not built_from_source(_cloop, Path(__file__).with_name("_cloop.pyx"), "the Python loop"):
         return None
     return _cloop.fly
 
