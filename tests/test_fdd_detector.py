@@ -132,11 +132,13 @@ def test_validation() -> None:
 
 
 def test_fdd_imports_no_jsbsim_and_no_other_subpackage() -> None:
+    # but fddflight.compiled: the compiled parts' stale-build rule (standard library only,
+    # layer 0), which fdd.iir shares with the plant loop
     code = (
         "import sys, fddflight.fdd\n"
         "bad = [m for m in sys.modules if m.split('.')[0] == 'jsbsim' or "
         "(m.startswith('fddflight.') and not (m == 'fddflight.fdd' or "
-        "m.startswith('fddflight.fdd.')))]\n"
+        "m.startswith('fddflight.fdd.') or m == 'fddflight.compiled'))]\n"
         "print(','.join(bad))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -370,7 +370,7 @@ def run_metrics(
     """The per-run metrics of ``eta`` on every run of ``trace_set`` (:class:`RunMetrics`).
 
     ``|r|`` comes from the trace set's cache (one residual pass per pole ``a``); a new
-    ``(alpha, beta, gamma)`` costs one :func:`scipy.signal.lfilter` pass of the one-pass
+    ``(alpha, beta, gamma)`` costs one :func:`~fddflight.fdd.iir.lfilter` pass of the one-pass
     Narendra coefficients (:meth:`Narendra.theta_coefficients`) over blocks of
     :data:`BLOCK_ROWS` rows, and a few reductions, with no Python loop over runs.
 
