@@ -182,8 +182,11 @@ def test_ctrl_c_while_the_lanes_run_aborts_them_and_is_raised():
     # default handler, SIGINT not blocked in the main thread (seen once in a full run:
     # the SIGINT raised nothing and both lanes waited their 20 s out)
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
-    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
     try:
+        if signal.SIGINT in mask and signal.SIGINT in signal.sigpending():
+            signal.sigtimedwait({signal.SIGINT}, 0)  # a stale one, not this test's
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         t0 = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
             in_parallel([lane("free", True), lane("fault", False)], stopped.set)
@@ -191,7 +194,7 @@ def test_ctrl_c_while_the_lanes_run_aborts_them_and_is_raised():
         assert time.perf_counter() - t0 < WAIT_S / 2
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGINT, signal.default_int_handler if old is None else old)
 
 
 def test_in_parallel_raises_the_failure_not_the_interruption_it_caused():

@@ -4,7 +4,7 @@ Every filter the FDD system runs is first order: the Narendra evaluation
 (``b = [alpha, beta g - alpha e], a = [1, -e]``) and the residual's pole. The tuning
 and the searches run it over millions of samples per ``eta``, where scipy's general
 loop costs about 6 ns a sample. :mod:`fddflight.fdd._iir` runs the same recursion in
-C, four rows at once so that their independent chains overlap: about 0.6 ns a
+C, four rows at once so that their independent chains overlap: 0.6-0.8 ns a
 sample, 7 to 10 times faster (``benchmarks/bench_fdd_criteria.py``).
 
 It is scipy's arithmetic, not an approximation: its direct form II transposed, in its
