@@ -97,9 +97,9 @@ def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
         b_arr, a_arr = np.asarray(b), np.asarray(a)
         if _real_double(b_arr) and _real_double(a_arr):
             coef = _first_order(b_arr.astype(float), a_arr.astype(float))
-    n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
     if coef is None:
         return signal.lfilter(b, a, x, axis=axis, zi=zi)
+    n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
     rows = x_arr.reshape(n_rows, x_arr.shape[-1])  # a view, any strides
     z0 = np.zeros(n_rows) if zi is None else np.array(zi, dtype=float).reshape(n_rows)
     y, zf = np.empty(rows.shape), np.empty(n_rows)

@@ -6,8 +6,7 @@ use the module-level writers (:func:`write_trace`, :func:`write_record`) with no
 but the store's path; the campaign's parent uses :class:`Store`.
 """
 
-from fddflight.store._atomic import _pid_alive as pid_alive
-from fddflight.store._atomic import clean_temp_files, sync_filesystem
+from fddflight.store._atomic import clean_temp_files, pid_alive, sync_filesystem
 from fddflight.store._fs import Location, ObjectPath, is_remote, location, mirror_dir
 from fddflight.store._fs import write_bytes_atomic as atomic_write_bytes
 from fddflight.store._fs import write_with as atomic_write_with

@@ -181,7 +181,7 @@ def atomic_write_bytes(path: Path, data: bytes, *, durable: bool = True) -> None
     atomic_write_with(path, write, durable=durable, size=len(data))
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     """Whether ``pid`` runs; a zombie (killed, not yet reaped) counts as dead."""
     try:
         os.kill(pid, 0)
@@ -219,7 +219,7 @@ def clean_temp_files(directory: Path, *, stale_after_s: float = 600.0) -> int:
             parts = name[: -len(TEMP_SUFFIX)].rsplit(".", 3)
             dead = False
             if len(parts) == 4 and parts[1] == _HOST and parts[2].isdigit():
-                dead = not _pid_alive(int(parts[2]))
+                dead = not pid_alive(int(parts[2]))
             try:
                 stale = now - entry.stat().st_mtime > stale_after_s
             except FileNotFoundError:

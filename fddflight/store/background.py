@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from fddflight.store import _killpoint
-from fddflight.store._atomic import _pid_alive
+from fddflight.store._atomic import pid_alive
 
 __all__ = ["BackgroundCompaction", "CompactionLost"]
 
@@ -43,7 +43,7 @@ def _watch_parent(pid: int, ppid: int | None = None) -> None:
     """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
     this process's parent changed (with spawn the parent is the campaign; a forkserver
     lives on while a child it forked does, so there the pid test is the one that acts)."""
-    while _pid_alive(pid) and (ppid is None or os.getppid() == ppid):
+    while pid_alive(pid) and (ppid is None or os.getppid() == ppid):
         time.sleep(PARENT_POLL_S)
     os._exit(1)
 
@@ -105,10 +105,9 @@ class BackgroundCompaction:
         # the executor's (``execution.batch.worker_context``: forkserver with the workers'
         # preload, never a plain fork of a process with threads): were the compaction the
         # first to start the forkserver with another, a later preload would be lost
-        ctx = context
-        self._conn, child_conn = ctx.Pipe(duplex=False)
+        self._conn, child_conn = context.Pipe(duplex=False)
         # a daemon: an interrupted campaign ends it on its way out, as it does mid-compaction
-        self._proc = ctx.Process(
+        self._proc = context.Process(
             target=_child,
             args=(
                 child_conn,

@@ -27,7 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from fddflight.store._atomic import _pid_alive
+from fddflight.store._atomic import pid_alive
 from fddflight.store._fs import Location, ObjectPath, remote_errors
 from fddflight.store.errors import StoreError
 from fddflight.store.integrity import disk_errors
@@ -126,7 +126,7 @@ def _describe(doc: dict[str, Any]) -> str:
 def _dead_here(doc: dict[str, Any]) -> bool:
     """A lock left by a process of this host that is gone (a killed campaign)."""
     pid = doc.get("pid")
-    return doc.get("host") == _HOST and isinstance(pid, int) and not _pid_alive(pid)
+    return doc.get("host") == _HOST and isinstance(pid, int) and not pid_alive(pid)
 
 
 def _remote_holder(root: ObjectPath) -> str | None:
