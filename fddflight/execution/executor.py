@@ -34,7 +34,9 @@ the parent dies, so a ``kill -9`` of the parent leaves no orphan computing.
 from __future__ import annotations
 
 import collections
+import contextlib
 import os
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -389,6 +391,18 @@ def _execute_local(
 RETIRED_GRACE_S = 30.0
 
 
+def _finished_within(finished: queue.SimpleQueue[Future], timeout: float) -> set[Future]:
+    """The futures done so far (waiting up to ``timeout`` for the first)."""
+    try:
+        done = {finished.get(timeout=timeout)}
+    except queue.Empty:
+        return set()
+    with contextlib.suppress(queue.Empty):
+        while True:
+            done.add(finished.get_nowait())
+    return done
+
+
 class LocalPool:
     """Local worker processes kept alive across many :meth:`run` calls of ``fn``.
 
@@ -475,6 +489,10 @@ class LocalPool:
             on_record(record)
 
         futures: dict[Future, tuple[str, Any]] = {}
+        # each future, once done, in the order they end: one wait() over a thousand
+        # pending futures installs and removes a waiter on every one of them, a
+        # millisecond of this process's CPU per finished run (the C_LF's big batches)
+        finished: queue.SimpleQueue[Future] = queue.SimpleQueue()
         broken: list[tuple[str, Any]] = []
         pool = None
         try:
@@ -485,7 +503,9 @@ class LocalPool:
             for i, (rid, p) in enumerate(tasks):
                 try:
                     with sigint_deferred():  # submit may spawn a worker
-                        futures[pool.submit(_run_task, self.fn, rid, p)] = (rid, p)
+                        fut = pool.submit(_run_task, self.fn, rid, p)
+                    futures[fut] = (rid, p)
+                    fut.add_done_callback(finished.put)
                 except RuntimeError as exc:  # BrokenProcessPool is one too
                     gone = self.aborted or self._pool is not pool  # abort(), the other's _retire
                     if not (isinstance(exc, BrokenProcessPool) or gone):
@@ -499,7 +519,8 @@ class LocalPool:
                 # a timeout, to see an abort() by another thread: the futures of a pool
                 # killed from outside may never complete (CPython 3.11 can drop a work
                 # item submitted while the other caller's crash breaks the pool)
-                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                done = _finished_within(finished, 0.25)
+                pending -= done
                 for fut in done:
                     rid, payload = futures[fut]
                     try:
