@@ -9,13 +9,14 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from fddflight.campaign.runner import CampaignSummary, StageFn, run_campaign
+from fddflight.campaign.runner import AheadFn, CampaignSummary, StageFn, run_campaign
 from fddflight.montecarlo.stage import run_stage as montecarlo_stage
 from fddflight.report.stage import run_stage as report_stage
 from fddflight.tune.stage import run_stage as tune_stage
+from fddflight.worstcase.ahead import start as worstcase_ahead
 from fddflight.worstcase.stage import run_stage as worstcase_stage
 
-__all__ = ["STAGES", "run_pipeline"]
+__all__ = ["AHEAD", "STAGES", "run_pipeline"]
 
 #: the later stages by the name a scenario's ``stages`` list uses, in pipeline order
 STAGES: dict[str, StageFn] = {
@@ -25,10 +26,15 @@ STAGES: dict[str, StageFn] = {
     "report": report_stage,
 }
 
+#: work of a stage started while the stage before it runs (``campaign.runner.run_stages``):
+#: the worst case's first fault-free search, on CPU time the tuning leaves idle
+AHEAD: dict[str, AheadFn] = {"worstcase": worstcase_ahead}
+
 
 def run_pipeline(
     scenario_path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, **kw: Any
 ) -> CampaignSummary:
     """:func:`fddflight.campaign.runner.run_campaign` with every stage of :data:`STAGES`
-    (keyword arguments as its)."""
+    and the work ahead of :data:`AHEAD` (keyword arguments as its)."""
+    kw.setdefault("ahead", AHEAD)
     return run_campaign(scenario_path, out_dir, stages=STAGES, **kw)

@@ -204,7 +204,10 @@ def test_the_compaction_process_ends_when_its_campaign_dies():
     """Its watch: once the campaign's pid is gone it exits (kill -9 of a campaign leaves
     no compaction going on beside a rerun's)."""
     campaign = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    code = f"from fddflight.store.background import _watch_parent; _watch_parent({campaign.pid})"
+    code = (
+        "from fddflight.store.background import exit_with_campaign; "
+        f"exit_with_campaign({campaign.pid})"
+    )
     child = subprocess.Popen([sys.executable, "-c", code])
     try:
         with pytest.raises(subprocess.TimeoutExpired):

@@ -53,6 +53,10 @@ Simulate = Callable[..., Any]
 #: returns a one-line outcome (or None). The stages are composed by
 #: :mod:`fddflight.pipeline` (this stage imports no other stage).
 StageFn = Callable[["StageContext"], Any]
+#: ``ahead(ctx) -> handle | None``: a later stage's work started while the stage before
+#: it runs (on CPU time that stage leaves idle); ``handle.stop(stage) -> str`` ends it
+#: and says what it did, ``"done ..."`` or ``"not done ..."`` (``worstcase.ahead``)
+AheadFn = Callable[["StageContext"], Any]
 
 #: the stores of search runs later stages write below the results folder (worst case,
 #: C_LF amplitude cache, Monte Carlo draws): compacted after each stage
@@ -160,16 +164,19 @@ def run_stages(
     stages: Mapping[str, StageFn],
     *,
     force: bool = False,
+    ahead: Mapping[str, AheadFn] | None = None,
 ) -> dict[str, str]:
     """Run the requested later stages in order, each only when out of date (or
     ``force``); ``{stage: outcome}`` says what ran, what was skipped and why
-    (:mod:`fddflight.campaign.uptodate`)."""
+    (:mod:`fddflight.campaign.uptodate`). While a stage runs, the next one's ``ahead``
+    hook (if any) works beside it; its line is ``"<next> ahead"``."""
     from fddflight.campaign.uptodate import stage_inputs, stamp_time, why_out_of_date, write_stamp
 
     out: dict[str, str] = {}
     root = ctx.store.root
     compaction: BackgroundCompaction | None = None
     for name in requested:
+        ahead_line: dict[str, str] = {}
         if name == "simulate":
             continue
         if ctx.simulation.interrupted:
@@ -186,11 +193,18 @@ def run_stages(
             if compaction is not None and set(compaction.folders) & set(STAGE_STORES.get(name, ())):
                 _settled(compaction, out)  # its store is this stage's
                 compaction = None
-            result = stages[name](ctx)
+            later = [s for s in requested[requested.index(name) + 1 :] if s != "simulate"]
+            fly = _start_ahead(
+                (ahead or {}).get(later[0]) if later else None, ctx, later, ahead_line
+            )
+            try:
+                result = stages[name](ctx)
+            finally:
+                if fly is not None:  # its line follows the stage's own
+                    ahead_line = {f"{later[0]} ahead": fly.stop(name)}
             if compaction_enabled(root):
                 # the search stores, each but the next stage's, while that stage runs
                 _settled(compaction, out)
-                later = [s for s in requested[requested.index(name) + 1 :] if s != "simulate"]
                 busy = set(STAGE_STORES.get(later[0], ())) if later else set()
                 compaction = _start_compaction(
                     root, [s for s in SEARCH_STORES if s not in busy], out
@@ -199,11 +213,28 @@ def run_stages(
         except Exception as exc:  # noqa: BLE001 - reported, the simulation is kept
             _stop_on(exc)
             out[name] = f"failed ({one_line(exc)})"
+            out.update(ahead_line)
             continue
         why = f"out of date: {reason}" if not force else reason
         out[name] = f"done ({why})" if result is None else f"done ({result}; {why})"
+        out.update(ahead_line)
     _settled(compaction, out)
     return out
+
+
+def _start_ahead(
+    fn: AheadFn | None, ctx: StageContext, later: list[str], line: dict[str, str]
+) -> Any:
+    """The next stage's work ahead, or None; one that cannot start is its ``line``, not
+    a failure (the stage itself does all its work then)."""
+    if fn is None:
+        return None
+    try:
+        return fn(ctx)
+    except Exception as exc:  # noqa: BLE001 - reported; the next stage runs in full
+        _stop_on(exc)
+        line[f"{later[0]} ahead"] = f"not done (could not start: {one_line(exc)})"
+        return None
 
 
 def _start_compaction(
@@ -317,6 +348,7 @@ def run_campaign(
     stages: Mapping[str, StageFn] | None = None,
     only: Sequence[str] | None = None,
     force: bool = False,
+    ahead: Mapping[str, AheadFn] | None = None,
 ) -> CampaignSummary:
     """Run a scenario file's campaign into ``out_dir`` (default ``results/<name>``).
 
@@ -435,7 +467,7 @@ def run_campaign(
         summary.missing = status.missing or 0
         summary.failures = _named_failures(root, status.failed_ids)
         ctx = StageContext(scenario, store, summary, jobs, scheduler, quiet, simulate)
-        summary.stages.update(run_stages(ctx, wanted, stages, force=force))
+        summary.stages.update(run_stages(ctx, wanted, stages, force=force, ahead=ahead))
         store.update_manifest(
             last_campaign={
                 "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -456,6 +488,7 @@ def run_campaign(
 
 
 __all__ = [
+    "AheadFn",
     "StageFn",
     "CampaignSummary",
     "StageContext",

@@ -29,7 +29,7 @@ from typing import Any
 from fddflight.store import _killpoint
 from fddflight.store._atomic import pid_alive
 
-__all__ = ["BackgroundCompaction", "CompactionLost"]
+__all__ = ["BackgroundCompaction", "CompactionLost", "exit_with_campaign"]
 
 #: how often the child looks whether the campaign's process is still alive
 PARENT_POLL_S = 0.2
@@ -39,7 +39,7 @@ class CompactionLost(RuntimeError):
     """The compaction's process ended without a result (killed, crashed)."""
 
 
-def _watch_parent(pid: int, ppid: int | None = None) -> None:
+def exit_with_campaign(pid: int, ppid: int | None = None) -> None:
     """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
     this process's parent changed (with spawn the parent is the campaign; a forkserver
     lives on while a child it forked does, so there the pid test is the one that acts)."""
@@ -59,7 +59,7 @@ def _child(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the campaign decides
     os.environ.clear()
     os.environ.update(env)
-    threading.Thread(target=_watch_parent, args=(pid, os.getppid()), daemon=True).start()
+    threading.Thread(target=exit_with_campaign, args=(pid, os.getppid()), daemon=True).start()
     # a kill test's SIGKILL is one of the whole campaign, counted over the whole campaign
     _killpoint.also_kill(pid)
     _killpoint.set_counts(reached)

@@ -310,6 +310,7 @@ def worst_case(
     extra_points: Callable[[Archive], None] | None = None,
     log: Callable[[str], None] = lambda s: None,
     abort: Callable[[], None] = lambda: None,
+    fault_free_only: bool = False,
 ) -> WorstCaseResult:
     """Run the searches; the core of :func:`run_worstcase`, with any backend.
 
@@ -335,6 +336,10 @@ def worst_case(
     abort : callable
         Stops the backend's simulations in flight (:meth:`StoreBackend.abort`): called
         when one sequence of searches fails or on Ctrl-C, so the other ends at once.
+    fault_free_only : bool
+        Run only the fault-free searches, exactly as the full call runs them (no fault
+        run is read; :mod:`fddflight.worstcase.ahead` flies them ahead), and return
+        their logs with no rows.
     """
     t0 = time.perf_counter()
     options = options or scenario.worstcase_options
@@ -355,13 +360,6 @@ def worst_case(
         j_f, p = _extreme(archive.of_kind("free"), spec.label, "J_f", miss_value)
         grid_vals[spec.label] = {"J_f": j_f, "J_f_point": p}
         archive.jth[spec.label] = (1.0 + eps) * j_f if math.isfinite(j_f) else math.nan
-    archive.evaluate_runs(spaces["fault"], fault_grid, None)
-    grid_fault = archive.of_kind("fault")
-    for spec in etas:
-        for crit in ("J_d", "C_DT"):
-            v, p = _extreme(grid_fault, spec.label, crit, miss_value)
-            grid_vals[spec.label][crit] = v
-            grid_vals[spec.label][f"{crit}_point"] = p
 
     # the searches: the fault-free and the fault run sets read none of each other's
     # points (J_th is the grid's), so their two sequences of searches run at once and
@@ -388,6 +386,17 @@ def worst_case(
                     continue
                 out.append(_search(space, crit, spec, archive, options, seed, miss_value, log))
         return out
+
+    if fault_free_only:
+        free_logs = searches_of("free")
+        return WorstCaseResult([], archive, free_logs, seconds=time.perf_counter() - t0)
+    archive.evaluate_runs(spaces["fault"], fault_grid, None)
+    grid_fault = archive.of_kind("fault")
+    for spec in etas:
+        for crit in ("J_d", "C_DT"):
+            v, p = _extreme(grid_fault, spec.label, crit, miss_value)
+            grid_vals[spec.label][crit] = v
+            grid_vals[spec.label][f"{crit}_point"] = p
 
     lanes_of = [lambda: searches_of("free"), lambda: searches_of("fault")]
     if getattr(backend, "concurrent", True):

@@ -121,6 +121,33 @@ def scenario_of_store(root: str | os.PathLike[str] | Location) -> Scenario:
     return scenario
 
 
+def finished_grid(root: Location, scenario: Scenario) -> list[RunSpec]:
+    """The campaign's finished grid runs (a damaged trace refused, named)."""
+    from fddflight.store import Store
+
+    grid = list(iter_runs(scenario))
+    Store(root, {}).require_intact(r.run_id for r in grid)
+    done = finished_records(root, (r.run_id for r in grid))
+    if not done:
+        raise WorstCaseError(f"{root}: no finished campaign runs: run the campaign first")
+    return [r for r in grid if r.run_id in done]
+
+
+def open_worstcase_store(root: Location, scenario: Scenario) -> Any:
+    """The worst-case store below ``root`` (created, or checked to be this scenario's)."""
+    from fddflight.execution.expand import campaign_identity
+    from fddflight.store import Store
+
+    name, data, digest = campaign_identity(scenario)
+    return Store.open_for(
+        root / WORSTCASE_DIR,
+        name=name,
+        scenario=data,
+        scenario_hash=digest,
+        extra={"expand_version": EXPAND_VERSION, "kind": "worstcase"},
+    )
+
+
 def run_worstcase(
     store_dir: str | os.PathLike[str] | Location,
     *,
@@ -200,21 +227,10 @@ def run_worstcase(
             if not any(e.label == spec.label for e in all_etas):
                 all_etas.append(spec)
             selected.append(spec.label)
-    grid = list(iter_runs(scenario))
-    Store(root, {}).require_intact(r.run_id for r in grid)  # a damaged trace: refuse, named
-    done = finished_records(root, (r.run_id for r in grid))
-    if not done:
-        raise WorstCaseError(f"{root}: no finished campaign runs: run the campaign first")
-    grid = [r for r in grid if r.run_id in done]
+    grid = finished_grid(root, scenario)
     wc_root = root / WORSTCASE_DIR
-    name, data, digest = campaign_identity(scenario)
-    wc_store = Store.open_for(
-        wc_root,
-        name=name,
-        scenario=data,
-        scenario_hash=digest,
-        extra={"expand_version": EXPAND_VERSION, "kind": "worstcase"},
-    )
+    name, _, digest = campaign_identity(scenario)
+    wc_store = open_worstcase_store(root, scenario)
     main_store = Store.open(root)
     stats = BatchStats()
     t0 = time.perf_counter()
