@@ -10,13 +10,22 @@ import os
 from typing import Any
 
 from fddflight.campaign.runner import AheadFn, CampaignSummary, StageFn, run_campaign
-from fddflight.montecarlo.stage import run_stage as montecarlo_stage
 from fddflight.report.stage import run_stage as report_stage
 from fddflight.tune.stage import run_stage as tune_stage
 from fddflight.worstcase.ahead import start as worstcase_ahead
 from fddflight.worstcase.stage import run_stage as worstcase_stage
 
 __all__ = ["AHEAD", "STAGES", "run_pipeline"]
+
+
+def montecarlo_stage(ctx: Any) -> Any:
+    """:func:`fddflight.montecarlo.stage.run_stage`, imported when it runs: it brings
+    scipy.stats, about a second to import, which no other stage needs before its own
+    work (``campaign run`` imports this module before its first run starts)."""
+    from fddflight.montecarlo.stage import run_stage
+
+    return run_stage(ctx)
+
 
 #: the later stages by the name a scenario's ``stages`` list uses, in pipeline order
 STAGES: dict[str, StageFn] = {

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import signal
 
 from fddflight.compiled import built_from_source
 
@@ -98,6 +97,10 @@ def lfilter(b: Any, a: Any, x: Any, axis: int = -1, zi: Any = None) -> Any:
         if _real_double(b_arr) and _real_double(a_arr):
             coef = _first_order(b_arr.astype(float), a_arr.astype(float))
     if coef is None:
+        # imported here: scipy.signal takes about a second to import, and every
+        # process of a campaign imports this module (the workers, the stop rule)
+        from scipy import signal
+
         return signal.lfilter(b, a, x, axis=axis, zi=zi)
     n_rows = x_arr.shape[0] if x_arr.ndim == 2 else 1
     rows = x_arr.reshape(n_rows, x_arr.shape[-1])  # a view, any strides

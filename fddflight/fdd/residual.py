@@ -20,7 +20,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
 from fddflight.fdd.iir import lfilter
 
@@ -294,6 +293,8 @@ class LinearResidual:
             if den.size == 1:  # static gain (cont2discrete would add a cancelling pole at 1)
                 paths.append((num / den[0], np.ones(1)))
                 continue
+            from scipy import signal  # here: a second to import, for this path only
+
             numd, dend, _ = signal.cont2discrete((num, den), dt, method=method)
             paths.append((np.ravel(numd), np.ravel(dend)))
         (by, ay), (bu, au) = paths
