@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -47,8 +48,8 @@ def _copy(out, to):
 
 
 def _answers(root):
-    """What the worst-case stage leaves a reader: Table 2 and the points, without the
-    columns that say when and by whom a run was flown."""
+    """What the worst-case stage leaves a reader: Table 2 and the points (every column:
+    a point's ``found_by`` names the search that asked for it first, not who flew it)."""
     points = pd.read_parquet(root / "worstcase" / "points.parquet")
     points = points.sort_values(["run_id", "eta"]).reset_index(drop=True)
     return (root / "worstcase" / "table2.csv").read_bytes(), points
@@ -93,13 +94,18 @@ def test_a_search_stopped_midway_leaves_the_stage_unchanged(campaign, tmp_path):
     while time.monotonic() < deadline and len(list(runs.glob("*.json"))) < 4:
         time.sleep(0.05)
     note = fly.stop("tune")
+    assert not fly.running
     flown = len(list(runs.glob("*.json")))
     assert flown >= 4
-    assert note == (
-        f"done during tune: {flown} runs of the nominal eta's fault-free search on idle "
-        "CPU (stopped at the end of tune)"
-    ), note
-    assert not fly._proc.is_alive()
+    # counted: the runs whose records reached the search before the stop (a worker may
+    # have stored one more just then, which the stage reuses all the same)
+    counted = re.fullmatch(
+        r"done during tune: (\d+) runs of the nominal eta's fault-free search on idle "
+        r"CPU \(stopped at the end of tune\)",
+        note,
+    )
+    assert counted is not None, note
+    assert int(counted.group(1)) <= flown
     second = _stage(ahead, path)
     assert second.stats.reused == flown
     table, points = _answers(plain)
@@ -151,7 +157,7 @@ def test_the_campaign_flies_ahead_while_the_stage_before_runs(campaign, tmp_path
 def test_idle_priority_is_sched_idle_and_inherited():
     code = (
         "import os, subprocess, sys\n"
-        "from fddflight.worstcase.ahead import idle_priority\n"
+        "from fddflight.execution.priority import idle_priority\n"
         "print(idle_priority(), os.sched_getscheduler(0) == os.SCHED_IDLE)\n"
         "child = subprocess.run([sys.executable, '-c', "
         "'import os; print(os.sched_getscheduler(0) == os.SCHED_IDLE)'], "
@@ -160,3 +166,39 @@ def test_idle_priority_is_sched_idle_and_inherited():
     )
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert got.stdout.split() == ["idle", "True", "True"], got
+
+
+def test_it_searches_the_eta_the_stage_searches_first_or_nothing(campaign, tmp_path, monkeypatch):
+    """The stage's first eta is discover_etas' (tuning/nominal.json when there is one):
+    the ahead flies only when that is the scenario's own, and searches exactly it."""
+    from fddflight.campaign.runner import CampaignSummary, StageContext
+    from fddflight.evidence import discover_etas
+    from fddflight.store import Store
+    from fddflight.worstcase import ahead as ahead_module
+
+    path, out = campaign
+    root = _copy(out, tmp_path / "c")
+    scenario = load_scenario(path)
+    ev = scenario.fdd.evaluation
+    own = {"alpha": ev.alpha, "beta": ev.beta, "gamma": ev.gamma_1ps}
+    nominal = root / "tuning" / "nominal.json"
+    nominal.write_text(json.dumps({"eta": own}))  # as the tuning writes it
+    searched = []
+
+    class Seen(Exception):
+        pass
+
+    def spy(scenario, etas, backend, **kw):
+        searched.extend(etas)
+        raise Seen  # nothing flown
+
+    monkeypatch.setattr(ahead_module, "worst_case", spy)
+    with pytest.raises(Seen):
+        fly_ahead(root, scenario, jobs=1, simulate=FakePlant())
+    assert [e.key() for e in searched] == [discover_etas(root, scenario)[0].key()]
+
+    ctx = StageContext(
+        scenario, Store.open(root), CampaignSummary(scenario.name, root, ""), 1, None, True
+    )
+    nominal.write_text(json.dumps({"eta": TUNED}))  # another eta, left by an earlier tuning
+    assert ahead_module.start(ctx) is None

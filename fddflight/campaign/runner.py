@@ -19,7 +19,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from fddflight.evidence.summary import METRIC_TYPES
 from fddflight.execution.batch import worker_context
@@ -53,10 +53,19 @@ Simulate = Callable[..., Any]
 #: returns a one-line outcome (or None). The stages are composed by
 #: :mod:`fddflight.pipeline` (this stage imports no other stage).
 StageFn = Callable[["StageContext"], Any]
-#: ``ahead(ctx) -> handle | None``: a later stage's work started while the stage before
-#: it runs (on CPU time that stage leaves idle); ``handle.stop(stage) -> str`` ends it
-#: and says what it did, ``"done ..."`` or ``"not done ..."`` (``worstcase.ahead``)
-AheadFn = Callable[["StageContext"], Any]
+
+
+class Ahead(Protocol):
+    """A later stage's work started while the stage before it runs (on CPU time that
+    stage leaves idle; ``fddflight.worstcase.ahead``)."""
+
+    def stop(self, during: str) -> str:
+        """End it; what it did, ``"done ..."`` or ``"not done ..."``."""
+        ...
+
+
+#: ``ahead(ctx) -> Ahead | None``: start a stage's work ahead (None: nothing to do)
+AheadFn = Callable[["StageContext"], Ahead | None]
 
 #: the stores of search runs later stages write below the results folder (worst case,
 #: C_LF amplitude cache, Monte Carlo draws): compacted after each stage
@@ -201,7 +210,7 @@ def run_stages(
                 result = stages[name](ctx)
             finally:
                 if fly is not None:  # its line follows the stage's own
-                    ahead_line = {f"{later[0]} ahead": fly.stop(name)}
+                    ahead_line = {f"{later[0]} ahead": _stop_ahead(fly, name)}
             if compaction_enabled(root):
                 # the search stores, each but the next stage's, while that stage runs
                 _settled(compaction, out)
@@ -222,9 +231,18 @@ def run_stages(
     return out
 
 
+def _stop_ahead(fly: Ahead, during: str) -> str:
+    """``fly.stop(during)``; a failure to stop is its line, not the stage's."""
+    try:
+        return fly.stop(during)
+    except Exception as exc:  # noqa: BLE001 - reported; the stage's own outcome stands
+        _stop_on(exc)
+        return f"not done (could not be stopped: {one_line(exc)})"
+
+
 def _start_ahead(
     fn: AheadFn | None, ctx: StageContext, later: list[str], line: dict[str, str]
-) -> Any:
+) -> Ahead | None:
     """The next stage's work ahead, or None; one that cannot start is its ``line``, not
     a failure (the stage itself does all its work then)."""
     if fn is None:
@@ -488,6 +506,7 @@ def run_campaign(
 
 
 __all__ = [
+    "Ahead",
     "AheadFn",
     "StageFn",
     "CampaignSummary",

@@ -491,7 +491,9 @@ class LocalPool:
         futures: dict[Future, tuple[str, Any]] = {}
         # each future, once done, in the order they end: one wait() over a thousand
         # pending futures installs and removes a waiter on every one of them, a
-        # millisecond of this process's CPU per finished run (the C_LF's big batches)
+        # millisecond of this process's CPU per finished run (the C_LF's big batches).
+        # A future cancelled by a pool's shutdown comes too (wait() never reported one
+        # as done): it is a lost task, run again, as a crash's are
         finished: queue.SimpleQueue[Future] = queue.SimpleQueue()
         broken: list[tuple[str, Any]] = []
         pool = None

@@ -30,49 +30,33 @@ import multiprocessing as mp
 import os
 import signal
 import threading
+from collections.abc import Callable
 from typing import Any
 
-from fddflight.evidence import nominal_eta
+from fddflight.evidence import discover_etas, nominal_eta
 from fddflight.execution.batch import BatchStats, campaign_pool, worker_context
 from fddflight.execution.executor import one_line
-from fddflight.store import is_remote, location
+from fddflight.execution.priority import idle_priority, prefer_oom_kill
+from fddflight.scenario import Scenario
+from fddflight.store import Location, is_remote, location
 from fddflight.store.background import exit_with_campaign
 from fddflight.worstcase.algorithm import worst_case
 from fddflight.worstcase.backend import StoreBackend
 from fddflight.worstcase.space import WORSTCASE_DIR
 from fddflight.worstcase.stage import finished_grid, open_worstcase_store
 
-__all__ = ["FlyAhead", "fly_ahead", "idle_priority", "start"]
+__all__ = ["FlyAhead", "fly_ahead", "start"]
 
 #: how long :meth:`FlyAhead.stop` waits for the process to end before killing it
 STOP_TIMEOUT_S = 20.0
 
 
-def idle_priority() -> str:
-    """Run this process (and the processes it starts) only on CPU time nothing else wants.
-
-    ``SCHED_IDLE`` where the OS has it (Linux): a normal process that wakes up takes the
-    core at once. Else nice 19, which still leaves a normal process a share to wait for.
-    Returns which one was set (``"idle"``, ``"nice"`` or ``"none"``).
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined]
-        return "idle"
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(19)
-        return "nice"
-    except OSError:
-        return "none"
-
-
 def fly_ahead(
-    root: Any,
-    scenario: Any,
+    root: Location | str,
+    scenario: Scenario,
     *,
     jobs: int | None = None,
-    simulate: Any = None,
+    simulate: Callable[..., Any] | None = None,
     stats: BatchStats | None = None,
 ) -> BatchStats:
     """Run the nominal eta's fault-free search into the worst-case store of ``root``.
@@ -117,12 +101,18 @@ def _interrupt(signum: int, frame: Any) -> None:  # pragma: no cover - in the ch
 
 
 def _child(
-    conn: Any, root: str, scenario: Any, jobs: int | None, simulate: Any, pid: int
+    conn: Any,
+    root: str,
+    scenario: Scenario,
+    jobs: int | None,
+    simulate: Callable[..., Any] | None,
+    pid: int,
 ) -> None:  # pragma: no cover - runs in the child process (tests/test_worstcase_ahead.py)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the campaign decides
     signal.signal(signal.SIGTERM, _interrupt)  # FlyAhead.stop
     threading.Thread(target=exit_with_campaign, args=(pid,), daemon=True).start()
     priority = idle_priority()
+    prefer_oom_kill()  # short of memory, this process and its workers go first
     stats = BatchStats()
     outcome = "done"
     try:
@@ -131,8 +121,9 @@ def _child(
         outcome = "stopped"
     except Exception as exc:  # noqa: BLE001 - reported by the campaign; the stage flies all
         outcome = one_line(exc)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a stop now would only break the exit
     with contextlib.suppress(OSError):
-        conn.send((outcome, stats.simulated, stats.reused, priority))
+        conn.send((outcome, stats.simulated, priority))
     conn.close()
 
 
@@ -149,11 +140,11 @@ class FlyAhead:
 
     def __init__(
         self,
-        root: Any,
-        scenario: Any,
+        root: Location | str,
+        scenario: Scenario,
         *,
         jobs: int | None = None,
-        simulate: Any = None,
+        simulate: Callable[..., Any] | None = None,
         context: mp.context.BaseContext | None = None,
     ) -> None:
         ctx = context or worker_context()
@@ -173,18 +164,26 @@ class FlyAhead:
         child_conn.close()
         self.note: str | None = None
 
+    @property
+    def running(self) -> bool:
+        """Whether its process is still alive (False once :meth:`stop` has returned)."""
+        return self.note is None and self._proc.is_alive()
+
     def stop(self, during: str = "the stage before") -> str:
         """Stop the search now (if it still runs) and wait for its process; one line
-        saying what it flew (``"done ..."``, or ``"not done ..."``: the stage flies all)."""
+        saying what it flew (``"done ..."``, or ``"not done ..."``: the stage flies all).
+
+        The count is of the runs whose records reached the search: one a worker had
+        just written when it was stopped is stored and reused, but not counted."""
         if self.note is not None:
             return self.note
-        if self._proc.is_alive():
+        if self._proc.is_alive() and not self._conn.poll(0):
             with contextlib.suppress(OSError):
                 self._proc.terminate()  # SIGTERM: KeyboardInterrupt in the child
-        outcome, simulated = "lost (its process ended without a result)", 0
+        outcome, simulated, priority = "lost (its process ended without a result)", 0, ""
         try:
             if self._conn.poll(STOP_TIMEOUT_S):
-                outcome, simulated, _, _ = self._conn.recv()
+                outcome, simulated, priority = self._conn.recv()
         except (EOFError, OSError):
             pass
         finally:
@@ -193,12 +192,14 @@ class FlyAhead:
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join()
+            self._proc.close()
         what = "the nominal eta's fault-free search"
+        cpu = {"idle": "on idle CPU", "nice": "at nice 19"}.get(priority, "at normal priority")
         if outcome == "done":
-            self.note = f"done during {during}: {what}, {simulated} runs on idle CPU"
+            self.note = f"done during {during}: {what}, {simulated} runs {cpu}"
         elif outcome == "stopped":
             self.note = (
-                f"done during {during}: {simulated} runs of {what} on idle CPU "
+                f"done during {during}: {simulated} runs of {what} {cpu} "
                 f"(stopped at the end of {during})"
             )
         else:
@@ -212,5 +213,10 @@ def start(ctx: Any) -> FlyAhead | None:
     are not the campaign's to share, and an object store's lock would be held by a
     process the campaign may have to kill)."""
     if ctx.scheduler is not None or is_remote(ctx.store.root):
+        return None
+    # the stage searches the eta discover_etas lists first: fly only if it is the
+    # scenario's own (a tuning/nominal.json of another eta, left by a tuning that then
+    # fails, would make these runs points the stage never asks for, yet adds to Table 2)
+    if discover_etas(ctx.store.root, ctx.scenario)[0].key() != nominal_eta(ctx.scenario).key():
         return None
     return FlyAhead(ctx.store.root, ctx.scenario, jobs=ctx.jobs, simulate=ctx.simulate)
