@@ -34,16 +34,14 @@ from collections.abc import Callable
 from typing import Any
 
 from fddflight.evidence import discover_etas, nominal_eta
-from fddflight.execution.batch import BatchStats, campaign_pool, worker_context
+from fddflight.execution.batch import BatchStats, worker_context
 from fddflight.execution.executor import one_line
 from fddflight.execution.priority import idle_priority, prefer_oom_kill
 from fddflight.scenario import Scenario
 from fddflight.store import Location, is_remote, location
 from fddflight.store.background import exit_with_campaign
 from fddflight.worstcase.algorithm import worst_case
-from fddflight.worstcase.backend import StoreBackend
-from fddflight.worstcase.space import WORSTCASE_DIR
-from fddflight.worstcase.stage import finished_grid, open_worstcase_store
+from fddflight.worstcase.stage import finished_grid, held_backend, open_worstcase_store
 
 __all__ = ["FlyAhead", "fly_ahead", "start"]
 
@@ -69,18 +67,8 @@ def fly_ahead(
     grid = finished_grid(root, scenario)
     wc_store = open_worstcase_store(root, scenario)
     with contextlib.ExitStack() as stack:
-        stack.enter_context(wc_store.locked())
-        wc_store.clean_temp()
-        pool = stack.enter_context(campaign_pool(jobs))
-        backend = StoreBackend(
-            scenario,
-            root,
-            root / WORSTCASE_DIR,
-            jobs=jobs,
-            quiet=True,
-            simulate=simulate,
-            stats=stats,
-            pool=pool,
+        backend = held_backend(
+            stack, root, wc_store, scenario, jobs=jobs, simulate=simulate, stats=stats
         )
         nominal = nominal_eta(scenario)
         worst_case(

@@ -8,7 +8,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from fddflight.evidence import EvidenceError, discover_etas, load_eta_file
 from fddflight.execution.batch import (
@@ -34,6 +34,9 @@ from fddflight.worstcase.backend import StoreBackend
 from fddflight.worstcase.errors import WorstCaseError
 from fddflight.worstcase.output import write_outputs
 from fddflight.worstcase.space import DECIMALS, WORSTCASE_DIR, Space
+
+if TYPE_CHECKING:
+    from fddflight.store import Store
 
 # --------------------------------------------------------------------------- entry points
 
@@ -133,7 +136,7 @@ def finished_grid(root: Location, scenario: Scenario) -> list[RunSpec]:
     return [r for r in grid if r.run_id in done]
 
 
-def open_worstcase_store(root: Location, scenario: Scenario) -> Any:
+def open_worstcase_store(root: Location, scenario: Scenario) -> Store:
     """The worst-case store below ``root`` (created, or checked to be this scenario's)."""
     from fddflight.execution.expand import campaign_identity
     from fddflight.store import Store
@@ -145,6 +148,41 @@ def open_worstcase_store(root: Location, scenario: Scenario) -> Any:
         scenario=data,
         scenario_hash=digest,
         extra={"expand_version": EXPAND_VERSION, "kind": "worstcase"},
+    )
+
+
+def held_backend(
+    stack: contextlib.ExitStack,
+    root: Location,
+    wc_store: Store,
+    scenario: Scenario,
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    simulate: Callable[..., Any] | None = None,
+    stats: BatchStats | None = None,
+    early_stop: bool = True,
+) -> StoreBackend:
+    """The backend every search of the campaign in ``root`` measures with: its
+    worst-case store ``wc_store`` locked and cleaned, local workers (or a Dask cluster)
+    kept, all for the life of ``stack``."""
+    stack.enter_context(wc_store.locked())
+    wc_store.clean_temp()
+    pool = stack.enter_context(campaign_pool(jobs)) if scheduler is None else None
+    if pool is not None:
+        pool.prepare()  # the searches' threads use it: its forkserver starts from here
+    address = _dask_address(stack, scheduler, jobs)
+    return StoreBackend(
+        scenario,
+        root,
+        root / WORSTCASE_DIR,
+        jobs=jobs,
+        scheduler=address,
+        quiet=True,
+        simulate=simulate,
+        stats=stats,
+        pool=pool,
+        early_stop=early_stop,
     )
 
 
@@ -238,22 +276,15 @@ def run_worstcase(
     lock = main_store.locked() if lock_main else contextlib.nullcontext()
     with contextlib.ExitStack() as stack:
         stack.enter_context(lock)
-        stack.enter_context(wc_store.locked())
-        wc_store.clean_temp()
-        pool = stack.enter_context(campaign_pool(jobs)) if scheduler is None else None
-        if pool is not None:
-            pool.prepare()  # the searches' threads use it: its forkserver starts from here
-        address = _dask_address(stack, scheduler, jobs)
-        backend = StoreBackend(
-            scenario,
+        backend = held_backend(
+            stack,
             root,
-            wc_root,
+            wc_store,
+            scenario,
             jobs=jobs,
-            scheduler=address,
-            quiet=True,
+            scheduler=scheduler,
             simulate=simulate,
             stats=stats,
-            pool=pool,
             early_stop=early_stop,
         )
         log(
