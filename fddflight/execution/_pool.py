@@ -16,12 +16,11 @@ import multiprocessing as mp
 import os
 import signal
 import threading
-import time
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-from fddflight.store import pid_alive
+from fddflight.store.background import exit_with_campaign
 
 #: how long a new pool's first worker may take to start and answer [s]
 START_TIMEOUT_S = 300.0
@@ -41,18 +40,14 @@ def _started() -> int:  # pragma: no cover - runs in workers
     return os.getpid()
 
 
-def _watch_parent(parent_pid: int, ppid: int) -> None:  # pragma: no cover - in workers
-    while True:
-        time.sleep(0.5)
-        if os.getppid() != ppid or not pid_alive(parent_pid):
-            os._exit(3)
-
-
 def _init_worker(parent_pid: int) -> None:  # pragma: no cover - runs in workers
     """Local worker initializer: ignore Ctrl-C, die with the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     t = threading.Thread(
-        target=_watch_parent, args=(parent_pid, os.getppid()), daemon=True, name="watch-parent"
+        target=exit_with_campaign,
+        args=(parent_pid, os.getppid(), 3),
+        daemon=True,
+        name="watch-parent",
     )
     t.start()
 

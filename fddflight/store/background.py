@@ -39,13 +39,15 @@ class CompactionLost(RuntimeError):
     """The compaction's process ended without a result (killed, crashed)."""
 
 
-def exit_with_campaign(pid: int, ppid: int | None = None) -> None:
-    """Exit once the campaign's process ``pid`` is gone (a zombie counts as gone), or
-    this process's parent changed (with spawn the parent is the campaign; a forkserver
-    lives on while a child it forked does, so there the pid test is the one that acts)."""
+def exit_with_campaign(pid: int, ppid: int | None = None, code: int = 1) -> None:
+    """Exit with ``code`` once the campaign's process ``pid`` is gone (a zombie counts as
+    gone), or this process's parent changed (with spawn the parent is the campaign; a
+    forkserver lives on while a child it forked does, so there the pid test is the one
+    that acts). Every helper process of a campaign watches it so: the compaction, the
+    worst case flown ahead, the local pool's workers."""
     while pid_alive(pid) and (ppid is None or os.getppid() == ppid):
         time.sleep(PARENT_POLL_S)
-    os._exit(1)
+    os._exit(code)
 
 
 def _child(
