@@ -21,7 +21,8 @@ from _campaign_common import SCENARIO, write_scenario
 
 import fddflight.campaign.runner as runner
 from fddflight.campaign.runner import SEARCH_STORES, STAGE_STORES, run_campaign
-from fddflight.execution.batch import finished_records, run_batch, worker_context
+from fddflight.execution.batch import finished_records, run_batch
+from fddflight.execution.context import campaign_context
 from fddflight.execution.expand import iter_runs
 from fddflight.execution.fake import FakePlant
 from fddflight.scenario import load_scenario
@@ -174,7 +175,7 @@ def test_wait_returns_the_result_of_the_compaction_process(tmp_path):
     store = tmp_path / "clf"
     runs = list(iter_runs(load_scenario(write_scenario(tmp_path))))
     run_batch(runs, None, store, jobs=1, simulate=FakePlant())
-    job = BackgroundCompaction(tmp_path, ["clf", "worstcase"], context=worker_context())
+    job = BackgroundCompaction(tmp_path, ["clf", "worstcase"], context=campaign_context())
     assert job._proc.pid != os.getpid()
     result = job.wait()
     assert not job._proc.is_alive() and job._proc.exitcode == 0
@@ -186,13 +187,13 @@ def test_a_compaction_process_that_dies_is_a_lost_compaction_and_loses_nothing(t
     store = tmp_path / "clf"
     runs = list(iter_runs(load_scenario(write_scenario(tmp_path))))
     run_batch(runs, None, store, jobs=1, simulate=FakePlant())
-    job = BackgroundCompaction(tmp_path, ["clf"], context=worker_context())
+    job = BackgroundCompaction(tmp_path, ["clf"], context=campaign_context())
     os.kill(job._proc.pid, signal.SIGKILL)  # at once: before or during its work
     with pytest.raises(CompactionLost, match="ended without a result"):
         job.wait()
     out: dict[str, str] = {}
     runner._settled(
-        BackgroundCompaction(tmp_path, ["clf"], context=worker_context()), out
+        BackgroundCompaction(tmp_path, ["clf"], context=campaign_context()), out
     )  # a later one finishes it
     assert "compaction" not in out, out
     assert _per_run(store) == [] and len(finished_records(store, [r.run_id for r in runs])) == len(

@@ -131,7 +131,7 @@ def test_standalone_worstcase_compacts_its_store(tmp_path):
 
 def test_the_campaign_notes_a_search_store_it_left_alone(tmp_path, monkeypatch):
     from fddflight.campaign import runner
-    from fddflight.execution.batch import worker_context
+    from fddflight.execution.context import campaign_context
     from fddflight.store.background import BackgroundCompaction
 
     root = tmp_path / "syn"
@@ -140,7 +140,7 @@ def test_the_campaign_notes_a_search_store_it_left_alone(tmp_path, monkeypatch):
     assert main(["tune", str(root), "--clf", *TUNE]) == 0
     out: dict[str, str] = {}
     with shared(root / "clf"):  # a standalone tune beside the campaign
-        runner._settled(BackgroundCompaction(root, ["clf"], context=worker_context()), out)
+        runner._settled(BackgroundCompaction(root, ["clf"], context=campaign_context()), out)
     assert out["compaction"].startswith("clf/ not compacted (in use by another fddflight")
     assert not out["compaction"].startswith("failed")  # a note: the campaign exits 0
     assert _per_run_traces(root / "clf")

@@ -10,6 +10,7 @@ it was stopped; the 40 runs below in a few seconds, exit 0).
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import textwrap
@@ -116,3 +117,29 @@ def test_a_pool_whose_worker_dies_in_its_initializer_is_workers_cannot_start():
         assert healthy.submit(abs, -3).result(timeout=60) == 3
     finally:
         healthy.shutdown()
+
+
+def test_the_campaign_forkserver_starts_before_any_heavy_import():
+    """`campaign run` starts the workers' forkserver first thing, so that its preload
+    runs beside the command's own imports: the module that starts it imports no more
+    than the standard library, and the call returns before the preload is done."""
+    code = textwrap.dedent(
+        """
+        import json, sys, time
+        t0 = time.perf_counter()
+        from fddflight.execution.context import PRELOAD, campaign_context
+        heavy = [m for m in ("numpy", "pyarrow", "jsbsim", "fddflight.store") if m in sys.modules]
+        method = campaign_context().get_start_method()
+        took = time.perf_counter() - t0
+        print(json.dumps([method, heavy, took, [m in sys.modules for m in PRELOAD]]))
+        """
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    method, heavy, took, loaded = json.loads(run.stdout)
+    assert heavy == [], heavy
+    assert loaded == [False, False, False], "the preload runs in the forkserver, not here"
+    if method == "forkserver":
+        # the preload takes about 0.6 s on this machine; starting the server a few ms
+        assert took < 0.3, took

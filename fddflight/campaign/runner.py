@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 from fddflight.evidence.summary import METRIC_TYPES
-from fddflight.execution.batch import worker_context
+from fddflight.execution.context import campaign_context
 from fddflight.execution.executor import ExecSummary, execute, one_line
 from fddflight.execution.expand import (
     EXPAND_VERSION,
@@ -261,7 +261,7 @@ def _start_compaction(
     """A background compaction of ``folders``; one that cannot start (no process: too many
     open files, no memory) is the campaign's ``compaction: failed`` line, not the stage's."""
     try:
-        return BackgroundCompaction(root, folders, context=worker_context())
+        return BackgroundCompaction(root, folders, context=campaign_context())
     except Exception as exc:  # noqa: BLE001 - reported; the per-run files stay
         _stop_on(exc)
         _note_compaction(out, f"failed ({one_line(exc)})")

@@ -122,6 +122,12 @@ def _stage_list(text: str) -> tuple[str, ...]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.scheduler is None:
+        # local workers: their forkserver imports its preload on the other core while
+        # this process imports the pipeline (about 0.6 s sooner to the first run)
+        from fddflight.execution.context import campaign_context
+
+        campaign_context()
     from fddflight.execution.executor import ExecutorError
     from fddflight.execution.expand import ExpansionError
     from fddflight.pipeline import run_pipeline

@@ -16,10 +16,11 @@ import multiprocessing as mp
 import os
 import signal
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+from fddflight.execution.context import in_main_thread
 from fddflight.store.background import exit_with_campaign
 
 #: how long a new pool's first worker may take to start and answer [s]
@@ -52,16 +53,6 @@ def _init_worker(parent_pid: int) -> None:  # pragma: no cover - runs in workers
     t.start()
 
 
-def mp_context() -> mp.context.BaseContext:
-    """forkserver where available (Linux, macOS), else spawn; never plain fork."""
-    methods = mp.get_all_start_methods()
-    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-
-
-def _in_main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
 @contextlib.contextmanager
 def sigint_deferred() -> Iterator[None]:
     """Hold a Ctrl-C that arrives inside until the block is done, then raise it.
@@ -70,7 +61,7 @@ def sigint_deferred() -> Iterator[None]:
     rebuilding semaphores its parent is already removing (a ``SemLock._rebuild``
     traceback). No-op outside the main thread.
     """
-    if not _in_main_thread():
+    if not in_main_thread():
         yield
         return
     caught: list[int] = []
@@ -83,39 +74,6 @@ def sigint_deferred() -> Iterator[None]:
             raise KeyboardInterrupt
         if caught and callable(old):
             old(signal.SIGINT, None)
-
-
-def _start_forkserver(ctx: mp.context.BaseContext) -> None:
-    """Start the resource tracker, then the forkserver with SIGINT blocked.
-
-    The blocked mask is inherited across fork and exec: the forkserver's start-up and
-    preload, and every worker it forks, never see the terminal's Ctrl-C (the parent
-    decides; the forkserver then ignores SIGINT itself, the workers' initializer too).
-    In the parent a Ctrl-C meanwhile stays pending and is raised once it is unblocked:
-    nothing is lost (SIGINT is never set to SIG_IGN here). The resource tracker is
-    started first because starting it unblocks SIGINT (CPython blocks it around that
-    spawn itself).
-    """
-    if ctx.get_start_method() != "forkserver" or not _in_main_thread():
-        return
-    from multiprocessing import forkserver, resource_tracker
-
-    resource_tracker.ensure_running()
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        forkserver.ensure_running()
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-
-
-def _worker_context(preload: Iterable[str] = ()) -> mp.context.BaseContext:
-    """:func:`mp_context` with ``preload`` imported once in the forkserver."""
-    ctx = mp_context()
-    preload = list(preload)
-    if preload and ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(preload)  # type: ignore[attr-defined]
-    _start_forkserver(ctx)
-    return ctx
 
 
 def _kill_children() -> None:

@@ -62,7 +62,6 @@ __all__ = [
     "campaign_pool",
     "finished_records",
     "run_batch",
-    "worker_context",
 ]
 
 
@@ -92,14 +91,6 @@ class BatchStats:
         self.crashes += summary.crashes
         for k, v in summary.counts.items():
             self.counts[k] = self.counts.get(k, 0) + v
-
-
-def worker_context() -> Any:
-    """The start method the campaign's local workers use (forkserver with their preload,
-    started from the calling thread), for another process of the campaign's to share."""
-    from fddflight.execution._pool import _worker_context
-
-    return _worker_context(PRELOAD)
 
 
 def campaign_pool(jobs: int | None = None) -> LocalPool:

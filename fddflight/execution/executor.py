@@ -57,11 +57,10 @@ from fddflight.execution._pool import (
     _kill_children,
     _kill_pool,
     _new_pool,
-    _worker_context,
-    mp_context,
     prove_started,
     sigint_deferred,
 )
+from fddflight.execution.context import mp_context, worker_context
 
 __all__ = [
     "MAX_LISTED_FAILURES",
@@ -276,7 +275,7 @@ def _execute_local(
     suspects: collections.deque[Task] = collections.deque()  # run alone after a pool break
     crashes: dict[str, int] = {}
     in_flight: dict[Future, Task] = {}
-    ctx = _worker_context(preload)
+    ctx = worker_context(preload)
     pool: ProcessPoolExecutor | None = None
     exhausted = False
 
@@ -444,13 +443,13 @@ class LocalPool:
     def _ensure(self) -> ProcessPoolExecutor | None:
         with self._lock:
             if self._pool is None and not self.aborted:
-                self._pool = _new_pool(self.jobs, _worker_context(self.preload))
+                self._pool = _new_pool(self.jobs, worker_context(self.preload))
                 self.started += 1
             return self._pool
 
     def prepare(self) -> None:
         """Start the forkserver (with its preload) now, from the calling thread."""
-        _worker_context(self.preload)
+        worker_context(self.preload)
 
     def _retire(self, pool: ProcessPoolExecutor) -> None:
         """Forget ``pool`` (unless another call has replaced it already), then kill it:

@@ -19,6 +19,7 @@ from typing import Any
 
 from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
+from fddflight.execution.context import PRELOAD
 from fddflight.execution.executor import one_line
 from fddflight.execution.stop import StopRule, stop_for, stopped_fields
 from fddflight.store import KEY_COLUMNS, Store, record_path, write_record, write_trace
@@ -26,7 +27,6 @@ from fddflight.store import KEY_COLUMNS, Store, record_path, write_record, write
 Simulate = Callable[..., Any]
 
 #: imported once by the forkserver, so every local worker starts with them loaded
-PRELOAD = ("fddflight.execution.worker", "fddflight.fdd.detector", "fddflight.plant.sim")
 
 
 def _real_simulate() -> Simulate:

@@ -104,7 +104,7 @@ class BackgroundCompaction:
     ) -> None:
         self.folders = tuple(folders)
         self._outcome: tuple[str, Any] | None = None
-        # the executor's (``execution.batch.worker_context``: forkserver with the workers'
+        # the executor's (``execution.context.campaign_context``: forkserver with the workers'
         # preload, never a plain fork of a process with threads): were the compaction the
         # first to start the forkserver with another, a later preload would be lost
         self._conn, child_conn = context.Pipe(duplex=False)

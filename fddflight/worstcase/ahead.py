@@ -34,7 +34,8 @@ from collections.abc import Callable
 from typing import Any
 
 from fddflight.evidence import discover_etas, nominal_eta
-from fddflight.execution.batch import BatchStats, worker_context
+from fddflight.execution.batch import BatchStats
+from fddflight.execution.context import campaign_context
 from fddflight.execution.executor import one_line
 from fddflight.execution.priority import idle_priority, prefer_oom_kill
 from fddflight.scenario import Scenario
@@ -123,7 +124,7 @@ class FlyAhead:
     root, scenario, jobs, simulate
         As for :func:`fly_ahead`.
     context : multiprocessing context, optional
-        Default the campaign workers' (:func:`fddflight.execution.batch.worker_context`).
+        Default the campaign workers' (:func:`fddflight.execution.context.campaign_context`).
     """
 
     def __init__(
@@ -135,7 +136,7 @@ class FlyAhead:
         simulate: Callable[..., Any] | None = None,
         context: mp.context.BaseContext | None = None,
     ) -> None:
-        ctx = context or worker_context()
+        ctx = context or campaign_context()
         self._conn, child_conn = ctx.Pipe(duplex=False)
         # not a daemon: it starts worker processes of its own (stop() ends it)
         self._proc = ctx.Process(
