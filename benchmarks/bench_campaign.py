@@ -34,9 +34,9 @@ from pathlib import Path
 import psutil
 
 from fddflight.campaign.runner import run_campaign
+from fddflight.execution.context import PRELOAD
 from fddflight.execution.executor import execute
 from fddflight.execution.fake import FakePlant
-from fddflight.execution.worker import PRELOAD
 
 ROOT = Path(__file__).resolve().parents[1]
 TURN = ROOT / "scenarios" / "turn.yaml"

@@ -126,9 +126,9 @@ def test_the_campaign_forkserver_starts_before_any_heavy_import():
     code = textwrap.dedent(
         """
         import json, sys, time
-        t0 = time.perf_counter()
         from fddflight.execution.context import PRELOAD, campaign_context
         heavy = [m for m in ("numpy", "pyarrow", "jsbsim", "fddflight.store") if m in sys.modules]
+        t0 = time.perf_counter()
         method = campaign_context().get_start_method()
         took = time.perf_counter() - t0
         print(json.dumps([method, heavy, took, [m in sys.modules for m in PRELOAD]]))
@@ -141,5 +141,6 @@ def test_the_campaign_forkserver_starts_before_any_heavy_import():
     assert heavy == [], heavy
     assert loaded == [False, False, False], "the preload runs in the forkserver, not here"
     if method == "forkserver":
-        # the preload takes about 0.6 s on this machine; starting the server a few ms
-        assert took < 0.3, took
+        # the preload takes about 0.6 s on this machine, starting the server (and the
+        # resource tracker) a few tens of ms: the call does not wait for the preload
+        assert took < 0.5, took

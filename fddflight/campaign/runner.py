@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 from fddflight.evidence.summary import METRIC_TYPES
-from fddflight.execution.context import campaign_context
+from fddflight.execution.context import PRELOAD, campaign_context
 from fddflight.execution.executor import ExecSummary, execute, one_line
 from fddflight.execution.expand import (
     EXPAND_VERSION,
@@ -31,7 +31,6 @@ from fddflight.execution.expand import (
     iter_runs,
 )
 from fddflight.execution.worker import (
-    PRELOAD,
     FinishedRecord,
     RunTask,
     execute_task,

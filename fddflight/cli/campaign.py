@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from fddflight.cli import UserError, fake_plant, positive_int
@@ -122,9 +123,10 @@ def _stage_list(text: str) -> tuple[str, ...]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    if args.scheduler is None:
+    if args.scheduler is None and Path(args.file).is_file():
         # local workers: their forkserver imports its preload on the other core while
-        # this process imports the pipeline (about 0.6 s sooner to the first run)
+        # this process imports the pipeline (about 0.6 s sooner to the first run); a
+        # scenario that then fails to load costs that preload's CPU, nothing else
         from fddflight.execution.context import campaign_context
 
         campaign_context()

@@ -2,6 +2,8 @@
 
 - :mod:`~fddflight.execution.expand`: ``expand(scenario) -> list[RunSpec]`` with stable
   run ids and seeds derived from (scenario seed, run id), ``make_run`` for one point;
+- :mod:`~fddflight.execution.context`: the local workers' start method and their
+  forkserver (``campaign_context``, ``PRELOAD``), on the standard library alone;
 - :mod:`~fddflight.execution.executor`: ``execute(tasks, fn, jobs=, scheduler=)`` on a
   local process pool (forkserver) or a Dask cluster, bounded, crash-tolerant;
 - :mod:`~fddflight.execution.worker`: ``execute_run`` (one run: detector, simulate,

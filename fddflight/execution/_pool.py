@@ -1,12 +1,12 @@
-"""Local worker processes: their start method, their start-up and their end.
+"""Local worker processes: their start-up and their end.
 
-Workers are started by ``forkserver`` where available (``spawn`` otherwise), ignore
-Ctrl-C and exit when the parent dies (:func:`_init_worker`). A new pool proves that
-its workers start (:func:`prove_started` runs one empty task): a worker that dies while it
-starts -- a script that starts a campaign at import time without ``if __name__ ==
-"__main__":``, which multiprocessing re-imports in every worker, or a broken
-environment -- is :class:`WorkersCannotStart` at once, one line, instead of every run
-recorded as a crash after two attempts each.
+Workers are started by ``forkserver`` where available (``spawn`` otherwise:
+:mod:`fddflight.execution.context`), ignore Ctrl-C and exit when the parent dies
+(:func:`_init_worker`). A new pool proves that its workers start (:func:`prove_started`
+runs one empty task): a worker that dies while it starts -- a script that starts a
+campaign at import time without ``if __name__ == "__main__":``, which multiprocessing
+re-imports in every worker, or a broken environment -- is :class:`WorkersCannotStart`
+at once, one line, instead of every run recorded as a crash after two attempts each.
 """
 
 from __future__ import annotations

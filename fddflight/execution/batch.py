@@ -41,10 +41,10 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from fddflight.execution.context import PRELOAD
 from fddflight.execution.executor import ExecSummary, LocalPool, execute
 from fddflight.execution.stop import StopRule
 from fddflight.execution.worker import (
-    PRELOAD,
     SEARCH_TRACE_COLUMNS,
     FinishedRecord,
     RunTask,

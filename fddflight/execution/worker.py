@@ -19,14 +19,11 @@ from typing import Any
 
 from fddflight.evidence.detector import build_detector
 from fddflight.evidence.summary import METRICS, summarize
-from fddflight.execution.context import PRELOAD
 from fddflight.execution.executor import one_line
 from fddflight.execution.stop import StopRule, stop_for, stopped_fields
 from fddflight.store import KEY_COLUMNS, Store, record_path, write_record, write_trace
 
 Simulate = Callable[..., Any]
-
-#: imported once by the forkserver, so every local worker starts with them loaded
 
 
 def _real_simulate() -> Simulate:
@@ -245,7 +242,6 @@ class FinishedRecord:
 
 __all__ = [
     "FinishedRecord",
-    "PRELOAD",
     "DETECTOR_COLUMNS",
     "SEARCH_TRACE_COLUMNS",
     "STOP_FIELDS",
