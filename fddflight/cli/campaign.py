@@ -110,10 +110,11 @@ def register(subparsers: Any) -> None:
 
 
 def _stage_list(text: str) -> tuple[str, ...]:
-    from fddflight.pipeline import STAGES
+    # the scenario's names (equal to the pipeline's, tests/test_campaign.py): parsing
+    # must not import the pipeline, which _run's early forkserver start is there to hide
+    from fddflight.scenario import STAGES as known
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    known = ("simulate", *STAGES)
     bad = [n for n in names if n not in known]
     if not names or bad:
         raise argparse.ArgumentTypeError(
