@@ -3,15 +3,20 @@
 Ratios (1.0 = at the floor; interleaved over ``--repeat`` rounds, median of the
 rounds' ratios, each round's ratio taken against the floor measured in that round):
 
-- ``simulate``: the simulate stage's simulated steps/s (``run_campaign`` of a small
-  real campaign, ``scenarios/turn.yaml`` on an LHS of ``--points`` points: 39 runs
-  of 60 s per point, ``--jobs`` workers; wall time of the whole stage call:
-  expansion, workers, trace writing, records, consolidation) against ``jobs x`` bare
+- ``simulate``: the simulate stage's simulated steps/s (``run_campaign`` of
+  ``scenarios/turn.yaml``'s own simulate stage, its 624 runs of 60 s, the stage issue
+  13 measured; ``--points N``: an LHS of N points instead, 39 runs each; ``--jobs``
+  workers; wall time of the whole stage call: expansion, workers, trace writing,
+  records, consolidation) against ``jobs x`` bare
   ``fdm.run()`` of the same patched model (trimmed at the scenario's reference point,
   in turbulence: ``bench_plant.bare_rate``): ``jobs`` bare loops run at once on the
   workers, their wall-clock steps/s summed, measured just before and just after the
   stage and averaged (wall clock on both sides, so that both see the same share of
   the cores when other work runs);
+- ``simulate_small``: the same for a campaign of 78 runs (an LHS of 2 points, what
+  this ratio measured before it took the campaign's stage): the stage's fixed start
+  (worker start-up, expansion: about a second) weighs a fifth there, a twentieth in
+  the campaign's stage;
 - ``worstcase``: new search runs (random points of the continuous envelope, random
   maneuver/fault and disturbance, as the worst-case search flies them) through
   ``run_batch`` on a warm ``campaign_pool`` (what the worst-case backend does), in
@@ -27,7 +32,7 @@ rounds' ratios, each round's ratio taken against the floor measured in that roun
   (above 1 since the criteria filter with the compiled :func:`fddflight.fdd.iir.lfilter`);
   ``criteria_compiled``: the same against one pass of that compiled filter.
 
-    python benchmarks/bench_stages.py [--points 2] [--jobs 2] [--repeat 3]
+    python benchmarks/bench_stages.py [--points N] [--jobs 2] [--repeat 3]
         [--json FILE] [--min-ratio simulate=0.3 --min-ratio criteria=0.05 ...]
 
 ``--min-ratio NAME=R`` exits 1 when the ratio NAME is below R (CI: a generous
@@ -67,7 +72,7 @@ from fddflight.scenario import EnvelopePoint, load_scenario  # noqa: E402
 from fddflight.tune.batch import CampaignRunBatch  # noqa: E402
 from fddflight.tune.clf import clf_runs  # noqa: E402
 
-RATIOS = ("simulate", "worstcase", "clf", "criteria")
+RATIOS = ("simulate", "simulate_small", "worstcase", "clf", "criteria")
 
 
 def _bare_task(payload: tuple) -> dict:
@@ -119,22 +124,35 @@ def steps_of(records) -> int:
     return sum(int(r.get("trace_rows") or 0) for r in records)
 
 
-def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) -> dict[str, float]:
+def simulate_stage(scenario_path: Path, store: Path, jobs: int, pool) -> tuple[float, float]:
+    """The simulate stage of ``scenario_path`` into ``store``: (steps/s, its floor)."""
     scenario = load_scenario(scenario_path)
-    out: dict[str, float] = {}
-    # simulate stage
-    before = floor(scenario, args.jobs, pool)
-    store = work / f"sim{k}"
+    before = floor(scenario, jobs, pool)
     t0 = time.perf_counter()
-    summary = run_campaign(scenario_path, store, jobs=args.jobs, quiet=True)
+    summary = run_campaign(scenario_path, store, jobs=jobs, quiet=True)
     wall = time.perf_counter() - t0
     ids = [r.run_id for r in expand(scenario)]
     steps = steps_of(finished_records(store, ids).values())
     assert summary.execution.done == len(ids), (summary.execution.done, len(ids))
-    out["simulate_steps_per_s"] = steps / wall
     # the floor before and after each stage: the other sessions' load drifts
-    out["floor_steps_per_s"] = base = (before + floor(scenario, args.jobs, pool)) / 2
-    out["simulate"] = steps / wall / base
+    return steps / wall, (before + floor(scenario, jobs, pool)) / 2
+
+
+def one_round(
+    work: Path, scenario_path: Path, small_path: Path, args, k: int, pool, clf_batch
+) -> dict[str, float]:
+    scenario = load_scenario(scenario_path)
+    out: dict[str, float] = {}
+    rate, base = simulate_stage(small_path, work / f"small{k}", args.jobs, pool)
+    out["simulate_small_steps_per_s"] = rate
+    out["simulate_small_floor_steps_per_s"] = base
+    out["simulate_small"] = rate / base
+    shutil.rmtree(work / f"small{k}")
+    store = work / f"sim{k}"
+    rate, base = simulate_stage(scenario_path, store, args.jobs, pool)
+    out["simulate_steps_per_s"] = rate
+    out["floor_steps_per_s"] = out["simulate_floor_steps_per_s"] = base
+    out["simulate"] = rate / base
     # tuning criteria per eta on the stored traces, against one lfilter pass
     ts = load_traces(store, scenario).trace_set
     req = scenario.requirements
@@ -175,7 +193,7 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     )
     wall = time.perf_counter() - t0
     out["worstcase_steps_per_s"] = steps_of(recs) / wall
-    base = (before + floor(scenario, args.jobs, pool)) / 2
+    out["worstcase_floor_steps_per_s"] = base = (before + floor(scenario, args.jobs, pool)) / 2
     out["worstcase"] = out["worstcase_steps_per_s"] / base
     # C_LF: one bisection level of the first amplitude fault class
     grid = load_scenario(TURN)  # C_LF bisects on the campaign's grid: 16 points
@@ -187,7 +205,7 @@ def one_round(work: Path, scenario_path: Path, args, k: int, pool, clf_batch) ->
     recs = clf_batch(runs, work / f"clf{k}")
     wall = time.perf_counter() - t0
     out["clf_steps_per_s"] = steps_of(recs) / wall
-    base = (before + floor(scenario, args.jobs, pool)) / 2
+    out["clf_floor_steps_per_s"] = base = (before + floor(scenario, args.jobs, pool)) / 2
     out["clf"] = out["clf_steps_per_s"] / base
     return out
 
@@ -204,7 +222,9 @@ def parse_bounds(items: list[str]) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--points", type=int, default=2, help="LHS points (39 runs each)")
+    parser.add_argument(
+        "--points", type=int, default=0, help="LHS points, 39 runs each (0: turn.yaml's grid)"
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=3, help="interleaved rounds")
     parser.add_argument("--search-runs", type=int, default=24, help="worst-case runs a round")
@@ -218,11 +238,12 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0]
     try:
-        scenario_path = write_scenario(
-            work, "bench_stages", sampling={"plan": "lhs", "n": args.points}
-        )
+        lhs = {"sampling": {"plan": "lhs", "n": args.points}} if args.points else {}
+        scenario_path = write_scenario(work, "bench_stages", **lhs)
+        small_path = write_scenario(work, "bench_small", sampling={"plan": "lhs", "n": 2})
         warm_up(args.jobs)
         sc = load_scenario(scenario_path)
+        n_runs = len(expand(sc))
         warm = search_runs(sc, 2 * args.jobs, 0)  # pools started, each worker's model loaded
         t_d = float(sc.requirements.t_d_s)
         with (
@@ -232,23 +253,25 @@ def main() -> None:
             run_batch(warm, sc.fdd, work / "wc_warm", pool=pool)
             clf_batch(warm, work / "clf_warm")
             rounds = [
-                one_round(work, scenario_path, args, k, pool, clf_batch) for k in range(args.repeat)
+                one_round(work, scenario_path, small_path, args, k, pool, clf_batch)
+                for k in range(args.repeat)
             ]
     finally:
         if args.work is None:
             shutil.rmtree(work, ignore_errors=True)
     med = {key: statistics.median(r[key] for r in rounds) for key in rounds[0]}
+    size = f"{args.points} LHS points, {n_runs}" if args.points else f"turn.yaml's grid, {n_runs}"
     print(
-        f"bench_stages: {args.points} LHS points x 39 runs of 60 s, {args.jobs} jobs, "
+        f"bench_stages: {size} runs of 60 s, {args.jobs} jobs, "
         f"{args.repeat} rounds, load {load:.1f} -> {os.getloadavg()[0]:.1f} (other sessions "
         "make the absolute rates noisy; each ratio is against its own round's floor)"
     )
-    print(f"floor: {args.jobs} x bare fdm.run() = {med['floor_steps_per_s']:9.0f} steps/s")
+    print(f"floor: {args.jobs} x bare fdm.run() at once, measured around each stage")
     print(f"{'stage':10s} {'measured':>26s} {'floor':>24s} {'ratio':>6s}")
-    for name in ("simulate", "worstcase", "clf"):
+    for name in ("simulate", "simulate_small", "worstcase", "clf"):
         print(
-            f"{name:10s} {med[name + '_steps_per_s']:16.0f} steps/s "
-            f"{med['floor_steps_per_s']:14.0f} steps/s {med[name]:6.3f}"
+            f"{name:14s} {med[name + '_steps_per_s']:12.0f} steps/s "
+            f"{med[name + '_floor_steps_per_s']:14.0f} steps/s {med[name]:6.3f}"
         )
     print(
         f"{'criteria':10s} {med['criteria_s_per_eta'] * 1e3:13.1f} ms per eta "
