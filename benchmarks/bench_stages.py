@@ -15,8 +15,9 @@ rounds' ratios, each round's ratio taken against the floor measured in that roun
   the cores when other work runs);
 - ``simulate_small``: the same for a campaign of 78 runs (an LHS of 2 points, what
   this ratio measured before it took the campaign's stage): the stage's fixed start
-  (worker start-up, expansion: about a second) weighs a fifth there, a twentieth in
-  the campaign's stage;
+  and tail (each worker's first run, the compaction of traces and records,
+  ``runs.parquet``: about 0.6 s) weigh a seventh of its 4-5 s there, a fiftieth of the
+  campaign's stage;
 - ``worstcase``: new search runs (random points of the continuous envelope, random
   maneuver/fault and disturbance, as the worst-case search flies them) through
   ``run_batch`` on a warm ``campaign_pool`` (what the worst-case backend does), in
@@ -267,7 +268,7 @@ def main() -> None:
         "make the absolute rates noisy; each ratio is against its own round's floor)"
     )
     print(f"floor: {args.jobs} x bare fdm.run() at once, measured around each stage")
-    print(f"{'stage':10s} {'measured':>26s} {'floor':>24s} {'ratio':>6s}")
+    print(f"{'stage':14s} {'measured':>20s} {'floor':>22s} {'ratio':>6s}")
     for name in ("simulate", "simulate_small", "worstcase", "clf"):
         print(
             f"{name:14s} {med[name + '_steps_per_s']:12.0f} steps/s "

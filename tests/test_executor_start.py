@@ -144,3 +144,17 @@ def test_the_campaign_forkserver_starts_before_any_heavy_import():
         # the preload takes about 0.6 s on this machine, starting the server (and the
         # resource tracker) a few tens of ms: the call does not wait for the preload
         assert took < 0.5, took
+
+
+def test_regression_stages_option_parsed_without_importing_the_pipeline():
+    """`--stages` was checked against the pipeline's stages at parse time, importing the
+    whole pipeline (about a second) before `_run` could start the forkserver."""
+    code = (
+        "import sys; from fddflight.cli import build_parser; "
+        "args = build_parser().parse_args(['campaign', 'run', 'x.yaml', '--stages', "
+        "'simulate,report']); print(args.stages, 'fddflight.pipeline' in sys.modules)"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert run.stdout.split() == ["('simulate',", "'report')", "False"], run.stdout

@@ -31,7 +31,8 @@ from fddflight.store._atomic import pid_alive
 
 __all__ = ["BackgroundCompaction", "CompactionLost", "exit_with_campaign"]
 
-#: how often the child looks whether the campaign's process is still alive
+#: how often a helper process (the compaction, the fly-ahead, a local pool's worker)
+#: looks whether the campaign's process is still alive
 PARENT_POLL_S = 0.2
 
 

@@ -35,7 +35,8 @@ import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
 from fddflight.evidence.threads import thread_map
-from fddflight.execution.executor import mp_context, prove_started
+from fddflight.execution.context import mp_context
+from fddflight.execution.executor import prove_started
 from fddflight.fdd.criteria import Eta
 from fddflight.progress import Progress
 from fddflight.tune.clf import ClfResult, ClfSearch
