@@ -1,5 +1,5 @@
 # campaigns/ci.yaml -- the CI batch: a small version of scenarios/turn.yaml that
-# runs in 25 s on 2 cores, then `fddflight check` gates the build.
+# runs in 8 s on 2 cores, then `fddflight check` gates the build.
 #
 #   fddflight campaign run campaigns/ci.yaml --out results/ci --jobs 2
 #   fddflight check results/ci --junit results/ci/junit.xml
@@ -12,7 +12,7 @@
 #
 # Size: 8 envelope points x (4 maneuvers x 2 disturbances + 2 jams x 2
 # disturbances) = 96 runs of 40 s, a small differential-evolution tuning on their
-# traces, then the report: 25 s on 2 cores (docs/ci.md). No worst-case search (new
+# traces, then the report: 8 s on 2 cores (docs/ci.md). No worst-case search (new
 # simulations): CI checks the grid; the full campaign checks the continuous envelope.
 base: ../scenarios/turn.yaml
 
